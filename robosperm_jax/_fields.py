@@ -1,0 +1,166 @@
+"""Actuation fields B(t) in the lab frame (SPEC 1.8, paper's Experimental section and Fig 1).
+
+A field is an equinox Module with
+- `__call__(t) -> (3,)` the uniform field at time t (s), tesla, lab frame;
+- `frequency`: the actuation frequency f (Hz; the paper's "omega"), which sets the time unit
+  and the averaging cycles;
+- `gradient`: a constant field gradient dB_i/dx_j (3, 3), T/m (zero by default); the magnetic
+  force is (m . grad) B (Eq 8);
+- `heading_vector()`: the unit direction of swimming used for the mean speed;
+- `reference_strength()`: a bound on |B| over the run, used to treat the magnetic alignment
+  implicitly in the time step.
+Subclass `AbstractField` for any other field.
+"""
+
+import abc
+
+import equinox as eqx
+import jax.numpy as jnp
+from jaxtyping import Array
+
+from ._validate import check_range
+
+# Uncalibrated estimate (see `DEFAULT_MAGNETIC_MOMENT`); the coils give at most 70 mT.
+DEFAULT_FIELD_STRENGTH = 50e-3  # T
+
+
+def _arr(x):
+    return jnp.asarray(x)
+
+
+def _zero_gradient():
+    return jnp.zeros((3, 3))
+
+
+class AbstractField(eqx.Module):
+    """Base class of the actuation fields. See the module docstring for the interface."""
+
+    @abc.abstractmethod
+    def __call__(self, t):
+        raise NotImplementedError
+
+    def heading_vector(self):
+        """Unit swimming direction: the direction of the field's mean over one period."""
+        t = jnp.arange(64) / (64 * self.frequency)
+        mean = jnp.mean(jnp.stack([self(ti) for ti in t]), axis=0)
+        return mean / jnp.linalg.norm(mean)
+
+    def reference_strength(self):
+        return jnp.linalg.norm(self(0.0))
+
+    def field_at(self, t, x):
+        """B at time t (s) and lab position x (m): the uniform part plus the constant gradient."""
+        return self(t) + self.gradient @ x
+
+
+class PlanarField(AbstractField):
+    """Oscillating planar field (Fig 1b): B0 [cos(psi + beta0 cos 2 pi f t), sin(...), 0].
+
+    The coil signals sin(Omega_z + (pi/4) cos(2 pi w t)) read as a field angle swinging by
+    beta0 = pi/4 about the heading psi (SPEC 5).
+
+    **Arguments:**
+    - `frequency`: f, Hz. Default 1.0.
+    - `strength`: B0, T. Default `DEFAULT_FIELD_STRENGTH` (uncalibrated).
+    - `sweep`: beta0, rad, in [0, pi/2]. Default pi/4.
+    - `heading`: psi, rad, the mean field direction in the lab x-y plane. Default 0.
+    - `gradient`: constant dB_i/dx_j, T/m, shape (3, 3). Default zero.
+    """
+
+    frequency: Array = eqx.field(default=1.0, converter=_arr)
+    strength: Array = eqx.field(default=DEFAULT_FIELD_STRENGTH, converter=_arr)
+    sweep: Array = eqx.field(default=jnp.pi / 4, converter=_arr)
+    heading: Array = eqx.field(default=0.0, converter=_arr)
+    gradient: Array = eqx.field(default_factory=_zero_gradient, converter=_arr)
+
+    def __check_init__(self):
+        check_range("PlanarField", "frequency", self.frequency, "Hz", 0.0)
+        check_range("PlanarField", "strength", self.strength, "T", 0.0, lo_open=False)
+        check_range("PlanarField", "sweep", self.sweep, "rad", 0.0, jnp.pi / 2, lo_open=False)
+        check_range("PlanarField", "heading", self.heading, "rad")
+
+    def __call__(self, t):
+        angle = self.heading + self.sweep * jnp.cos(2 * jnp.pi * self.frequency * t)
+        return self.strength * jnp.stack([jnp.cos(angle), jnp.sin(angle), jnp.zeros_like(angle)])
+
+    def heading_vector(self):
+        return jnp.stack([jnp.cos(self.heading), jnp.sin(self.heading), jnp.zeros_like(self.heading)])
+
+    def reference_strength(self):
+        return self.strength
+
+
+class HelicalField(AbstractField):
+    """Conical field (Fig 1c): B0 [cos a, sin a cos 2 pi f t, sin a sin 2 pi f t].
+
+    The field follows a cone of half-angle a about the lab x axis, the direction of motion.
+
+    **Arguments:**
+    - `frequency`: f, Hz. Default 1.0.
+    - `strength`: B0, T. Default `DEFAULT_FIELD_STRENGTH` (uncalibrated).
+    - `cone_angle`: a, rad, in [0, pi/2]. Default pi/4.
+    - `gradient`: constant dB_i/dx_j, T/m, shape (3, 3). Default zero.
+    """
+
+    frequency: Array = eqx.field(default=1.0, converter=_arr)
+    strength: Array = eqx.field(default=DEFAULT_FIELD_STRENGTH, converter=_arr)
+    cone_angle: Array = eqx.field(default=jnp.pi / 4, converter=_arr)
+    gradient: Array = eqx.field(default_factory=_zero_gradient, converter=_arr)
+
+    def __check_init__(self):
+        check_range("HelicalField", "frequency", self.frequency, "Hz", 0.0)
+        check_range("HelicalField", "strength", self.strength, "T", 0.0, lo_open=False)
+        check_range("HelicalField", "cone_angle", self.cone_angle, "rad", 0.0, jnp.pi / 2,
+                    lo_open=False)
+
+    def __call__(self, t):
+        phase = 2 * jnp.pi * self.frequency * t
+        a = self.cone_angle
+        return self.strength * jnp.stack(
+            [jnp.cos(a) * jnp.ones_like(phase), jnp.sin(a) * jnp.cos(phase),
+             jnp.sin(a) * jnp.sin(phase)]
+        )
+
+    def heading_vector(self):
+        return jnp.array([1.0, 0.0, 0.0], dtype=jnp.result_type(self.strength))
+
+    def reference_strength(self):
+        return self.strength
+
+
+class SwitchingField(AbstractField):
+    """`first` before `switch_time`, `second` after (Fig 6's planar-to-helical switch).
+
+    The period used for the time step and averaging is that of `first`.
+
+    **Arguments:**
+    - `first`, `second`: any fields.
+    - `switch_time`: s.
+    """
+
+    first: AbstractField
+    second: AbstractField
+    switch_time: Array = eqx.field(converter=_arr)
+
+    def __check_init__(self):
+        check_range("SwitchingField", "switch_time", self.switch_time, "s", 0.0, lo_open=False)
+
+    @property
+    def frequency(self):
+        return self.first.frequency
+
+    @property
+    def gradient(self):
+        return self.first.gradient
+
+    def __call__(self, t):
+        return jnp.where(t < self.switch_time, self.first(t), self.second(t))
+
+    def field_at(self, t, x):
+        return jnp.where(t < self.switch_time, self.first.field_at(t, x), self.second.field_at(t, x))
+
+    def heading_vector(self):
+        return self.first.heading_vector()
+
+    def reference_strength(self):
+        return jnp.maximum(self.first.reference_strength(), self.second.reference_strength())

@@ -1,0 +1,287 @@
+"""The coupled instantaneous balance (Eqs 3-13): tail shape + field -> (V, Omega, dphi/dt).
+
+Everything here is dimensionless (SPEC 2, "nondimensionalise internally"), in one place:
+length unit the tail length L, time unit the field period tau = 1/f, viscosity unit mu, so
+forces are in mu L^2 / tau and torques in mu L^3 / tau. The SI values span 1e-24..1e9; the
+scaled ones are O(1) except the physical stiffness ratios, so float32 works.
+
+Body frame (SPEC 1.1): x_r along the head axis, forward. The tail is the graph
+p(q) = [-q, phi_y(q), phi_z(q)] from the junction (Eq 1); the head centre is c_h = [a, 0, 0].
+At each instant the unknowns are the junction velocity V, the angular velocity Omega (body
+components) and the tail's deformation rate; they solve one linear problem (Eq 7):
+- each tail node: E I phi'''' = f_lat |dp/dq| (Eq 3, SPEC 1.3-1.4), with the RFT drag
+  f = -[C_t t t^T + C_n (I - t t^T)] (V + Omega x p + dp/dt) (Eqs 4-5 as read in SPEC 5);
+- the whole robot: head drag (Eqs 9-13) + tail drag + magnetic (Eq 8) + gravity (Eq 8) = 0.
+The lateral balance gives dphi/dt node by node in closed form (2x2 Sherman-Morrison); the
+remaining 6x6 symmetric positive definite resistance problem gives (V, Omega).
+"""
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array
+
+from . import _elastic
+from ._hydro import head_resistance, rft_coefficients
+from ._rotation import dexp_inv, expm_so3, hat
+
+E_X = np.array([1.0, 0.0, 0.0])
+
+
+class Scaled(eqx.Module):
+    """Dimensionless coefficients of one robot in one fluid and field (see module docstring)."""
+
+    c_t: Array  # C_t / mu  (Eq 5)
+    c_n: Array  # C_n / mu  (Eq 5)
+    bending: Array  # E I tau / (mu L^4)
+    head_a: Array  # a / L
+    d_x: Array  # D_x / (mu L)   (Eq 12)
+    d_yz: Array
+    n_x: Array  # N_x / (mu L^3)  (Eq 13)
+    n_yz: Array
+    moment: Array  # m tau / (mu L^3), per tesla (Eq 8)
+    head_weight: Array  # (rho_h - rho_f) V_h g tau / (mu L^2)  (Eq 8)
+    tail_weight: Array  # (rho_t - rho_f) A L g tau / (mu L^2), per unit q / L
+    shear: Array  # E I / (kappa A G L^2), Eq 3's shear correction (0 unless timoshenko)
+    inertia: Array  # rho_t A L / (mu tau), Eq 3's translational inertia (0 unless timoshenko)
+    rotary: Array  # xi / (mu tau L), Eq 3's rotary inertia (0 unless timoshenko)
+    length: Array  # L, m
+    period: Array  # tau, s
+
+
+def scale(robot, fluid, field, timoshenko=False) -> Scaled:
+    mu = fluid.viscosity
+    length = robot.tail_length
+    period = 1.0 / field.frequency
+    c_t, c_n = rft_coefficients(robot, fluid)
+    (d_x, d_yz), (n_x, n_yz) = head_resistance(robot, fluid)
+    a, _ = robot.head_semi_axes
+    force = mu * length**2 / period
+    tail_area = robot.cross_section_area
+    head_weight = (robot.head_density - fluid.density) * robot.head_volume * fluid.gravity
+    tail_weight = (robot.tail_density - fluid.density) * tail_area * length * fluid.gravity
+    zero = jnp.zeros_like(mu)
+    if timoshenko:
+        nu = robot.poisson_ratio
+        kappa = 6 * (1 + nu) / (7 + 6 * nu)  # circular section (SPEC 1.4)
+        g_mod = robot.shear_modulus
+        ei = robot.bending_stiffness
+        shear = ei / (kappa * tail_area * g_mod) / length**2
+        inertia = robot.tail_density * tail_area * length / (mu * period)
+        r_gyr2 = robot.second_moment_of_area / tail_area
+        xi = robot.tail_density * tail_area * r_gyr2 * (1 + robot.youngs_modulus / (kappa * g_mod))
+        rotary = xi / (mu * period * length)
+    else:
+        shear = inertia = rotary = zero
+    return Scaled(
+        c_t=c_t / mu,
+        c_n=c_n / mu,
+        bending=robot.bending_stiffness * period / (mu * length**4),
+        head_a=a / length,
+        d_x=d_x / (mu * length),
+        d_yz=d_yz / (mu * length),
+        n_x=n_x / (mu * length**3),
+        n_yz=n_yz / (mu * length**3),
+        moment=robot.magnetic_moment * period / (mu * length**3),
+        head_weight=head_weight / force,
+        tail_weight=tail_weight / force,
+        shear=shear,
+        inertia=inertia,
+        rotary=rotary,
+        length=length,
+        period=period,
+    )
+
+
+class Grid(eqx.Module):
+    """Constant discretisation matrices of the tail (depend on n_nodes only)."""
+
+    q: Array  # (N,)
+    w: Array  # (N,) trapezoid weights
+    bending: Array  # (n, n), n = N - 1
+    slope: Array  # (N, n)
+    second: Array  # (n, n) d2/dq2 of nodal loads (Eq 3 shear term)
+
+    @staticmethod
+    def make(n_nodes, dtype):
+        q, w = _elastic.tail_grid(n_nodes)
+        return Grid(
+            q=jnp.asarray(q, dtype),
+            w=jnp.asarray(w, dtype),
+            bending=jnp.asarray(_elastic.bending_matrix(n_nodes), dtype),
+            slope=jnp.asarray(_elastic.slope_matrix(n_nodes), dtype),
+            second=jnp.asarray(_elastic.second_difference_matrix(n_nodes), dtype),
+        )
+
+
+def elastic_operator(s: Scaled, grid: Grid):
+    """(n, n) map from phi (nodes 1..N-1) to the nodal elastic load w_j (E I phi'''')_j.
+
+    With the Timoshenko-Rayleigh shear term of Eq 3, (1 - E I/(kappa A G) d2/dq2) f = E I phi'''':
+    the load density is smoothed by (1 - shear d2/dq2)^-1, softening short waves as the
+    Timoshenko beam does (SPEC 1.4).
+    """
+    op = s.bending * grid.bending
+    n = grid.bending.shape[0]
+    w = grid.w[1:]
+    smooth = jnp.linalg.inv(jnp.eye(n, dtype=op.dtype) - s.shear * grid.second)
+    return (w[:, None] * smooth) @ (op / w[:, None])
+
+
+class Geometry(eqx.Module):
+    """Node positions and RFT data of one tail shape (body frame)."""
+
+    p: Array  # (N, 3)
+    stretch: Array  # (N,) |dp/dq|
+    tangent: Array  # (N, 3)
+
+
+def geometry(grid: Grid, phi):
+    """Positions p = [-q, phi_y, phi_z] (Eq 1), |dp/dq| and unit tangents (Eq 2)."""
+    zero = jnp.zeros((1, 2), phi.dtype)
+    lateral = jnp.concatenate([zero, phi], axis=0)
+    p = jnp.concatenate([-grid.q[:, None], lateral], axis=1)
+    slope = grid.slope @ phi
+    stretch = jnp.sqrt(1.0 + jnp.sum(slope**2, axis=1))
+    tangent = jnp.concatenate([-jnp.ones_like(stretch)[:, None], slope], axis=1) / stretch[:, None]
+    return Geometry(p=p, stretch=stretch, tangent=tangent)
+
+
+class Loads(eqx.Module):
+    """External loads of one instant, body frame, dimensionless."""
+
+    force: Array  # (3,) magnetic + gravity, at the junction's generalised coordinates
+    torque: Array  # (3,) about the junction
+
+
+def external_loads(s: Scaled, field, geom: Geometry, grid: Grid, rot, x_junction, t):
+    """Magnetic torque m x B and force (m . grad) B at the head, gravity and buoyancy (Eq 8)."""
+    c_h = jnp.stack([s.head_a, 0.0 * s.head_a, 0.0 * s.head_a])
+    x_head_si = (x_junction + rot @ c_h) * s.length
+    b_lab = field.field_at(t * s.period, x_head_si)
+    b_body = rot.T @ b_lab
+    ex = jnp.asarray(E_X, b_body.dtype)
+    torque_m = s.moment * jnp.cross(ex, b_body)
+    # (m . grad) B in the lab, m = |m| R e_x; scaled by L because grad B is per metre.
+    force_m = s.moment * s.length * (rot.T @ (field.gradient @ (rot @ ex)))
+    g_body = rot.T @ jnp.array([0.0, 0.0, -1.0], b_body.dtype)
+    # Buoyant weight of the head at its centre (centre of mass = centre of volume there) and of
+    # each tail element at its node: their offsets give the gravitational torque (Eq 8's S F_g).
+    tail_w = s.tail_weight * grid.w
+    force_g = (s.head_weight + jnp.sum(tail_w)) * g_body
+    torque_g = s.head_weight * jnp.cross(c_h, g_body) + jnp.cross(
+        jnp.sum(tail_w[:, None] * geom.p, axis=0), g_body)
+    force = force_m + force_g
+    torque = torque_m + jnp.cross(c_h, force_m) + torque_g
+    return Loads(force=force, torque=torque)
+
+
+class Velocities(eqx.Module):
+    velocity: Array  # (3,) junction velocity V, body frame
+    angular_velocity: Array  # (3,) Omega, body frame
+    phi_rate: Array  # (n, 2) dphi/dt at nodes 1..N-1
+    elastic_load: Array  # (n, 2) nodal elastic loads (for residual checks)
+
+
+def solve_velocities(s: Scaled, field, grid: Grid, elastic, phi, rot, x_junction, t,
+                     phi_acc=None) -> Velocities:
+    """Solve the coupled balance of one instant (Eqs 3-13). `phi` (n, 2); `rot` lab<-body."""
+    geom = geometry(grid, phi)
+    c_t, c_n = s.c_t, s.c_n
+    delta = c_t - c_n
+    tx = geom.tangent[:, 0]
+    tl = geom.tangent[:, 1:]
+    tl2 = jnp.sum(tl**2, axis=1)
+
+    def kll_inv(v):  # (C_n I + delta t_l t_l^T)^-1 v, node by node (Sherman-Morrison)
+        return (v - (delta * jnp.sum(tl * v, axis=1) / (c_n + delta * tl2))[:, None] * tl) / c_n
+
+    # Nodal elastic load w (E I phi'''') (Eq 3); with Eq 3's inertia, + rho A phi_tt - xi phi_qqtt.
+    load = elastic @ phi
+    if phi_acc is not None:
+        w1 = grid.w[1:, None]
+        load = load + w1 * (s.inertia * phi_acc - s.rotary * (grid.second @ phi_acc))
+    weight = grid.w * geom.stretch  # dl = |dp/dq| dq (SPEC 1.3)
+    # Lateral fluid force density at nodes 1..N-1: E I phi'''' = f_lat |dp/dq| (SPEC 1.3).
+    g = load / weight[1:, None]
+    k_xl = delta * tx[:, None] * tl  # off-diagonal row of C_t t t^T + C_n (I - t t^T)
+    a_l = kll_inv(jnp.concatenate([jnp.zeros((1, 2), g.dtype), g], axis=0))
+    b_l = kll_inv(k_xl)
+    # Axial resistance left once the lateral motion is fixed by elasticity: the Schur
+    # complement 1 / (K^-1)_xx, K^-1 = (I - t t^T)/C_n + t t^T / C_t.
+    k_s = 1.0 / ((1.0 - tx**2) / c_n + tx**2 / c_t)
+    f0x = jnp.sum(k_xl * a_l, axis=1)  # known part of the axial force density
+    p = geom.p
+    # Generalised direction of U_x at each node: U_x = e_x . (V + Omega x p) = a . [V; Omega].
+    zeros = jnp.zeros_like(tx)
+    a_vec = jnp.stack([jnp.ones_like(tx), zeros, zeros, zeros, p[:, 2], -p[:, 1]], axis=1)
+    wt = weight[1:]
+    resist = jnp.einsum("j,ja,jb->ab", wt * k_s[1:], a_vec[1:], a_vec[1:])
+    # Node 0 (the junction): the whole drag -K_0 V, K_0 = diag(C_t, C_n, C_n).
+    k0 = jnp.stack([c_t, c_n, c_n])
+    resist = resist.at[:3, :3].add(jnp.diag(grid.w[0] * k0))
+    f0 = jnp.concatenate([f0x[1:, None], g], axis=1)  # (n, 3)
+    known_f = jnp.sum(wt[:, None] * f0, axis=0)
+    known_t = jnp.sum(wt[:, None] * jnp.cross(p[1:], f0), axis=0)
+    # Head (Eqs 9-13): U_h = V + Omega x c_h, force -D U_h, torque c_h x F - N Omega.
+    c_h = jnp.stack([s.head_a, 0.0 * s.head_a, 0.0 * s.head_a])
+    d = jnp.diag(jnp.stack([s.d_x, s.d_yz, s.d_yz]))
+    n_rot = jnp.diag(jnp.stack([s.n_x, s.n_yz, s.n_yz]))
+    proj = jnp.concatenate([jnp.eye(3, dtype=d.dtype), -hat(c_h)], axis=1)  # U_h = P [V; Omega]
+    head = proj.T @ d @ proj
+    head = head.at[3:, 3:].add(n_rot)
+    ext = external_loads(s, field, geom, grid, rot, x_junction, t)
+    rhs = jnp.concatenate([known_f + ext.force, known_t + ext.torque])
+    xi = jnp.linalg.solve(resist + head, rhs)  # Eq 7
+    v, om = xi[:3], xi[3:]
+    u_rigid = v[None, :] + jnp.cross(om[None, :], p)  # V + Omega x p
+    u_x = u_rigid[:, 0]
+    rate = -u_rigid[:, 1:] - a_l - b_l * u_x[:, None]
+    return Velocities(velocity=v, angular_velocity=om, phi_rate=rate[1:], elastic_load=load)
+
+
+def balance_residuals(s: Scaled, field, grid: Grid, elastic, phi, rot, x_junction, t, vel):
+    """Residuals of Eq 7 and of the lateral balance, assembled directly from the full 3x3 RFT
+    drag (independent of the Schur-complement algebra in `solve_velocities`).
+
+    Returns (force, torque, lateral) residuals relative to the largest term of each balance.
+    """
+    geom = geometry(grid, phi)
+    t_ = geom.tangent
+    k = s.c_n * jnp.eye(3) + (s.c_t - s.c_n) * t_[:, :, None] * t_[:, None, :]
+    rate = jnp.concatenate([jnp.zeros((1, 2), phi.dtype), vel.phi_rate], axis=0)
+    u = (vel.velocity[None, :] + jnp.cross(vel.angular_velocity[None, :], geom.p)
+         + jnp.concatenate([jnp.zeros_like(rate[:, :1]), rate], axis=1))
+    f = -jnp.einsum("jab,jb->ja", k, u)
+    weight = grid.w * geom.stretch
+    tail_f = jnp.sum(weight[:, None] * f, axis=0)
+    tail_t = jnp.sum(weight[:, None] * jnp.cross(geom.p, f), axis=0)
+    c_h = jnp.stack([s.head_a, 0.0 * s.head_a, 0.0 * s.head_a])
+    u_h = vel.velocity + jnp.cross(vel.angular_velocity, c_h)
+    head_f = -jnp.stack([s.d_x, s.d_yz, s.d_yz]) * u_h
+    head_t = jnp.cross(c_h, head_f) - jnp.stack([s.n_x, s.n_yz, s.n_yz]) * vel.angular_velocity
+    ext = external_loads(s, field, geom, grid, rot, x_junction, t)
+    res_f = tail_f + head_f + ext.force
+    res_t = tail_t + head_t + ext.torque
+    scale_f = jnp.max(jnp.abs(jnp.stack([tail_f, head_f, ext.force])))
+    scale_t = jnp.max(jnp.abs(jnp.stack([tail_t, head_t, ext.torque])))
+    lat = weight[1:, None] * f[1:, 1:] - vel.elastic_load
+    scale_l = jnp.max(jnp.abs(vel.elastic_load))
+    return (jnp.max(jnp.abs(res_f)) / scale_f, jnp.max(jnp.abs(res_t)) / scale_t,
+            jnp.max(jnp.abs(lat)) / scale_l)
+
+
+def state_rate(s, field, grid, elastic, y, t, rot_n, phi_acc=None):
+    """The semi-discrete system dy/dt for y = [X (3), theta (3), phi (2n)], R = R_n exp(theta).
+
+    X is the junction position (lab, in L), theta the rotation vector relative to R_n (body).
+    """
+    n = grid.bending.shape[0]
+    x = y[:3]
+    theta = y[3:6]
+    phi = y[6:].reshape(n, 2)
+    rot = rot_n @ expm_so3(theta)
+    vel = solve_velocities(s, field, grid, elastic, phi, rot, x, t, phi_acc)
+    return jnp.concatenate([rot @ vel.velocity, dexp_inv(theta, vel.angular_velocity),
+                            vel.phi_rate.reshape(-1)])

@@ -1,0 +1,174 @@
+"""Physical parameters (SI) of the robot and the fluid, and the numerical configuration.
+
+Defaults are the paper's values (SPEC 1.1, "Numerical scheme" and "Experimental" sections).
+"""
+
+import equinox as eqx
+import jax.numpy as jnp
+from jaxtyping import Array
+
+from ._validate import check_int, check_range
+
+# Not given by the paper (SPEC 1.1): a documented, *uncalibrated* estimate. Only the product
+# magnetic_moment * field strength enters a uniform-field simulation. Saturated magnetite at
+# ~24 vol % in the 1.3e-14 m^3 head bounds the moment at ~1.5e-9 A m^2; we take 80 % of that
+# bound, with a 50 mT field (the coils give at most 70 mT): m B0 = 6e-11 N m. Below ~1e-11 N m
+# the head barely follows the field and the robot hardly swims.
+DEFAULT_MAGNETIC_MOMENT = 1.2e-9  # A m^2
+# Particles:polystyrene 3:2 by weight (magnetite 5170 kg/m^3, polystyrene 1050 kg/m^3).
+DEFAULT_HEAD_DENSITY = 2010.0  # kg/m^3
+
+
+def _arr(x):
+    return jnp.asarray(x)
+
+
+class Robot(eqx.Module):
+    """The soft robotic sperm: rigid prolate-spheroid magnetic head + elastic tail (SPEC 1.1).
+
+    Every field is a scalar array in SI units and may be differentiated or vmapped.
+
+    **Arguments:**
+    - `tail_length`: tail length L, m. Default 300e-6.
+    - `tail_radius`: tail radius r, m. Default 1.5e-6 (3 um diameter).
+    - `youngs_modulus`: tail Young's modulus E, Pa. Default 0.58e9 (indentation, 0.58 +/- 0.05 GPa).
+    - `poisson_ratio`: tail Poisson ratio nu, -. Default 0.4 (SPEC 1.1: implied by Fig 7).
+    - `head_length`: head major diameter, m. Default 56e-6.
+    - `head_width`: head minor diameter, m. Default 21e-6.
+    - `magnetic_moment`: head moment |m| along +x_r, A m^2. Default: uncalibrated estimate
+      `DEFAULT_MAGNETIC_MOMENT`.
+    - `head_density`: head density, kg/m^3. Default 2010 (3:2 particles:polystyrene by weight).
+    - `tail_density`: tail density, kg/m^3. Default 1050 (polystyrene).
+    """
+
+    tail_length: Array = eqx.field(default=300e-6, converter=_arr)
+    tail_radius: Array = eqx.field(default=1.5e-6, converter=_arr)
+    youngs_modulus: Array = eqx.field(default=0.58e9, converter=_arr)
+    poisson_ratio: Array = eqx.field(default=0.4, converter=_arr)
+    head_length: Array = eqx.field(default=56e-6, converter=_arr)
+    head_width: Array = eqx.field(default=21e-6, converter=_arr)
+    magnetic_moment: Array = eqx.field(default=DEFAULT_MAGNETIC_MOMENT, converter=_arr)
+    head_density: Array = eqx.field(default=DEFAULT_HEAD_DENSITY, converter=_arr)
+    tail_density: Array = eqx.field(default=1050.0, converter=_arr)
+
+    def __check_init__(self):
+        c = "Robot"
+        check_range(c, "tail_length", self.tail_length, "m", 0.0)
+        # RFT (Eq 5) needs ln(L/r) - 0.807 > 0 and a slender tail; ask for L/r > 10.
+        check_range(c, "tail_radius", self.tail_radius, "m", 0.0)
+        check_range(c, "tail_length / tail_radius", self.tail_length / self.tail_radius, "-", 10.0)
+        check_range(c, "youngs_modulus", self.youngs_modulus, "Pa", 0.0)
+        check_range(c, "poisson_ratio", self.poisson_ratio, "-", -1.0, 0.5, hi_open=False)
+        check_range(c, "head_width", self.head_width, "m", 0.0)
+        # Prolate spheroid (Eqs 12-13): major >= minor diameter.
+        check_range(c, "head_length", self.head_length, "m", 0.0)
+        check_range(c, "head_length / head_width", self.head_length / self.head_width, "-",
+                    1.0, lo_open=False)
+        check_range(c, "magnetic_moment", self.magnetic_moment, "A m^2", 0.0, lo_open=False)
+        check_range(c, "head_density", self.head_density, "kg/m^3", 0.0)
+        check_range(c, "tail_density", self.tail_density, "kg/m^3", 0.0)
+
+    # Derived quantities (SPEC 1.1).
+    @property
+    def second_moment_of_area(self):
+        return jnp.pi * self.tail_radius**4 / 4  # I = pi r^4 / 4
+
+    @property
+    def cross_section_area(self):
+        return jnp.pi * self.tail_radius**2
+
+    @property
+    def bending_stiffness(self):
+        return self.youngs_modulus * self.second_moment_of_area  # E I, N m^2
+
+    @property
+    def shear_modulus(self):
+        return self.youngs_modulus / (2 * (1 + self.poisson_ratio))  # G = E / (2(1+nu))
+
+    @property
+    def head_semi_axes(self):
+        return self.head_length / 2, self.head_width / 2  # a, b (SPEC 5: semi-axes)
+
+    @property
+    def head_volume(self):
+        a, b = self.head_semi_axes
+        return 4.0 / 3.0 * jnp.pi * a * b**2
+
+
+class Fluid(eqx.Module):
+    """Newtonian fluid (silicone oil in the paper).
+
+    **Arguments:**
+    - `viscosity`: dynamic viscosity mu, Pa s. Default 1.0.
+    - `density`: fluid density, kg/m^3. Default 970.
+    - `gravity`: gravitational acceleration along -z of the lab, m/s^2. Default 9.81; 0 switches
+      gravity and buoyancy off.
+    """
+
+    viscosity: Array = eqx.field(default=1.0, converter=_arr)
+    density: Array = eqx.field(default=970.0, converter=_arr)
+    gravity: Array = eqx.field(default=9.81, converter=_arr)
+
+    def __check_init__(self):
+        check_range("Fluid", "viscosity", self.viscosity, "Pa s", 0.0)
+        check_range("Fluid", "density", self.density, "kg/m^3", 0.0, lo_open=False)
+        check_range("Fluid", "gravity", self.gravity, "m/s^2", 0.0, lo_open=False)
+
+
+class SimConfig(eqx.Module):
+    """Numerical configuration. All fields are static (they fix array shapes and loop lengths).
+
+    **Arguments:**
+    - `n_nodes`: tail nodes including the clamped one, -. Default 32 (convergence study:
+      `experiments/convergence.py`).
+    - `steps_per_cycle`: time steps per field period, -. Default 512.
+    - `n_cycles`: field periods averaged for the mean speed, -. Default 5 (paper).
+    - `n_transient`: periods simulated before averaging; `None` chooses it from the physics
+      (`transient_cycles`: magnetic alignment and elastic relaxation times). Default None.
+    - `shapes_per_cycle`: tail shapes saved per period, -. Default 32.
+    - `timoshenko`: include the Timoshenko-Rayleigh terms of Eq 3, bool. Default False.
+    - `newton_iterations`: simplified-Newton sweeps per BDF2 step, -. Default 6.
+    """
+
+    n_nodes: int = eqx.field(default=32, static=True)
+    steps_per_cycle: int = eqx.field(default=512, static=True)
+    n_cycles: int = eqx.field(default=5, static=True)
+    n_transient: int | None = eqx.field(default=None, static=True)
+    shapes_per_cycle: int = eqx.field(default=32, static=True)
+    timoshenko: bool = eqx.field(default=False, static=True)
+    newton_iterations: int = eqx.field(default=6, static=True)
+
+    def __check_init__(self):
+        c = "SimConfig"
+        check_int(c, "n_nodes", self.n_nodes, 8, 4096)
+        check_int(c, "steps_per_cycle", self.steps_per_cycle, 8)
+        check_int(c, "n_cycles", self.n_cycles, 1)
+        if self.n_transient is not None:
+            check_int(c, "n_transient", self.n_transient, 0)
+        check_int(c, "shapes_per_cycle", self.shapes_per_cycle, 1)
+        check_int(c, "newton_iterations", self.newton_iterations, 1, 50)
+        if self.steps_per_cycle % self.shapes_per_cycle:
+            raise ValueError(
+                f"SimConfig.shapes_per_cycle = {self.shapes_per_cycle} must divide "
+                f"steps_per_cycle = {self.steps_per_cycle}"
+            )
+        if not isinstance(self.timoshenko, bool):
+            raise ValueError(f"SimConfig.timoshenko must be a bool, got {self.timoshenko!r}")
+
+    @classmethod
+    def paper(cls, frequency: float = 1.0, **kwargs) -> "SimConfig":
+        """The paper's setting: 250 nodes, dt = 5e-5 s, 5 averaged cycles.
+
+        `frequency` (Hz, a Python float) fixes the steps per period, 1 / (frequency * 5e-5).
+        """
+        steps = int(round(1.0 / (float(frequency) * 5e-5)))
+        shapes = kwargs.pop("shapes_per_cycle", _largest_divisor_at_most(steps, 32))
+        return cls(n_nodes=250, steps_per_cycle=steps, n_cycles=5, shapes_per_cycle=shapes,
+                   **kwargs)
+
+
+def _largest_divisor_at_most(n, k):
+    for d in range(min(n, k), 0, -1):
+        if n % d == 0:
+            return d
+    return 1

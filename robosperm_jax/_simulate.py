@@ -1,0 +1,174 @@
+"""Public entry points: `simulate`, `mean_speed`, `transient_cycles` (SPEC 1.9, 3)."""
+
+import functools
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array
+
+from ._diagnostics import wave_fit
+from ._hydro import head_resistance, rft_coefficients
+from ._integrate import initial_state, make_step, scan_steps, step_matrix
+from ._model import Grid, elastic_operator, scale
+from ._params import SimConfig
+
+
+class Result(eqx.Module):
+    """Output of `simulate`. Positions in m, times in s, lab frame unless said otherwise.
+
+    Saved samples cover the averaged cycles: S = n_cycles * shapes_per_cycle + 1 instants.
+    """
+
+    time: Array  # (S,) s
+    head_position: Array  # (S, 3) head centre, m (the trajectory)
+    junction_position: Array  # (S, 3) head-tail junction, m
+    orientation: Array  # (S, 3, 3) lab <- body rotation
+    tail_shape: Array  # (S, N, 3) tail nodes in the body frame, m: [-q, phi_y, phi_z]
+    mean_speed: Array  # m/s, along the heading (positive: head first)
+    mean_velocity: Array  # (3,) m/s, head centre, lab
+    cycle_speeds: Array  # (n_cycles,) m/s, speed of each averaged cycle
+    lateral_drift: Array  # m/s, horizontal velocity perpendicular to the heading
+    sinking_velocity: Array  # m/s, downward (-z) velocity
+    head_wobble: Array  # rad, largest angle between the head axis and the heading
+    wave_amplitude: Array  # m, lab-observed tail wave at the tip (first harmonic)
+    wavelength: Array  # m, of the lab-observed tail wave
+    heading: Array  # (3,) unit swimming direction
+    transient_time: Array  # s, simulated before averaging (n_transient periods)
+    n_transient: int = eqx.field(static=True)  # cycles simulated before averaging
+
+    def tail_lab(self):
+        """(S, N, 3) tail node positions in the lab, m."""
+        return self.junction_position[:, None, :] + jnp.einsum(
+            "sab,snb->sna", self.orientation, self.tail_shape)
+
+
+def transient_cycles(robot, fluid, field, config=None, decay=7.0, max_cycles=400):
+    """Periods to simulate before averaging, from the slowest relaxation times (SPEC 1.9).
+
+    - Magnetic alignment: tau_m = R_rot / (m |B|), R_rot the rotational drag of the robot held
+      straight about its junction (head N_yz + D_yz a^2 plus tail C_n L^3 / 3): an upper bound,
+      since a soft tail adds less.
+    - Elastic relaxation of the first clamped-free mode: tau_e = C_n L^4 / (1.875^4 E I).
+    Returns ceil(decay * max(tau_m, tau_e) * f) clipped to [2, max_cycles] (decay = 7: the
+    transient falls below 1e-3). Needs concrete (not traced) parameters.
+    """
+    try:
+        vals = jax.tree_util.tree_map(lambda x: float(np.asarray(x)), (
+            robot.tail_length, robot.magnetic_moment, robot.bending_stiffness, field.frequency,
+            field.reference_strength()))
+    except (jax.errors.ConcretizationTypeError, jax.errors.TracerArrayConversionError,
+            TypeError) as err:
+        raise ValueError(
+            "SimConfig.n_transient=None chooses the transient from concrete parameter values; "
+            "inside jit/vmap/grad pass SimConfig(n_transient=...) (e.g. the maximum of "
+            "rsj.transient_cycles over your grid)") from err
+    length, moment, ei, freq, b_ref = vals
+    c_t, c_n = (float(np.asarray(c)) for c in rft_coefficients(robot, fluid))
+    (_, d_yz), (_, n_yz) = head_resistance(robot, fluid)
+    a = float(np.asarray(robot.head_semi_axes[0]))
+    rot_drag = float(np.asarray(n_yz)) + float(np.asarray(d_yz)) * a**2 + c_n * length**3 / 3
+    tau_m = rot_drag / max(moment * b_ref, 1e-300)
+    tau_e = c_n * length**4 / (1.875**4 * ei)
+    n = int(np.ceil(decay * max(tau_m, tau_e) * freq))
+    return int(min(max(n, 2), max_cycles))
+
+
+def _resolve_transient(robot, fluid, field, config):
+    if config.n_transient is not None:
+        return config.n_transient
+    return transient_cycles(robot, fluid, field, config)
+
+
+@functools.partial(jax.jit, static_argnames=("config", "n_transient", "full"))
+def _run(robot, fluid, field, config, n_transient, full=True):
+    dtype = jnp.result_type(robot.tail_length, fluid.viscosity, field.frequency, float)
+    s = scale(robot, fluid, field, timoshenko=config.timoshenko)
+    grid = Grid.make(config.n_nodes, dtype)
+    elastic = elastic_operator(s, grid)
+    n = config.n_nodes - 1
+    dt = 1.0 / config.steps_per_cycle
+    matrices = step_matrix(s, field, grid, elastic, dt)
+    step = make_step(s, field, grid, elastic, dt, matrices, config.newton_iterations,
+                     inertia=config.timoshenko)
+    state = initial_state(field, n, dtype)
+    inner = config.steps_per_cycle // config.shapes_per_cycle
+    first_avg = n_transient * config.steps_per_cycle
+    if n_transient > 0:
+        state, _ = scan_steps(step, state, 0, n_transient * config.shapes_per_cycle, inner,
+                              save=False)
+    start = state
+    n_save = config.n_cycles * config.shapes_per_cycle
+    end, saved = scan_steps(step, state, first_avg, n_save, inner, save=True)
+    saved = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[None], b]), start, saved)
+    heading = jnp.asarray(field.heading_vector(), dtype)
+    length = s.length
+    c_h = jnp.stack([s.head_a, 0.0 * s.head_a, 0.0 * s.head_a])
+    head = (saved.x + jnp.einsum("sab,b->sa", saved.rot, c_h)) * length
+    duration = config.n_cycles * s.period
+    mean_vel = (head[-1] - head[0]) / duration
+    speed = jnp.dot(mean_vel, heading)
+    if not full:
+        return speed
+    k = config.shapes_per_cycle
+    per_cycle = head[k::k] - head[:-k:k]
+    cycle_speeds = per_cycle @ heading / s.period
+    up = jnp.array([0.0, 0.0, 1.0], dtype)
+    side = jnp.cross(up, heading)
+    side_norm = jnp.linalg.norm(side)
+    lateral = jnp.where(side_norm > 1e-12, jnp.dot(mean_vel, side / jnp.where(
+        side_norm > 0, side_norm, 1.0)), 0.0)
+    sinking = -mean_vel[2]
+    axis = saved.rot[:, :, 0]
+    wobble = jnp.max(jnp.arccos(jnp.clip(axis @ heading, -1.0, 1.0)))
+    q = grid.q
+    zeros = jnp.zeros((saved.phi.shape[0], 1, 2), dtype)
+    lat_body = jnp.concatenate([zeros, saved.phi], axis=1)
+    shape_body = jnp.concatenate(
+        [jnp.broadcast_to(-q[None, :, None], lat_body.shape[:2] + (1,)), lat_body], axis=2)
+    junction = saved.x * length
+    tail_lab = junction[:, None, :] + jnp.einsum("sab,snb->sna", saved.rot, shape_body) * length
+    # Lateral displacement observed in the lab about the mean swimming line (SPEC 1.9).
+    times = first_avg * dt * s.period + jnp.arange(n_save + 1) * s.period / k
+    line = head[0] + (times - times[0])[:, None] * mean_vel
+    rel = tail_lab - line[:, None, :]
+    e1 = jnp.where(side_norm > 1e-12, side / jnp.where(side_norm > 0, side_norm, 1.0),
+                   jnp.array([0.0, 1.0, 0.0], dtype))
+    e2 = jnp.cross(heading, e1)
+    lat_lab = jnp.stack([rel @ e1, rel @ e2], axis=-1)[:-1]
+    amp, wl = wave_fit(lat_lab, q * length, k)
+    return Result(
+        time=times, head_position=head, junction_position=junction, orientation=saved.rot,
+        tail_shape=shape_body * length, mean_speed=speed, mean_velocity=mean_vel,
+        cycle_speeds=cycle_speeds, lateral_drift=lateral, sinking_velocity=sinking,
+        head_wobble=wobble, wave_amplitude=amp, wavelength=wl, heading=heading,
+        transient_time=n_transient * s.period, n_transient=n_transient,
+    )
+
+
+def simulate(robot, fluid, field, config=None) -> Result:
+    """Simulate the robot swimming in `fluid` under `field` (SPEC 1, 3).
+
+    **Arguments:**
+    - `robot`: `Robot`; `fluid`: `Fluid`; `field`: any `AbstractField` (planar, helical,
+      switching or your own); `config`: `SimConfig` (default `SimConfig()`).
+
+    **Returns:** a `Result` with the trajectory, orientation, tail shapes of the averaged
+    cycles and the diagnostics of SPEC 1.9. `Result.n_transient` records the transient used.
+    """
+    config = SimConfig() if config is None else config
+    n_tr = _resolve_transient(robot, fluid, field, config)
+    return _run(robot, fluid, field, config, n_tr, full=True)
+
+
+def mean_speed(robot, fluid, field, config=None):
+    """Mean swimming speed along the heading, m/s: a differentiable, vmappable JAX scalar.
+
+    Net displacement of the head centre along `field.heading_vector()` over `config.n_cycles`
+    periods after the transient, divided by their duration (SPEC 1.9).
+    """
+    config = SimConfig() if config is None else config
+    n_tr = _resolve_transient(robot, fluid, field, config)
+    return _run(robot, fluid, field, config, n_tr, full=False)
+

@@ -1,0 +1,121 @@
+"""Physics of the model: balances, the scallop theorem, symmetries, the small-angle limit."""
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import robosperm_jax as rsj
+from robosperm_jax import _integrate, _model
+from helpers import COARSE, Mirrored, TimeShifted, speed
+
+GRAVITY_OFF = rsj.Fluid(viscosity=1.0, gravity=0.0)
+
+
+def test_force_torque_and_lateral_balance_at_every_step():
+    robot, fluid = rsj.Robot(), rsj.Fluid(viscosity=1.0)
+    field = rsj.HelicalField(frequency=2.0)
+    cfg = rsj.SimConfig(n_nodes=16, steps_per_cycle=64, shapes_per_cycle=64, n_cycles=1,
+                        n_transient=1, newton_iterations=8)
+    res = rsj.simulate(robot, fluid, field, cfg)
+    s = _model.scale(robot, fluid, field)
+    grid = _model.Grid.make(16, jnp.float64)
+    elastic = _model.elastic_operator(s, grid)
+    phi = res.tail_shape[:, 1:, 1:] / s.length
+    x = res.junction_position / s.length
+    t = res.time / s.period
+
+    def residual(phi_i, rot_i, x_i, t_i):
+        vel = _model.solve_velocities(s, field, grid, elastic, phi_i, rot_i, x_i, t_i)
+        return jnp.stack(_model.balance_residuals(s, field, grid, elastic, phi_i, rot_i, x_i,
+                                                  t_i, vel))
+
+    r = jax.vmap(residual)(phi, res.orientation, x, t)
+    assert r.shape == (65, 3)
+    assert float(jnp.max(jnp.abs(phi))) > 1e-2  # the tail is really bent
+    assert float(jnp.max(r)) < 1e-10
+
+
+def test_scallop_theorem_stiff_tail_does_not_swim():
+    fluid, field = GRAVITY_OFF, rsj.PlanarField()
+    soft = speed(rsj.Robot(), fluid, field)
+    stiff = speed(rsj.Robot(youngs_modulus=0.58e9 * 1e6), fluid, field)
+    assert soft > 1e-7
+    assert abs(stiff) * 1000 < abs(soft)
+
+
+def test_reversing_the_sweep_phase_leaves_the_speed_unchanged():
+    robot, fluid = rsj.Robot(), GRAVITY_OFF
+    field = rsj.PlanarField(frequency=1.0)
+    shifted = TimeShifted(field, 0.5)  # cos(2 pi f t) -> -cos(2 pi f t)
+    u0, u1 = speed(robot, fluid, field), speed(robot, fluid, shifted)
+    np.testing.assert_allclose(u1, u0, rtol=2e-3)
+
+
+def test_mirroring_the_helical_sense_leaves_the_speed_unchanged():
+    robot, fluid = rsj.Robot(), GRAVITY_OFF
+    field = rsj.HelicalField(frequency=1.0)
+    u0, u1 = speed(robot, fluid, field), speed(robot, fluid, Mirrored(field))
+    np.testing.assert_allclose(u1, u0, rtol=1e-9)
+
+
+def test_helical_is_twice_planar_at_small_angles():
+    robot, fluid = rsj.Robot(), GRAVITY_OFF
+    angle = 0.1
+    up = speed(robot, fluid, rsj.PlanarField(sweep=angle))
+    uh = speed(robot, fluid, rsj.HelicalField(cone_angle=angle))
+    assert up > 0
+    np.testing.assert_allclose(uh / up, 2.0, rtol=0.03)
+
+
+BOX_CONFIG = rsj.SimConfig(n_nodes=16, steps_per_cycle=64, shapes_per_cycle=16, n_cycles=1,
+                           n_transient=1)
+
+
+def _box_speeds(mu, f, m, b):
+    from robosperm_jax._simulate import _run
+
+    def run(mu, f, m, b):
+        robot = rsj.Robot(magnetic_moment=m)
+        fluid = rsj.Fluid(viscosity=mu)
+        planar = _run(robot, fluid, rsj.PlanarField(frequency=f, strength=b), BOX_CONFIG, 1,
+                      full=False)
+        hel = _run(robot, fluid, rsj.HelicalField(frequency=f, strength=b), BOX_CONFIG, 1,
+                   full=False)
+        return jnp.stack([planar, hel])
+
+    return jax.vmap(run)(*map(jnp.asarray, (mu, f, m, b)))
+
+
+def test_no_nan_over_the_parameter_box():
+    # SPEC 2: mu in [0.05, 20] Pa s, f in [0.1, 100] Hz, m in [1e-13, 1e-9] A m^2, B0 <= 70 mT.
+    grid = np.array(np.meshgrid([0.05, 1.0, 20.0], [0.1, 100.0], [1e-13, 1e-9], [1e-3, 0.07],
+                                indexing="ij")).reshape(4, -1)
+    # The stiffest magnetic corner (f = 0.1 Hz, m B0 = 7e-11 N m, mu <= 1): see the xfail below.
+    corner = (grid[0] <= 1.0) & (grid[1] == 0.1) & (grid[2] == 1e-9) & (grid[3] == 0.07)
+    grid = grid[:, ~corner]
+    out = _box_speeds(*grid)
+    assert out.shape == (22, 2)
+    assert bool(jnp.all(jnp.isfinite(out)))
+    # No blow-up: no swimmer faster than 10 tail lengths per cycle.
+    assert float(jnp.max(jnp.abs(out) / (300e-6 * grid[1][:, None]))) < 10.0
+
+
+@pytest.mark.xfail(strict=True, reason="known defect (issue 2): at m B0 / (mu N_yz) * dt ~ 1e3 "
+                   "the simplified-Newton sweeps with the reference W diverge")
+def test_no_nan_at_the_stiffest_magnetic_corner():
+    out = _box_speeds(np.array([0.05]), np.array([0.1]), np.array([1e-9]), np.array([0.07]))
+    assert bool(jnp.all(jnp.isfinite(out)))
+
+
+def test_float32_agrees_with_float64():
+    f32 = jnp.float32
+    robot = jax.tree_util.tree_map(lambda x: jnp.asarray(x, f32), rsj.Robot())
+    fluid = jax.tree_util.tree_map(lambda x: jnp.asarray(x, f32), GRAVITY_OFF)
+    field = jax.tree_util.tree_map(lambda x: jnp.asarray(x, f32), rsj.PlanarField())
+    u32 = speed(robot, fluid, field)
+    u64 = speed(rsj.Robot(), GRAVITY_OFF, rsj.PlanarField())
+    from robosperm_jax._simulate import _run
+    assert _run(robot, fluid, field, COARSE, 1, full=False).dtype == f32
+    np.testing.assert_allclose(u32, u64, rtol=0.01)
