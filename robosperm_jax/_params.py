@@ -127,7 +127,6 @@ class SimConfig(eqx.Module):
       (`transient_cycles`: magnetic alignment and elastic relaxation times). Default None.
     - `shapes_per_cycle`: tail shapes saved per period, -. Default 32.
     - `timoshenko`: include the Timoshenko-Rayleigh terms of Eq 3, bool. Default False.
-    - `newton_iterations`: simplified-Newton sweeps per BDF2 step, -. Default 6.
     """
 
     n_nodes: int = eqx.field(default=32, static=True)
@@ -136,7 +135,6 @@ class SimConfig(eqx.Module):
     n_transient: int | None = eqx.field(default=None, static=True)
     shapes_per_cycle: int = eqx.field(default=32, static=True)
     timoshenko: bool = eqx.field(default=False, static=True)
-    newton_iterations: int = eqx.field(default=6, static=True)
 
     def __check_init__(self):
         c = "SimConfig"
@@ -146,7 +144,6 @@ class SimConfig(eqx.Module):
         if self.n_transient is not None:
             check_int(c, "n_transient", self.n_transient, 0)
         check_int(c, "shapes_per_cycle", self.shapes_per_cycle, 1)
-        check_int(c, "newton_iterations", self.newton_iterations, 1, 50)
         if self.steps_per_cycle % self.shapes_per_cycle:
             raise ValueError(
                 f"SimConfig.shapes_per_cycle = {self.shapes_per_cycle} must divide "

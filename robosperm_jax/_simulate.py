@@ -10,7 +10,7 @@ from jaxtyping import Array
 
 from ._diagnostics import wave_fit
 from ._hydro import head_resistance, rft_coefficients
-from ._integrate import initial_state, make_step, scan_steps, step_matrix
+from ._integrate import initial_state, make_step, scan_steps
 from ._model import Grid, elastic_operator, scale
 from ._params import SimConfig
 
@@ -44,15 +44,17 @@ class Result(eqx.Module):
             "sab,snb->sna", self.orientation, self.tail_shape)
 
 
-def transient_cycles(robot, fluid, field, config=None, decay=7.0, max_cycles=400):
+def transient_cycles(robot, fluid, field, config=None, decay=10.0, max_cycles=400):
     """Periods to simulate before averaging, from the slowest relaxation times (SPEC 1.9).
 
     - Magnetic alignment: tau_m = R_rot / (m |B|), R_rot the rotational drag of the robot held
       straight about its junction (head N_yz + D_yz a^2 plus tail C_n L^3 / 3): an upper bound,
       since a soft tail adds less.
     - Elastic relaxation of the first clamped-free mode: tau_e = C_n L^4 / (1.875^4 E I).
-    Returns ceil(decay * max(tau_m, tau_e) * f) clipped to [2, max_cycles] (decay = 7: the
-    transient falls below 1e-3). Needs concrete (not traced) parameters.
+    Returns ceil(decay * max(tau_m, tau_e) * f) clipped to [2, max_cycles]. The first cycle's
+    speed can be ~10x the periodic one, so decay = 10 brings the transient below ~5e-4 of it
+    (measured: the default robot at 1 Pa s relaxes by a factor ~4 per cycle, tau ~ tau_e).
+    Needs concrete (not traced) parameters.
     """
     try:
         vals = jax.tree_util.tree_map(lambda x: float(np.asarray(x)), (
@@ -89,9 +91,7 @@ def _run(robot, fluid, field, config, n_transient, full=True):
     elastic = elastic_operator(s, grid)
     n = config.n_nodes - 1
     dt = 1.0 / config.steps_per_cycle
-    matrices = step_matrix(s, field, grid, elastic, dt)
-    step = make_step(s, field, grid, elastic, dt, matrices, config.newton_iterations,
-                     inertia=config.timoshenko)
+    step = make_step(s, field, grid, elastic, dt, inertia=config.timoshenko)
     state = initial_state(field, n, dtype)
     inner = config.steps_per_cycle // config.shapes_per_cycle
     first_avg = n_transient * config.steps_per_cycle

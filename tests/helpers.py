@@ -7,7 +7,7 @@ import robosperm_jax as rsj
 from robosperm_jax._simulate import _run
 
 COARSE = rsj.SimConfig(n_nodes=16, steps_per_cycle=128, shapes_per_cycle=32, n_cycles=2,
-                       n_transient=3, newton_iterations=8)
+                       n_transient=3)
 
 
 def speed(robot, fluid, field, config=COARSE):

@@ -12,7 +12,7 @@ FIELD = rsj.PlanarField(frequency=1.0)
 
 def _config(n_nodes, steps):
     return rsj.SimConfig(n_nodes=n_nodes, steps_per_cycle=steps, shapes_per_cycle=16,
-                         n_cycles=1, n_transient=2, newton_iterations=20)
+                         n_cycles=1, n_transient=2)
 
 
 @pytest.mark.slow
@@ -27,7 +27,7 @@ def test_second_order_in_time():
 
 @pytest.mark.slow
 def test_second_order_in_space():
-    nodes = [8, 15, 29]  # h halves: 1/7, 1/14, 1/28
+    nodes = [15, 29, 57]  # h halves: 1/14, 1/28, 1/56 (8 nodes is pre-asymptotic)
     u = np.array([speed(rsj.Robot(), FLUID, FIELD, _config(n, 256)) for n in nodes])
     order = np.log2(abs(u[0] - u[1]) / abs(u[1] - u[2]))
     assert order >= 1.8, (u, order)

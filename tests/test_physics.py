@@ -4,7 +4,6 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-import pytest
 
 import robosperm_jax as rsj
 from robosperm_jax import _integrate, _model
@@ -17,7 +16,7 @@ def test_force_torque_and_lateral_balance_at_every_step():
     robot, fluid = rsj.Robot(), rsj.Fluid(viscosity=1.0)
     field = rsj.HelicalField(frequency=2.0)
     cfg = rsj.SimConfig(n_nodes=16, steps_per_cycle=64, shapes_per_cycle=64, n_cycles=1,
-                        n_transient=1, newton_iterations=8)
+                        n_transient=1)
     res = rsj.simulate(robot, fluid, field, cfg)
     s = _model.scale(robot, fluid, field)
     grid = _model.Grid.make(16, jnp.float64)
@@ -89,24 +88,15 @@ def _box_speeds(mu, f, m, b):
 
 
 def test_no_nan_over_the_parameter_box():
-    # SPEC 2: mu in [0.05, 20] Pa s, f in [0.1, 100] Hz, m in [1e-13, 1e-9] A m^2, B0 <= 70 mT.
-    grid = np.array(np.meshgrid([0.05, 1.0, 20.0], [0.1, 100.0], [1e-13, 1e-9], [1e-3, 0.07],
-                                indexing="ij")).reshape(4, -1)
-    # The stiffest magnetic corner (f = 0.1 Hz, m B0 = 7e-11 N m, mu <= 1): see the xfail below.
-    corner = (grid[0] <= 1.0) & (grid[1] == 0.1) & (grid[2] == 1e-9) & (grid[3] == 0.07)
-    grid = grid[:, ~corner]
+    # SPEC 2: mu in [0.05, 20] Pa s, f in [0.1, 100] Hz, m in [1e-13, 1e-9] A m^2, B0 <= 70 mT;
+    # the stiffest magnetic alignment (m B0 / (mu N_yz) * dt ~ 1e4) is at mu = 0.05, f = 0.1.
+    grid = np.array(np.meshgrid([0.05, 1.0, 20.0], [0.1, 3.0, 100.0], [1e-13, 1e-9],
+                                [1e-3, 0.07], indexing="ij")).reshape(4, -1)
     out = _box_speeds(*grid)
-    assert out.shape == (22, 2)
+    assert out.shape == (36, 2)
     assert bool(jnp.all(jnp.isfinite(out)))
-    # No blow-up: no swimmer faster than 10 tail lengths per cycle.
-    assert float(jnp.max(jnp.abs(out) / (300e-6 * grid[1][:, None]))) < 10.0
-
-
-@pytest.mark.xfail(strict=True, reason="known defect (issue 2): at m B0 / (mu N_yz) * dt ~ 1e3 "
-                   "the simplified-Newton sweeps with the reference W diverge")
-def test_no_nan_at_the_stiffest_magnetic_corner():
-    out = _box_speeds(np.array([0.05]), np.array([0.1]), np.array([1e-9]), np.array([0.07]))
-    assert bool(jnp.all(jnp.isfinite(out)))
+    # No blow-up: no swimmer faster than one tail length per cycle.
+    assert float(jnp.max(jnp.abs(out) / (300e-6 * grid[1][:, None]))) < 1.0
 
 
 def test_float32_agrees_with_float64():
