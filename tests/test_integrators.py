@@ -1,0 +1,109 @@
+"""The lax.scan BDF2 integrator against an independent stiff adaptive solver (diffrax Kvaerno5)
+of the same semi-discrete equations, and the model options (Timoshenko terms, switching)."""
+
+import diffrax
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import robosperm_jax as rsj
+from robosperm_jax import _integrate, _model
+from helpers import speed
+
+FLUID = rsj.Fluid(viscosity=1.0, gravity=0.0)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("field", [rsj.PlanarField(frequency=1.0), rsj.HelicalField(frequency=2.0)],
+                         ids=["planar", "helical"])
+def test_scan_agrees_with_diffrax_kvaerno5(field):
+    robot, n_nodes, n_tr, n_cyc = rsj.Robot(), 12, 3, 1
+    cfg = rsj.SimConfig(n_nodes=n_nodes, steps_per_cycle=1024, shapes_per_cycle=16,
+                        n_cycles=n_cyc, n_transient=n_tr)
+    u_scan = speed(robot, FLUID, field, cfg)
+
+    # The same semi-discrete equations, written independently of the scan's local rotation
+    # coordinates: y = [X, q (unit quaternion, lab <- body), phi], dq/dt = q (0, Omega) / 2,
+    # integrated by an adaptive L-stable ESDIRK of order 5 with its own Newton solver.
+    s = _model.scale(robot, FLUID, field)
+    grid = _model.Grid.make(n_nodes, jnp.float64)
+    elastic = _model.elastic_operator(s, grid)
+    n = n_nodes - 1
+    rot0 = _integrate.initial_state(field, n, jnp.float64).rot
+
+    def rhs(t, y, args):
+        x, q, phi = y[:3], y[3:7], y[7:].reshape(n, 2)
+        q = q / jnp.linalg.norm(q)
+        rot = _quat_to_rot(q)
+        vel = _model.solve_velocities(s, field, grid, elastic, phi, rot, x, t)
+        om = vel.angular_velocity
+        dq = 0.5 * _quat_mul(q, jnp.concatenate([jnp.zeros(1), om]))
+        return jnp.concatenate([rot @ vel.velocity, dq, vel.phi_rate.reshape(-1)])
+
+    y0 = jnp.concatenate([jnp.zeros(3), _rot_to_quat(rot0), jnp.zeros(2 * n)])
+    ts = jnp.array([n_tr, n_tr + n_cyc], dtype=float)
+    sol = diffrax.diffeqsolve(
+        diffrax.ODETerm(rhs), diffrax.Kvaerno5(), t0=0.0, t1=float(n_tr + n_cyc), dt0=1e-4, y0=y0,
+        saveat=diffrax.SaveAt(ts=ts),
+        stepsize_controller=diffrax.PIDController(rtol=1e-9, atol=1e-11), max_steps=200_000)
+    c_h = jnp.array([float(s.head_a), 0.0, 0.0])
+
+    def head(y):
+        return y[:3] + _quat_to_rot(y[3:7] / jnp.linalg.norm(y[3:7])) @ c_h
+
+    disp = (head(sol.ys[1]) - head(sol.ys[0])) * float(s.length)
+    u_ref = float(disp @ field.heading_vector()) / (n_cyc * float(s.period))
+    assert abs(u_ref) > 1e-7
+    np.testing.assert_allclose(u_scan, u_ref, rtol=5e-3)
+
+
+def _quat_mul(a, b):
+    w1, v1, w2, v2 = a[0], a[1:], b[0], b[1:]
+    return jnp.concatenate([jnp.array([w1 * w2 - v1 @ v2]),
+                            w1 * v2 + w2 * v1 + jnp.cross(v1, v2)])
+
+
+def _quat_to_rot(q):
+    w, x, y, z = q
+    return jnp.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+
+
+def _rot_to_quat(r):
+    # Valid away from 180-degree rotations (the initial orientations here are within 90 degrees).
+    w = jnp.sqrt(1.0 + r[0, 0] + r[1, 1] + r[2, 2]) / 2
+    return jnp.array([w, (r[2, 1] - r[1, 2]) / (4 * w), (r[0, 2] - r[2, 0]) / (4 * w),
+                      (r[1, 0] - r[0, 1]) / (4 * w)])
+
+
+def test_timoshenko_terms_change_the_speed_very_little():
+    robot = rsj.Robot()
+    cfg = rsj.SimConfig(n_nodes=16, steps_per_cycle=128, shapes_per_cycle=16, n_cycles=1,
+                        n_transient=3)
+    field = rsj.PlanarField()
+    u_eb = speed(robot, FLUID, field, cfg)
+    u_ti = speed(robot, FLUID, field, rsj.SimConfig(n_nodes=16, steps_per_cycle=128,
+                                                    shapes_per_cycle=16, n_cycles=1,
+                                                    n_transient=3, timoshenko=True))
+    s = _model.scale(robot, FLUID, field, timoshenko=True)
+    # The option is live (shear and inertia parameters non-zero) ...
+    assert float(s.shear) > 0 and float(s.inertia) > 0 and float(s.rotary) > 0
+    # ... and, at Re ~ 1e-5 and L/r = 200, changes the mean speed by far less than 0.1 %.
+    assert u_eb != u_ti
+    assert abs(u_ti - u_eb) / abs(u_eb) < 1e-3
+
+
+def test_switching_field_reaches_the_second_fields_periodic_state():
+    robot = rsj.Robot()
+    cfg = rsj.SimConfig(n_nodes=16, steps_per_cycle=128, shapes_per_cycle=16, n_cycles=1,
+                        n_transient=9)
+    planar, helical = rsj.PlanarField(), rsj.HelicalField()
+    switch = rsj.SwitchingField(planar, helical, switch_time=2.0)
+    u_switch = speed(robot, FLUID, switch, cfg)
+    u_helical = speed(robot, FLUID, helical, cfg)
+    u_planar = speed(robot, FLUID, planar, cfg)
+    assert abs(u_helical - u_planar) > 0.2 * abs(u_planar)  # the two modes differ ...
+    np.testing.assert_allclose(u_switch, u_helical, rtol=2e-3)  # ... and the switch took effect
