@@ -78,6 +78,8 @@ def make_step(s, field, grid, elastic, dt, inertia=False):
     Eq 3's inertial terms enter at first order in their tiny size (SPEC 1.4): phi_tt is the
     change of the step-mean rate over the last step.
     """
+    zero = jnp.zeros_like(elastic)
+    elastic2 = jnp.block([[elastic, zero], [zero, elastic]])  # phi_y and phi_z, same beam
 
     def step(state, k):
         first = k == 0
@@ -90,7 +92,7 @@ def make_step(s, field, grid, elastic, dt, inertia=False):
         th_ex = jnp.where(first, zero3, _limited(-state.theta_prev))
         phi_ex = jnp.where(first, state.phi, 2.0 * state.phi - state.phi_prev)
         acc = state.phi_acc if inertia else None
-        phi, v, _, theta = implicit_solve(s, field, grid, elastic, beta, (k + 1) * dt,
+        phi, v, _, theta = implicit_solve(s, field, grid, elastic2, beta, (k + 1) * dt,
                                           state.rot, hist_phi, hist_th, th_ex, x_ex, phi_ex, acc)
         rot = orthonormalize(state.rot @ expm_so3(theta))
         x = hist_x + beta * (rot @ v)

@@ -24,7 +24,7 @@ from jaxtyping import Array
 
 from . import _elastic
 from ._hydro import head_resistance, rft_coefficients
-from ._rotation import dexp_inv, expm_so3, hat
+from ._rotation import dexp_inv, dexp_inv_matrix, expm_so3, hat
 
 E_X = np.array([1.0, 0.0, 0.0])
 
@@ -287,18 +287,20 @@ def state_rate(s, field, grid, elastic, y, t, rot_n, phi_acc=None):
                             vel.phi_rate.reshape(-1)])
 
 
-def implicit_solve(s: Scaled, field, grid: Grid, elastic, beta, t, rot_n, hist_phi, hist_theta,
+def implicit_solve(s: Scaled, field, grid: Grid, elastic2, beta, t, rot_n, hist_phi, hist_theta,
                    theta_ex, x_ex, phi_ex, phi_acc=None):
     """The linearised BDF2 system of one step (see `_integrate`).
 
     BDF2 reads phi_{n+1} = hist_phi + beta dphi/dt and theta_{n+1} = hist_theta +
-    beta dexp^-1(theta) Omega (beta = 2/3 dt). The unknowns z = [phi (2n, node-major), V, Omega]
+    beta dexp^-1(theta) Omega (beta = 2/3 dt). The unknowns z = [phi_y (n), phi_z (n), V, Omega]
     solve, with all geometry (K, p, W, orientation) at the extrapolated state:
     - node balance (Eq 3, SPEC 1.3): (A phi)_j + W_j [K_j (V + Omega x p_j)]_l
       + W_j K_ll,j (phi_j - hist_j) / beta = 0;
     - force and torque (Eq 7): sum_j W_j P_j^T f_j - H [V; Omega] + loads + magnetic = 0,
       f_j = -K_j (P_j [V; Omega] + [0, dphi_j/dt]), P_j = [I, -[p_j]x], W_j = w_j |dp/dq|_j,
       the magnetic torque linearised in the rotation about the extrapolated orientation.
+    `elastic2` is the (2n, 2n) block-diagonal elastic operator diag(E, E) (see
+    `elastic_operator`).
 
     Returns phi_{n+1} (n, 2), V_{n+1} and Omega_{n+1} (body), theta_{n+1} (local at `rot_n`).
     """
@@ -306,48 +308,53 @@ def implicit_solve(s: Scaled, field, grid: Grid, elastic, beta, t, rot_n, hist_p
     dtype = hist_phi.dtype
     geom = geometry(grid, phi_ex)
     rot = rot_n @ expm_so3(theta_ex)
-    tt = geom.tangent
+    tt, p = geom.tangent, geom.p
     eye3 = jnp.eye(3, dtype=dtype)
     # RFT drag per unit length, C_t t t^T + C_n (I - t t^T) (Eqs 4-5, SPEC 1.3).
-    k = s.c_n * eye3 + (s.c_t - s.c_n) * tt[:, :, None] * tt[:, None, :]
+    k = s.c_n * eye3 + (s.c_t - s.c_n) * tt[:, :, None] * tt[:, None, :]  # (N, 3, 3)
     weight = grid.w * geom.stretch  # dl = |dp/dq| dq (SPEC 1.3)
-    proj = jnp.concatenate([jnp.broadcast_to(eye3, (geom.p.shape[0], 3, 3)),
-                            -jax.vmap(hat)(geom.p)], axis=2)  # (N, 3, 6): U_j = P_j [V; Omega]
-    # Lateral rows, nodes 1..N-1.
+    # K_j P_j = [K_j, -K_j [p_j]x]; row a of K [p]x is k_a x p.
+    kp = jnp.concatenate([k, -jnp.cross(k, p[:, None, :])], axis=2)  # (N, 3, 6)
+    # P_j^T K_j P_j = [K P; [p]x K P].
+    pkp = jnp.concatenate([kp, jnp.cross(p[:, None, :], kp.transpose(0, 2, 1)).transpose(0, 2, 1)],
+                          axis=1)  # (N, 6, 6)
     w1 = weight[1:]
-    block = (w1 / beta)[:, None, None] * k[1:, 1:, 1:]  # (n, 2, 2)
-    eye2 = jnp.eye(2, dtype=dtype)
-    l_pp = elastic[:, None, :, None] * eye2[None, :, None, :]  # (n, 2, n, 2)
-    idx = jnp.arange(n)
-    l_pp = l_pp.at[idx, :, idx, :].add(block).reshape(2 * n, 2 * n)
-    l_px = (w1[:, None, None] * jnp.einsum("jab,jbc->jac", k[1:, 1:, :], proj[1:]))
-    l_px = l_px.reshape(2 * n, 6)
-    rhs_l = jnp.einsum("jab,jb->ja", block, hist_phi)
+    wb = w1 / beta
+    # Lateral rows (nodes 1..N-1), component-major: elastic diag(E, E) + W K_ll / beta.
+    k_ll = k[1:, 1:, 1:] * wb[:, None, None]
+    drag = jnp.concatenate([
+        jnp.concatenate([jnp.diag(k_ll[:, 0, 0]), jnp.diag(k_ll[:, 0, 1])], axis=1),
+        jnp.concatenate([jnp.diag(k_ll[:, 1, 0]), jnp.diag(k_ll[:, 1, 1])], axis=1)], axis=0)
+    l_pp = elastic2 + drag
+    l_px = (w1[:, None, None] * kp[1:, 1:, :]).transpose(1, 0, 2).reshape(2 * n, 6)
+    hist_c = hist_phi.T.reshape(-1)  # component-major
+    rhs_l = drag @ hist_c
     if phi_acc is not None:  # Eq 3's inertia at first order (SPEC 1.4): an explicit load
-        rhs_l = rhs_l - grid.w[1:, None] * (s.inertia * phi_acc
-                                            - s.rotary * (grid.second @ phi_acc))
+        load = grid.w[1:, None] * (s.inertia * phi_acc - s.rotary * (grid.second @ phi_acc))
+        rhs_l = rhs_l - load.T.reshape(-1)
     # Rigid rows: sum_j W_j P_j^T K_j P_j + head, and the coupling to the new deformation rate.
-    r_xx = jnp.einsum("j,jai,jab,jbk->ik", weight, proj, k, proj)
+    r_xx = jnp.einsum("j,jab->ab", weight, pkp)
     c_h = jnp.stack([s.head_a, 0.0 * s.head_a, 0.0 * s.head_a])
     d = jnp.diag(jnp.stack([s.d_x, s.d_yz, s.d_yz]))
     head_p = jnp.concatenate([eye3, -hat(c_h)], axis=1)  # U_h = V + Omega x c_h (Eqs 9-13)
     r_xx = r_xx + head_p.T @ d @ head_p
     r_xx = r_xx.at[3:, 3:].add(jnp.diag(jnp.stack([s.n_x, s.n_yz, s.n_yz])))
-    r_xp = jnp.einsum("j,jai,jab->ijb", w1 / beta, proj[1:], k[1:, :, 1:]).reshape(6, 2 * n)
+    # Columns 1, 2 (y, z) of P^T K P are P^T K_{., l}: the drag of the deformation rate.
+    r_xp = (wb[:, None, None] * pkp[1:, :, 1:3]).transpose(1, 2, 0).reshape(6, 2 * n)
     ext = external_loads(s, field, geom, grid, rot, x_ex, t)
     # Magnetic torque m e_x x B_body at theta_{n+1} = theta_ex + delta: B_body -> B_body + B_body
     # x delta to first order, so d torque / d delta = m [e_x]x [B_body]x; the torque's stiffness
     # (the head's alignment) is thereby implicit.
     b_body = rot.T @ field.field_at(t * s.period, (x_ex + rot @ c_h) * s.length)
     m_theta = s.moment * hat(jnp.asarray(E_X, dtype)) @ hat(b_body)
-    dexp = jax.jacfwd(lambda w: dexp_inv(theta_ex, w))(jnp.zeros(3, dtype))
+    dexp = dexp_inv_matrix(theta_ex)
     r_xx = r_xx.at[3:, 3:].add(-beta * m_theta @ dexp)
-    rhs_r = r_xp @ hist_phi.reshape(-1) + jnp.concatenate(
+    rhs_r = r_xp @ hist_c + jnp.concatenate(
         [ext.force, ext.torque + m_theta @ (hist_theta - theta_ex)])
     mat = jnp.concatenate([jnp.concatenate([l_pp, l_px], axis=1),
                            jnp.concatenate([r_xp, r_xx], axis=1)], axis=0)
-    z = jnp.linalg.solve(mat, jnp.concatenate([rhs_l.reshape(-1), rhs_r]))
-    phi = z[:2 * n].reshape(n, 2)
+    z = jnp.linalg.solve(mat, jnp.concatenate([rhs_l, rhs_r]))
+    phi = z[:2 * n].reshape(2, n).T
     v, om = z[2 * n:2 * n + 3], z[2 * n + 3:]
     theta = hist_theta + beta * dexp @ om
     return phi, v, om, theta

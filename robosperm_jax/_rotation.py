@@ -25,8 +25,8 @@ def expm_so3(theta):
     return jnp.eye(3, dtype=theta.dtype) + a * k + b * (k @ k)
 
 
-def dexp_inv(theta, omega):
-    """d theta/dt for R = R_n exp([theta]) with body angular velocity omega (exact).
+def dexp_inv_matrix(theta):
+    """The 3x3 map omega -> d theta/dt for R = R_n exp([theta]), body angular velocity omega.
 
     dexp^-1 = I - [theta]/2 + c(|theta|) [theta]^2, c = (1 - (t/2) cot(t/2)) / t^2 -> 1/12.
     """
@@ -35,7 +35,13 @@ def dexp_inv(theta, omega):
     t2s = jnp.where(small, 1.0, t2)
     t = jnp.sqrt(t2s)
     c = jnp.where(small, 1.0 / 12.0 + t2 / 720.0, (1.0 - 0.5 * t / jnp.tan(0.5 * t)) / t2s)
-    return omega - 0.5 * jnp.cross(theta, omega) + c * jnp.cross(theta, jnp.cross(theta, omega))
+    k = hat(theta)
+    return jnp.eye(3, dtype=theta.dtype) - 0.5 * k + c * (k @ k)
+
+
+def dexp_inv(theta, omega):
+    """d theta/dt for R = R_n exp([theta]) with body angular velocity omega (exact)."""
+    return dexp_inv_matrix(theta) @ omega
 
 
 def orthonormalize(r):
