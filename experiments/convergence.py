@@ -5,7 +5,8 @@ mode:
 
 (a) space: mean speed vs n_nodes at a fine time resolution, against a reference n_nodes;
 (b) time: mean speed vs steps_per_cycle for several newton_iterations at n_nodes=32, against a
-    reference steps_per_cycle / newton_iterations.
+    reference steps_per_cycle / newton_iterations. If the installed SimConfig has no
+    newton_iterations (a linearly implicit integrator), that dimension is dropped ("n/a").
 
 Every run uses the same fixed n_transient and n_cycles, so all runs estimate the same physical
 quantity (the transient chosen by `rsj.transient_cycles` would otherwise be the same for all
@@ -21,6 +22,7 @@ Writes <out>/convergence.md, <out>/convergence.csv and <out>/convergence.png.
 
 import argparse
 import csv
+import dataclasses
 import io
 import math
 import os
@@ -43,10 +45,17 @@ import robosperm_jax as rsj  # noqa: E402
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 
-N_TRANSIENT = 4
+N_TRANSIENT = 8  # the default robot relaxes ~4x per cycle at 1 Pa s: cycles 9-10 are periodic
 N_CYCLES = 2
 TOLERANCE = 0.005  # relative
-DEFAULTS = (32, 512, 6)  # SimConfig() n_nodes, steps_per_cycle, newton_iterations
+# The integrator may or may not have a newton_iterations knob (the simplified-Newton BDF2 has;
+# the linearly implicit BDF2 solves one linear system per step and has none). Without it the
+# newton dimension of the study collapses to a single value, None ("n/a").
+HAS_NEWTON = "newton_iterations" in {f.name for f in dataclasses.fields(rsj.SimConfig)}
+_D = rsj.SimConfig()
+DEFAULTS = (_D.n_nodes, _D.steps_per_cycle, getattr(_D, "newton_iterations", None))
+# The defaults this study was first asked about; checked too when SimConfig() has moved on.
+LEGACY = (32, 512, 6 if HAS_NEWTON else None)
 
 FULL = dict(
     nodes=[12, 16, 24, 32, 48, 64], node_ref=128, space_time=(1024, 10),
@@ -56,6 +65,19 @@ QUICK = dict(
     nodes=[16, 24, 32], node_ref=64, space_time=(512, 10),
     steps=[128, 256, 512], newtons=[6], time_nodes=32, time_ref=(1024, 10),
 )
+if not HAS_NEWTON:
+    for _p in (FULL, QUICK):
+        _p.update(space_time=(_p["space_time"][0], None), newtons=[None],
+                  time_ref=(_p["time_ref"][0], None))
+# Put the default n_nodes / steps_per_cycle on the grids, so the defaults get an estimate too.
+for _p in (FULL, QUICK):
+    for _c in {DEFAULTS, LEGACY}:
+        if _c[0] < _p["node_ref"]:
+            _p["nodes"] = sorted(set(_p["nodes"]) | {_c[0]})
+        if _c[1] < _p["time_ref"][0]:
+            _p["steps"] = sorted(set(_p["steps"]) | {_c[1]})
+        if _c[2] is not None and _c[2] not in _p["newtons"]:
+            _p["newtons"] = sorted(set(_p["newtons"]) | {_c[2]})
 MODES = {"planar": rsj.PlanarField, "helical": rsj.HelicalField}
 
 
@@ -64,6 +86,9 @@ def atomic_write(path, data, mode="w"):
     try:
         with os.fdopen(fd, mode) as fh:
             fh.write(data)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp creates 0600; give the usual permissions
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
@@ -80,21 +105,22 @@ class Runner:
         self.cache = {}
         self.bar = tqdm(total=total, desc="convergence", unit="run")
 
-    def config(self, n, steps, newton):
-        shapes = math.gcd(steps, 32)
+    def config(self, n, steps, newton, n_transient=N_TRANSIENT):
+        extra = {} if newton is None else {"newton_iterations": newton}
         return rsj.SimConfig(n_nodes=n, steps_per_cycle=steps, n_cycles=N_CYCLES,
-                             n_transient=N_TRANSIENT, shapes_per_cycle=shapes,
-                             newton_iterations=newton)
+                             n_transient=n_transient, shapes_per_cycle=math.gcd(steps, 32),
+                             **extra)
 
-    def speed(self, mode, n, steps, newton):
-        key = (mode, n, steps, newton)
+    def speed(self, mode, n, steps, newton, n_transient=N_TRANSIENT):
+        key = (mode, n, steps, newton) + (() if n_transient == N_TRANSIENT else (n_transient,))
         if key not in self.cache:
             if len(self.cache) >= self.bar.total:
                 self.bar.total += 1
-            self.bar.set_postfix_str(f"{mode} N={n} steps={steps} newton={newton}")
+            self.bar.set_postfix_str(f"{mode} N={n} steps={steps} newton={nt(newton)}")
             field = MODES[mode](frequency=1.0)
             t0 = time.perf_counter()
-            v = float(rsj.mean_speed(self.robot, self.fluid, field, self.config(n, steps, newton)))
+            cfg = self.config(n, steps, newton, n_transient)
+            v = float(rsj.mean_speed(self.robot, self.fluid, field, cfg))
             self.cache[key] = (v, time.perf_counter() - t0)
             self.bar.update(1)
         return self.cache[key][0]
@@ -109,6 +135,14 @@ class Runner:
             rsj.mean_speed(self.robot, self.fluid, field, cfg).block_until_ready()
             best = min(best, time.perf_counter() - t0)
         return best
+
+
+def nt(newton):
+    return "n/a" if newton is None else str(newton)
+
+
+def setting(t):
+    return "(" + ", ".join(nt(x) if x is None else str(x) for x in t) + ")"
 
 
 def rel(v, ref):
@@ -165,7 +199,10 @@ def main():
     for m in MODES:
         planned |= {(m, n, s_fine, it_fine) for n in p["nodes"] + [p["node_ref"]]}
         planned |= {(m, n0, s, i) for s in p["steps"] for i in p["newtons"]}
-        planned |= {(m, n0, s_ref, it_ref), (m, *combined_ref), (m, *DEFAULTS)}
+        planned |= {(m, n0, s_ref, it_ref), (m, *combined_ref), (m, *DEFAULTS), (m, *LEGACY),
+                    (m, *DEFAULTS, N_TRANSIENT + 6)}
+    checked = [("defaults", DEFAULTS)] + ([("brief's defaults", LEGACY)]
+                                          if LEGACY != DEFAULTS else [])
     runner = Runner(len(planned))
     t_start = time.perf_counter()
 
@@ -205,25 +242,29 @@ def main():
         for s in p["steps"]:
             for newton in p["newtons"]:
                 est = max(abs(space_err[(m, n)]) + abs(time_err[(m, s, newton)]) for m in MODES)
-                cands.append(((n - 1) * s * newton, est, (n, s, newton)))
-    ok = sorted(c for c in cands if c[1] <= TOLERANCE)
+                cands.append(((n - 1) * s * (newton or 1), est, (n, s, newton)))
+    ok = sorted((c for c in cands if c[1] <= TOLERANCE), key=lambda c: (c[0], c[1]))
     chosen = ok[0][2] if ok else None
-    d_n, d_s, d_it = DEFAULTS
-    default_est = None
-    if (d_n in p["nodes"] or d_n == p["node_ref"]) and (d_s, d_it) in (
-            [(s, i) for s in p["steps"] for i in p["newtons"]] + [(s_ref, it_ref)]):
-        default_est = max(abs(space_err.get((m, d_n), 0.0))
-                          + abs(time_err.get((m, d_s, d_it), 0.0)) for m in MODES)
+    estimates = {}
+    for label, (d_n, d_s, d_it) in checked:
+        estimates[label] = None
+        if (d_n in p["nodes"] or d_n == p["node_ref"]) and (d_s, d_it) in (
+                [(s, i) for s in p["steps"] for i in p["newtons"]] + [(s_ref, it_ref)]):
+            estimates[label] = max(abs(space_err.get((m, d_n), 0.0))
+                                   + abs(time_err.get((m, d_s, d_it), 0.0)) for m in MODES)
 
     # Direct check against the combined reference (finest space and time).
     checks = {}
-    for label, setting in [("combined reference", combined_ref), ("defaults", DEFAULTS)] + (
+    for label, cfg_t in [("combined reference", combined_ref)] + checked + (
             [("cheapest", chosen)] if chosen else []):
         for mode in MODES:
-            checks[(label, mode)] = runner.speed(mode, *setting)
+            checks[(label, mode)] = runner.speed(mode, *cfg_t)
     timing = {}
-    for label, setting in [("defaults", DEFAULTS)] + ([("cheapest", chosen)] if chosen else []):
-        timing[label] = runner.run_time("planar", *setting, repeats=3)
+    for label, cfg_t in checked + ([("cheapest", chosen)] if chosen else []):
+        timing[label] = runner.run_time("planar", *cfg_t, repeats=3)
+    # How far the study's quantity (cycles after a 4-period transient) is from the periodic
+    # speed: the same average after 6 more transient periods, at the defaults.
+    late = {m: runner.speed(m, *DEFAULTS, n_transient=N_TRANSIENT + 6) for m in MODES}
     runner.bar.close()
     elapsed = time.perf_counter() - t_start
 
@@ -238,7 +279,10 @@ def main():
       "order p = ln(|e_(k-1)| / |e_k|) / ln(h_(k-1) / h_k), with h = 1/(n_nodes - 1) in space "
       "and h = 1/steps_per_cycle in time; it uses errors against the reference, so it is "
       "inflated where the error approaches the reference's own error.\n\n")
-    w(f"## (a) Space: n_nodes at steps_per_cycle = {s_fine}, newton_iterations = {it_fine} "
+    if not HAS_NEWTON:
+        w("This library version has no SimConfig.newton_iterations (its integrator solves one "
+          "linear system per step), so newton_iterations is n/a throughout.\n\n")
+    w(f"## (a) Space: n_nodes at steps_per_cycle = {s_fine}, newton_iterations = {nt(it_fine)} "
       f"(reference n_nodes = {p['node_ref']})\n\n")
     w("| mode | n_nodes | mean speed (um/s) | rel. error | observed order |\n")
     w("|---|---:|---:|---:|---:|\n")
@@ -249,14 +293,14 @@ def main():
               f"{'-' if r['reference'] else fmt(r['rel_error'], '+.3e')} | "
               f"{fmt(r['observed_order'], '.2f')} |\n")
     w(f"\n## (b) Time: steps_per_cycle and newton_iterations at n_nodes = {n0} "
-      f"(reference steps_per_cycle = {s_ref}, newton_iterations = {it_ref})\n\n")
+      f"(reference steps_per_cycle = {s_ref}, newton_iterations = {nt(it_ref)})\n\n")
     w("| mode | newton_iterations | steps_per_cycle | mean speed (um/s) | rel. error | "
       "observed order |\n")
     w("|---|---:|---:|---:|---:|---:|\n")
     for r in rows:
         if r["study"] == "time":
             ref_tag = " (ref)" if r["reference"] else ""
-            w(f"| {r['mode']} | {r['newton_iterations']}{ref_tag} | {r['steps_per_cycle']} | "
+            w(f"| {r['mode']} | {nt(r['newton_iterations'])}{ref_tag} | {r['steps_per_cycle']} | "
               f"{r['speed_um_s']:.6f} | "
               f"{'-' if r['reference'] else fmt(r['rel_error'], '+.3e')} | "
               f"{fmt(r['observed_order'], '.2f')} |\n")
@@ -266,7 +310,7 @@ def main():
         issues += monotone_issues(f"space, {mode}", p["nodes"],
                                   [space_err[(mode, n)] for n in p["nodes"]])
         for newton in p["newtons"]:
-            issues += monotone_issues(f"time, {mode}, newton={newton}", p["steps"],
+            issues += monotone_issues(f"time, {mode}, newton={nt(newton)}", p["steps"],
                                       [time_err[(mode, s, newton)] for s in p["steps"]])
     w("\n## Monotonicity\n\n")
     w("".join(f"- {m}\n" for m in issues) if issues else "- convergence is monotone in every "
@@ -274,32 +318,44 @@ def main():
 
     w(f"\n## Setting within {TOLERANCE:.1%} of the reference for both modes\n\n")
     w("Estimate: max over modes of |e_space(n_nodes)| + |e_time(steps_per_cycle, "
-      "newton_iterations)|; cost proxy (n_nodes - 1) x steps_per_cycle x newton_iterations. "
-      f"Direct check: against the combined reference (n_nodes, steps_per_cycle, "
-      f"newton_iterations) = {combined_ref}.\n\n")
+      "newton_iterations)|; cost proxy (n_nodes - 1) x steps_per_cycle x newton_iterations "
+      "(newton n/a counts as 1). Direct check: against the combined reference (n_nodes, "
+      f"steps_per_cycle, newton_iterations) = {setting(combined_ref)}.\n\n")
     w("| setting (n_nodes, steps, newton) | estimated max error | planar direct error | "
       "helical direct error | planar run time (s) |\n|---|---:|---:|---:|---:|\n")
     direct = {}
-    for label, setting, est in [("defaults", DEFAULTS, default_est)] + (
+    for label, cfg_t, est in [(lb, c, estimates[lb]) for lb, c in checked] + (
             [("cheapest", chosen, ok[0][1])] if chosen else []):
         direct[label] = {m: rel(checks[(label, m)], checks[("combined reference", m)])
                          for m in MODES}
-        w(f"| {label} {setting} | {fmt(est, '.3e')} | {direct[label]['planar']:+.3e} | "
+        w(f"| {label} {setting(cfg_t)} | {fmt(est, '.3e')} | {direct[label]['planar']:+.3e} | "
           f"{direct[label]['helical']:+.3e} | {timing[label]:.3f} |\n")
-    w(f"| combined reference {combined_ref} | - | "
+    w(f"| combined reference {setting(combined_ref)} | - | "
       + " | ".join(f"{checks[('combined reference', m)] * 1e6:.6f} um/s" for m in MODES)
       + " | - |\n\n")
     if chosen:
         dmax = max(abs(x) for x in direct["cheapest"].values())
         w(f"Cheapest setting within {TOLERANCE:.1%} for both modes: (n_nodes, steps_per_cycle, "
-          f"newton_iterations) = {chosen} (estimated {ok[0][1]:.2%}, direct {dmax:.2%}"
+          f"newton_iterations) = {setting(chosen)} (estimated {ok[0][1]:.2%}, direct {dmax:.2%}"
           f"{'' if dmax <= TOLERANCE else ': the direct check FAILS the tolerance'}).\n")
     else:
         w(f"No studied setting is within {TOLERANCE:.1%} for both modes.\n")
-    dmax = max(abs(x) for x in direct["defaults"].values())
-    verdict = "within" if dmax <= TOLERANCE else "NOT within"
-    w(f"Current defaults {DEFAULTS}: {verdict} {TOLERANCE:.1%} (direct max error {dmax:.2%}"
-      + (f", estimated {default_est:.2%}" if default_est is not None else "") + ").\n")
+    for label, cfg_t in checked:
+        dmax = max(abs(x) for x in direct[label].values())
+        verdict = "within" if dmax <= TOLERANCE else "NOT within"
+        name = "Current SimConfig() defaults" if label == "defaults" else "The brief's defaults"
+        est = estimates[label]
+        w(f"{name} {setting(cfg_t)}: {verdict} {TOLERANCE:.1%} (direct max error {dmax:.2%}"
+          + (f", estimated {est:.2%}" if est is not None else "") + ").\n")
+    w(f"\nTransient check at the defaults {setting(DEFAULTS)}: the speed averaged over cycles "
+      f"{N_TRANSIENT + 1}-{N_TRANSIENT + N_CYCLES} differs from that over cycles "
+      f"{N_TRANSIENT + 7}-{N_TRANSIENT + 6 + N_CYCLES} by "
+      + ", ".join(f"{rel(checks[('defaults', m)], late[m]):+.2%} ({m})" for m in MODES)
+      + "; rsj.transient_cycles chooses "
+      + ", ".join(f"{rsj.transient_cycles(runner.robot, runner.fluid, MODES[m](frequency=1.0))}"
+                  f" ({m})" for m in MODES)
+      + f". The study's n_transient = {N_TRANSIENT} is for comparability only; its absolute "
+      "speeds include that residual transient.\n")
     w(f"\nWall time of the study: {elapsed:.0f} s "
       f"({len(runner.cache)} distinct settings, each compiled once).\n")
 
@@ -332,7 +388,7 @@ def main():
         for newton, ls in zip(p["newtons"], ["-", "--", ":", "-."]):
             xs = [s for s in p["steps"] if abs(time_err[(mode, s, newton)]) > 0]
             ax2.loglog(xs, [abs(time_err[(mode, s, newton)]) for s in xs], "o" + ls,
-                       color=colors[mode], label=f"{mode}, newton={newton}")
+                       color=colors[mode], label=f"{mode}, newton={nt(newton)}")
     for ax, xs in ((ax1, p["nodes"]), (ax2, p["steps"])):
         ax.axhline(TOLERANCE, color="gray", lw=0.8, ls="--", label=f"{TOLERANCE:.1%}")
         ax.set_xticks(xs)
@@ -341,8 +397,9 @@ def main():
         ax.set_ylabel("|relative error| of the mean speed")
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=7)
-    ax1.set_xlabel(f"n_nodes (steps_per_cycle={s_fine}, newton={it_fine}; ref {p['node_ref']})")
-    ax2.set_xlabel(f"steps_per_cycle (n_nodes={n0}; ref {s_ref}, newton={it_ref})")
+    ax1.set_xlabel(f"n_nodes (steps_per_cycle={s_fine}, newton={nt(it_fine)}; "
+                   f"ref {p['node_ref']})")
+    ax2.set_xlabel(f"steps_per_cycle (n_nodes={n0}; ref {s_ref}, newton={nt(it_ref)})")
     fig.suptitle(f"Mean-speed convergence, n_transient={N_TRANSIENT}, n_cycles={N_CYCLES}")
     fig.tight_layout()
     png = io.BytesIO()

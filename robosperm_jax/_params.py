@@ -119,9 +119,10 @@ class SimConfig(eqx.Module):
     """Numerical configuration. All fields are static (they fix array shapes and loop lengths).
 
     **Arguments:**
-    - `n_nodes`: tail nodes including the clamped one, -. Default 20 (convergence study,
-      `experiments/convergence.py`: -0.3 % from the converged value at 1 Pa s, 1 Hz).
-    - `steps_per_cycle`: time steps per field period, -. Default 256 (+0.4 %, same study).
+    - `n_nodes`: tail nodes including the clamped one, -. Default 24 (convergence study,
+      `experiments/convergence.py`: -0.2 % from the converged value at 1 Pa s, 1 Hz).
+    - `steps_per_cycle`: time steps per field period, -. Default 256 (+0.3 %, same study;
+      the two add to < 0.5 % even without their partial cancellation).
     - `n_cycles`: field periods averaged for the mean speed, -. Default 5 (paper).
     - `n_transient`: periods simulated before averaging; `None` chooses it from the physics
       (`transient_cycles`: magnetic alignment and elastic relaxation times). Default None.
@@ -129,7 +130,7 @@ class SimConfig(eqx.Module):
     - `timoshenko`: include the Timoshenko-Rayleigh terms of Eq 3, bool. Default False.
     """
 
-    n_nodes: int = eqx.field(default=20, static=True)
+    n_nodes: int = eqx.field(default=24, static=True)
     steps_per_cycle: int = eqx.field(default=256, static=True)
     n_cycles: int = eqx.field(default=5, static=True)
     n_transient: int | None = eqx.field(default=None, static=True)
