@@ -32,6 +32,10 @@ def peak_mib():
     return rss / (1024 * 1024) if sys.platform == "darwin" else rss / 1024  # bytes vs KiB
 
 
+def describe(cfg, n_tr):
+    return f"N={cfg.n_nodes}, {cfg.steps_per_cycle} steps/cycle, {n_tr}+{cfg.n_cycles} cycles"
+
+
 def timed(fn):
     t0 = time.perf_counter()
     out = fn()
@@ -56,8 +60,7 @@ def main():
     rows = []  # (label, config text, seconds, target, peak MiB, note)
 
     cfg = rsj.SimConfig()
-    desc = (f"N={cfg.n_nodes}, {cfg.steps_per_cycle} steps/cycle, newton={cfg.newton_iterations}, "
-            f"{n_tr}+{cfg.n_cycles} cycles")
+    desc = describe(cfg, n_tr)
     t_first, v = timed(lambda: rsj.mean_speed(robot, fluid, field, cfg))
     t_second, _ = timed(lambda: rsj.mean_speed(robot, fluid, field, cfg))
     rows.append(("compile, SimConfig()", desc, t_first - t_second, TARGETS["compile"], peak_mib(),
@@ -69,8 +72,7 @@ def main():
 
     if not args.skip_paper:
         pcfg = rsj.SimConfig.paper(1.0, n_transient=n_tr)
-        pdesc = (f"N={pcfg.n_nodes}, {pcfg.steps_per_cycle} steps/cycle, "
-                 f"newton={pcfg.newton_iterations}, {n_tr}+{pcfg.n_cycles} cycles")
+        pdesc = describe(pcfg, n_tr)
         fn = jax.jit(lambda r, fl, fi: rsj.mean_speed(r, fl, fi, pcfg))
         t_c, compiled = timed(lambda: fn.lower(robot, fluid, field).compile())
         rows.append(("compile, SimConfig.paper(1.0)", pdesc, t_c, TARGETS["compile"], peak_mib(),
@@ -78,6 +80,21 @@ def main():
         t_p, vp = timed(lambda: compiled(robot, fluid, field))
         rows.append(("run, SimConfig.paper(1.0)", pdesc, t_p, TARGETS["paper"], peak_mib(),
                      f"1 run; {float(vp) * 1e6:.4f} um/s"))
+
+    else:
+        # Cheap stand-in: the run time per step at the paper's node count, extrapolated to the
+        # paper preset's step count (the per-step cost does not depend on dt).
+        pcfg = rsj.SimConfig.paper(1.0)
+        steps = 1024
+        scfg = rsj.SimConfig(n_nodes=pcfg.n_nodes, steps_per_cycle=steps, n_cycles=1,
+                             n_transient=0)
+        timed(lambda: rsj.mean_speed(robot, fluid, field, scfg))
+        t_s, _ = timed(lambda: rsj.mean_speed(robot, fluid, field, scfg))
+        total = pcfg.steps_per_cycle * (n_tr + pcfg.n_cycles)
+        rows.append(("run, SimConfig.paper(1.0): ESTIMATE", describe(pcfg, n_tr),
+                     t_s / steps * total, TARGETS["paper"], peak_mib(),
+                     f"--skip-paper: {t_s / steps * 1e3:.2f} ms/step at N={pcfg.n_nodes} "
+                     f"(1 cycle of {steps} steps) x {total} steps"))
 
     def fmt_t(s):
         return f"{s * 1e3:.1f} ms" if s < 1 else f"{s:.2f} s"
@@ -88,8 +105,6 @@ def main():
     for label, d, s, target, mem, note in rows:
         ok = "yes" if s <= target else "NO"
         print(f"| {label} | {d} | {fmt_t(s)} | <= {fmt_t(target)} | {ok} | {mem:.0f} | {note} |")
-    if args.skip_paper:
-        print("| run, SimConfig.paper(1.0) | skipped (--skip-paper) | - | <= 5.00 s | - | - | - |")
 
 
 if __name__ == "__main__":

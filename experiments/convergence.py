@@ -1,28 +1,28 @@
 """Convergence study of the mean speed (`make convergence`).
 
 The paper's default robot (rsj.Robot(), rsj.Fluid(viscosity=1.0), 1 Hz) in planar and helical
-mode:
+mode, over the two numerical resolutions of SimConfig, n_nodes and steps_per_cycle (the
+integrator solves one linear system per step, so there is no iteration count to study):
 
 (a) space: mean speed vs n_nodes at a fine time resolution, against a reference n_nodes;
-(b) time: mean speed vs steps_per_cycle for several newton_iterations at n_nodes=32, against a
-    reference steps_per_cycle / newton_iterations. If the installed SimConfig has no
-    newton_iterations (a linearly implicit integrator), that dimension is dropped ("n/a").
+(b) time: mean speed vs steps_per_cycle at n_nodes=32, against a reference steps_per_cycle.
 
 Every run uses the same fixed n_transient and n_cycles, so all runs estimate the same physical
 quantity (the transient chosen by `rsj.transient_cycles` would otherwise be the same for all
 settings anyway, but n_cycles=2 keeps the study cheap). The absolute speeds are therefore those
-of cycles 5-6, not the SimConfig() default average over cycles 6-10.
+of cycles 9-10 (N_TRANSIENT = 8), not the SimConfig() default average over n_cycles=5 after the
+transient chosen by `rsj.transient_cycles`.
 
-The cheapest setting (n_nodes, steps_per_cycle, newton_iterations) within the tolerance for
-both modes is chosen from an *additive* error estimate |e_space(n_nodes)| + |e_time(steps,
-newton)| and then checked directly against a combined reference (finest space and time).
+The cheapest setting (n_nodes, steps_per_cycle) within the tolerance for both modes is chosen
+from an *additive* error estimate |e_space(n_nodes)| + |e_time(steps_per_cycle)| and then
+checked directly against a combined reference (finest space and time), as are the current
+SimConfig() defaults.
 
 Writes <out>/convergence.md, <out>/convergence.csv and <out>/convergence.png.
 """
 
 import argparse
 import csv
-import dataclasses
 import io
 import math
 import os
@@ -48,36 +48,20 @@ ROOT = pathlib.Path(__file__).resolve().parent.parent
 N_TRANSIENT = 8  # the default robot relaxes ~4x per cycle at 1 Pa s: cycles 9-10 are periodic
 N_CYCLES = 2
 TOLERANCE = 0.005  # relative
-# The integrator may or may not have a newton_iterations knob (the simplified-Newton BDF2 has;
-# the linearly implicit BDF2 solves one linear system per step and has none). Without it the
-# newton dimension of the study collapses to a single value, None ("n/a").
-HAS_NEWTON = "newton_iterations" in {f.name for f in dataclasses.fields(rsj.SimConfig)}
 _D = rsj.SimConfig()
-DEFAULTS = (_D.n_nodes, _D.steps_per_cycle, getattr(_D, "newton_iterations", None))
-# The defaults this study was first asked about; checked too when SimConfig() has moved on.
-LEGACY = (32, 512, 6 if HAS_NEWTON else None)
+DEFAULTS = (_D.n_nodes, _D.steps_per_cycle)  # settings are (n_nodes, steps_per_cycle) pairs
 
-FULL = dict(
-    nodes=[12, 16, 24, 32, 48, 64], node_ref=128, space_time=(1024, 10),
-    steps=[64, 128, 256, 512, 1024], newtons=[4, 6, 10], time_nodes=32, time_ref=(2048, 12),
-)
-QUICK = dict(
-    nodes=[16, 24, 32], node_ref=64, space_time=(512, 10),
-    steps=[128, 256, 512], newtons=[6], time_nodes=32, time_ref=(1024, 10),
-)
-if not HAS_NEWTON:
-    for _p in (FULL, QUICK):
-        _p.update(space_time=(_p["space_time"][0], None), newtons=[None],
-                  time_ref=(_p["time_ref"][0], None))
+# space_steps: steps_per_cycle of the space study; steps_ref: reference of the time study.
+FULL = dict(nodes=[12, 16, 24, 32, 48, 64], node_ref=128, space_steps=1024,
+            steps=[64, 128, 256, 512, 1024], time_nodes=32, steps_ref=2048)
+QUICK = dict(nodes=[16, 24, 32], node_ref=64, space_steps=512,
+             steps=[128, 256, 512], time_nodes=32, steps_ref=1024)
 # Put the default n_nodes / steps_per_cycle on the grids, so the defaults get an estimate too.
 for _p in (FULL, QUICK):
-    for _c in {DEFAULTS, LEGACY}:
-        if _c[0] < _p["node_ref"]:
-            _p["nodes"] = sorted(set(_p["nodes"]) | {_c[0]})
-        if _c[1] < _p["time_ref"][0]:
-            _p["steps"] = sorted(set(_p["steps"]) | {_c[1]})
-        if _c[2] is not None and _c[2] not in _p["newtons"]:
-            _p["newtons"] = sorted(set(_p["newtons"]) | {_c[2]})
+    if DEFAULTS[0] < _p["node_ref"]:
+        _p["nodes"] = sorted(set(_p["nodes"]) | {DEFAULTS[0]})
+    if DEFAULTS[1] < _p["steps_ref"]:
+        _p["steps"] = sorted(set(_p["steps"]) | {DEFAULTS[1]})
 MODES = {"planar": rsj.PlanarField, "helical": rsj.HelicalField}
 
 
@@ -105,30 +89,28 @@ class Runner:
         self.cache = {}
         self.bar = tqdm(total=total, desc="convergence", unit="run")
 
-    def config(self, n, steps, newton, n_transient=N_TRANSIENT):
-        extra = {} if newton is None else {"newton_iterations": newton}
+    def config(self, n, steps, n_transient=N_TRANSIENT):
         return rsj.SimConfig(n_nodes=n, steps_per_cycle=steps, n_cycles=N_CYCLES,
-                             n_transient=n_transient, shapes_per_cycle=math.gcd(steps, 32),
-                             **extra)
+                             n_transient=n_transient, shapes_per_cycle=math.gcd(steps, 32))
 
-    def speed(self, mode, n, steps, newton, n_transient=N_TRANSIENT):
-        key = (mode, n, steps, newton) + (() if n_transient == N_TRANSIENT else (n_transient,))
+    def speed(self, mode, n, steps, n_transient=N_TRANSIENT):
+        key = (mode, n, steps) + (() if n_transient == N_TRANSIENT else (n_transient,))
         if key not in self.cache:
             if len(self.cache) >= self.bar.total:
                 self.bar.total += 1
-            self.bar.set_postfix_str(f"{mode} N={n} steps={steps} newton={nt(newton)}")
+            self.bar.set_postfix_str(f"{mode} N={n} steps={steps}")
             field = MODES[mode](frequency=1.0)
             t0 = time.perf_counter()
-            cfg = self.config(n, steps, newton, n_transient)
+            cfg = self.config(n, steps, n_transient)
             v = float(rsj.mean_speed(self.robot, self.fluid, field, cfg))
             self.cache[key] = (v, time.perf_counter() - t0)
             self.bar.update(1)
         return self.cache[key][0]
 
-    def run_time(self, mode, n, steps, newton, repeats=1):
+    def run_time(self, mode, n, steps, repeats=1):
         """Run time after compilation (the setting must have been evaluated already), s."""
         field = MODES[mode](frequency=1.0)
-        cfg = self.config(n, steps, newton)
+        cfg = self.config(n, steps)
         best = math.inf
         for _ in range(repeats):
             t0 = time.perf_counter()
@@ -137,12 +119,8 @@ class Runner:
         return best
 
 
-def nt(newton):
-    return "n/a" if newton is None else str(newton)
-
-
 def setting(t):
-    return "(" + ", ".join(nt(x) if x is None else str(x) for x in t) + ")"
+    return "(" + ", ".join(str(x) for x in t) + ")"
 
 
 def rel(v, ref):
@@ -191,67 +169,64 @@ def main():
         out = pathlib.Path.cwd() / out
     out.mkdir(parents=True, exist_ok=True)
 
-    s_fine, it_fine = p["space_time"]
-    s_ref, it_ref = p["time_ref"]
+    s_fine = p["space_steps"]
+    s_ref = p["steps_ref"]
     n0 = p["time_nodes"]
-    combined_ref = (p["node_ref"], s_ref, it_ref)
+    combined_ref = (p["node_ref"], s_ref)
     planned = set()
     for m in MODES:
-        planned |= {(m, n, s_fine, it_fine) for n in p["nodes"] + [p["node_ref"]]}
-        planned |= {(m, n0, s, i) for s in p["steps"] for i in p["newtons"]}
-        planned |= {(m, n0, s_ref, it_ref), (m, *combined_ref), (m, *DEFAULTS), (m, *LEGACY),
-                    (m, *DEFAULTS, N_TRANSIENT + 6)}
-    checked = [("defaults", DEFAULTS)] + ([("brief's defaults", LEGACY)]
-                                          if LEGACY != DEFAULTS else [])
+        planned |= {(m, n, s_fine) for n in p["nodes"] + [p["node_ref"]]}
+        planned |= {(m, n0, s) for s in p["steps"] + [s_ref]}
+        planned |= {(m, *combined_ref), (m, *DEFAULTS), (m, *DEFAULTS, N_TRANSIENT + 6)}
+    checked = [("defaults", DEFAULTS)]
     runner = Runner(len(planned))
     t_start = time.perf_counter()
 
     rows = []  # dicts for the CSV
     space_err, time_err = {}, {}
     for mode in MODES:
-        ref = runner.speed(mode, p["node_ref"], s_fine, it_fine)
-        vals = [runner.speed(mode, n, s_fine, it_fine) for n in p["nodes"]]
+        ref = runner.speed(mode, p["node_ref"], s_fine)
+        vals = [runner.speed(mode, n, s_fine) for n in p["nodes"]]
         errs = [rel(v, ref) for v in vals]
         hs = [1.0 / (n - 1) for n in p["nodes"]]
         for n, v, e, o in zip(p["nodes"], vals, errs, orders(hs, errs)):
             space_err[(mode, n)] = e
             rows.append(dict(study="space", mode=mode, n_nodes=n, steps_per_cycle=s_fine,
-                             newton_iterations=it_fine, reference=False, speed_um_s=v * 1e6,
-                             rel_error=e, observed_order=o))
+                             reference=False, speed_um_s=v * 1e6, rel_error=e,
+                             observed_order=o))
         rows.append(dict(study="space", mode=mode, n_nodes=p["node_ref"], steps_per_cycle=s_fine,
-                         newton_iterations=it_fine, reference=True, speed_um_s=ref * 1e6,
-                         rel_error=0.0, observed_order=math.nan))
+                         reference=True, speed_um_s=ref * 1e6, rel_error=0.0,
+                         observed_order=math.nan))
 
-        ref = runner.speed(mode, n0, s_ref, it_ref)
-        for newton in p["newtons"]:
-            vals = [runner.speed(mode, n0, s, newton) for s in p["steps"]]
-            errs = [rel(v, ref) for v in vals]
-            hs = [1.0 / s for s in p["steps"]]
-            for s, v, e, o in zip(p["steps"], vals, errs, orders(hs, errs)):
-                time_err[(mode, s, newton)] = e
-                rows.append(dict(study="time", mode=mode, n_nodes=n0, steps_per_cycle=s,
-                                 newton_iterations=newton, reference=False, speed_um_s=v * 1e6,
-                                 rel_error=e, observed_order=o))
+        ref = runner.speed(mode, n0, s_ref)
+        vals = [runner.speed(mode, n0, s) for s in p["steps"]]
+        errs = [rel(v, ref) for v in vals]
+        hs = [1.0 / s for s in p["steps"]]
+        for s, v, e, o in zip(p["steps"], vals, errs, orders(hs, errs)):
+            time_err[(mode, s)] = e
+            rows.append(dict(study="time", mode=mode, n_nodes=n0, steps_per_cycle=s,
+                             reference=False, speed_um_s=v * 1e6, rel_error=e,
+                             observed_order=o))
         rows.append(dict(study="time", mode=mode, n_nodes=n0, steps_per_cycle=s_ref,
-                         newton_iterations=it_ref, reference=True, speed_um_s=ref * 1e6,
-                         rel_error=0.0, observed_order=math.nan))
+                         reference=True, speed_um_s=ref * 1e6, rel_error=0.0,
+                         observed_order=math.nan))
 
-    # Cheapest setting from the additive estimate; cost proxy (n_nodes - 1) * steps * newton.
+    # Cheapest setting from the additive estimate; cost proxy (n_nodes - 1) * steps (segments x
+    # steps: it only ranks the candidates, the measured run times are reported alongside).
     cands = []
     for n in p["nodes"]:
         for s in p["steps"]:
-            for newton in p["newtons"]:
-                est = max(abs(space_err[(m, n)]) + abs(time_err[(m, s, newton)]) for m in MODES)
-                cands.append(((n - 1) * s * (newton or 1), est, (n, s, newton)))
+            est = max(abs(space_err[(m, n)]) + abs(time_err[(m, s)]) for m in MODES)
+            cands.append(((n - 1) * s, est, (n, s)))
     ok = sorted((c for c in cands if c[1] <= TOLERANCE), key=lambda c: (c[0], c[1]))
     chosen = ok[0][2] if ok else None
     estimates = {}
-    for label, (d_n, d_s, d_it) in checked:
+    for label, (d_n, d_s) in checked:
         estimates[label] = None
-        if (d_n in p["nodes"] or d_n == p["node_ref"]) and (d_s, d_it) in (
-                [(s, i) for s in p["steps"] for i in p["newtons"]] + [(s_ref, it_ref)]):
+        # The reference's own error counts as 0 in the estimate.
+        if d_n in p["nodes"] + [p["node_ref"]] and d_s in p["steps"] + [s_ref]:
             estimates[label] = max(abs(space_err.get((m, d_n), 0.0))
-                                   + abs(time_err.get((m, d_s, d_it), 0.0)) for m in MODES)
+                                   + abs(time_err.get((m, d_s), 0.0)) for m in MODES)
 
     # Direct check against the combined reference (finest space and time).
     checks = {}
@@ -262,8 +237,8 @@ def main():
     timing = {}
     for label, cfg_t in checked + ([("cheapest", chosen)] if chosen else []):
         timing[label] = runner.run_time("planar", *cfg_t, repeats=3)
-    # How far the study's quantity (cycles after a 4-period transient) is from the periodic
-    # speed: the same average after 6 more transient periods, at the defaults.
+    # How far the study's quantity (cycles after an N_TRANSIENT-period transient) is from the
+    # periodic speed: the same average after 6 more transient periods, at the defaults.
     late = {m: runner.speed(m, *DEFAULTS, n_transient=N_TRANSIENT + 6) for m in MODES}
     runner.bar.close()
     elapsed = time.perf_counter() - t_start
@@ -279,10 +254,7 @@ def main():
       "order p = ln(|e_(k-1)| / |e_k|) / ln(h_(k-1) / h_k), with h = 1/(n_nodes - 1) in space "
       "and h = 1/steps_per_cycle in time; it uses errors against the reference, so it is "
       "inflated where the error approaches the reference's own error.\n\n")
-    if not HAS_NEWTON:
-        w("This library version has no SimConfig.newton_iterations (its integrator solves one "
-          "linear system per step), so newton_iterations is n/a throughout.\n\n")
-    w(f"## (a) Space: n_nodes at steps_per_cycle = {s_fine}, newton_iterations = {nt(it_fine)} "
+    w(f"## (a) Space: n_nodes at steps_per_cycle = {s_fine} "
       f"(reference n_nodes = {p['node_ref']})\n\n")
     w("| mode | n_nodes | mean speed (um/s) | rel. error | observed order |\n")
     w("|---|---:|---:|---:|---:|\n")
@@ -292,16 +264,14 @@ def main():
             w(f"| {r['mode']} | {r['n_nodes']}{ref_tag} | {r['speed_um_s']:.6f} | "
               f"{'-' if r['reference'] else fmt(r['rel_error'], '+.3e')} | "
               f"{fmt(r['observed_order'], '.2f')} |\n")
-    w(f"\n## (b) Time: steps_per_cycle and newton_iterations at n_nodes = {n0} "
-      f"(reference steps_per_cycle = {s_ref}, newton_iterations = {nt(it_ref)})\n\n")
-    w("| mode | newton_iterations | steps_per_cycle | mean speed (um/s) | rel. error | "
-      "observed order |\n")
-    w("|---|---:|---:|---:|---:|---:|\n")
+    w(f"\n## (b) Time: steps_per_cycle at n_nodes = {n0} "
+      f"(reference steps_per_cycle = {s_ref})\n\n")
+    w("| mode | steps_per_cycle | mean speed (um/s) | rel. error | observed order |\n")
+    w("|---|---:|---:|---:|---:|\n")
     for r in rows:
         if r["study"] == "time":
             ref_tag = " (ref)" if r["reference"] else ""
-            w(f"| {r['mode']} | {nt(r['newton_iterations'])}{ref_tag} | {r['steps_per_cycle']} | "
-              f"{r['speed_um_s']:.6f} | "
+            w(f"| {r['mode']} | {r['steps_per_cycle']}{ref_tag} | {r['speed_um_s']:.6f} | "
               f"{'-' if r['reference'] else fmt(r['rel_error'], '+.3e')} | "
               f"{fmt(r['observed_order'], '.2f')} |\n")
 
@@ -309,19 +279,17 @@ def main():
     for mode in MODES:
         issues += monotone_issues(f"space, {mode}", p["nodes"],
                                   [space_err[(mode, n)] for n in p["nodes"]])
-        for newton in p["newtons"]:
-            issues += monotone_issues(f"time, {mode}, newton={nt(newton)}", p["steps"],
-                                      [time_err[(mode, s, newton)] for s in p["steps"]])
+        issues += monotone_issues(f"time, {mode}", p["steps"],
+                                  [time_err[(mode, s)] for s in p["steps"]])
     w("\n## Monotonicity\n\n")
     w("".join(f"- {m}\n" for m in issues) if issues else "- convergence is monotone in every "
       "sequence\n")
 
     w(f"\n## Setting within {TOLERANCE:.1%} of the reference for both modes\n\n")
-    w("Estimate: max over modes of |e_space(n_nodes)| + |e_time(steps_per_cycle, "
-      "newton_iterations)|; cost proxy (n_nodes - 1) x steps_per_cycle x newton_iterations "
-      "(newton n/a counts as 1). Direct check: against the combined reference (n_nodes, "
-      f"steps_per_cycle, newton_iterations) = {setting(combined_ref)}.\n\n")
-    w("| setting (n_nodes, steps, newton) | estimated max error | planar direct error | "
+    w("Estimate: max over modes of |e_space(n_nodes)| + |e_time(steps_per_cycle)|; cost proxy "
+      "(n_nodes - 1) x steps_per_cycle. Direct check: against the combined reference "
+      f"(n_nodes, steps_per_cycle) = {setting(combined_ref)}.\n\n")
+    w("| setting (n_nodes, steps) | estimated max error | planar direct error | "
       "helical direct error | planar run time (s) |\n|---|---:|---:|---:|---:|\n")
     direct = {}
     for label, cfg_t, est in [(lb, c, estimates[lb]) for lb, c in checked] + (
@@ -335,18 +303,17 @@ def main():
       + " | - |\n\n")
     if chosen:
         dmax = max(abs(x) for x in direct["cheapest"].values())
-        w(f"Cheapest setting within {TOLERANCE:.1%} for both modes: (n_nodes, steps_per_cycle, "
-          f"newton_iterations) = {setting(chosen)} (estimated {ok[0][1]:.2%}, direct {dmax:.2%}"
+        w(f"Cheapest setting within {TOLERANCE:.1%} for both modes: (n_nodes, steps_per_cycle) "
+          f"= {setting(chosen)} (estimated {ok[0][1]:.2%}, direct {dmax:.2%}"
           f"{'' if dmax <= TOLERANCE else ': the direct check FAILS the tolerance'}).\n")
     else:
         w(f"No studied setting is within {TOLERANCE:.1%} for both modes.\n")
     for label, cfg_t in checked:
         dmax = max(abs(x) for x in direct[label].values())
         verdict = "within" if dmax <= TOLERANCE else "NOT within"
-        name = "Current SimConfig() defaults" if label == "defaults" else "The brief's defaults"
         est = estimates[label]
-        w(f"{name} {setting(cfg_t)}: {verdict} {TOLERANCE:.1%} (direct max error {dmax:.2%}"
-          + (f", estimated {est:.2%}" if est is not None else "") + ").\n")
+        w(f"Current SimConfig() defaults {setting(cfg_t)}: {verdict} {TOLERANCE:.1%} (direct max "
+          f"error {dmax:.2%}" + (f", estimated {est:.2%}" if est is not None else "") + ").\n")
     w(f"\nTransient check at the defaults {setting(DEFAULTS)}: the speed averaged over cycles "
       f"{N_TRANSIENT + 1}-{N_TRANSIENT + N_CYCLES} differs from that over cycles "
       f"{N_TRANSIENT + 7}-{N_TRANSIENT + 6 + N_CYCLES} by "
@@ -363,14 +330,13 @@ def main():
     print(text)
     atomic_write(out / "convergence.md", text)
 
-    fields = ["study", "mode", "n_nodes", "steps_per_cycle", "newton_iterations", "reference",
-              "n_transient", "n_cycles", "speed_um_s", "rel_error", "observed_order",
-              "first_call_s"]
+    fields = ["study", "mode", "n_nodes", "steps_per_cycle", "reference", "n_transient",
+              "n_cycles", "speed_um_s", "rel_error", "observed_order", "first_call_s"]
     buf = io.StringIO()
     cw = csv.DictWriter(buf, fieldnames=fields, lineterminator="\n")
     cw.writeheader()
     for r in rows:
-        key = (r["mode"], r["n_nodes"], r["steps_per_cycle"], r["newton_iterations"])
+        key = (r["mode"], r["n_nodes"], r["steps_per_cycle"])
         cw.writerow({**r, "n_transient": N_TRANSIENT, "n_cycles": N_CYCLES,
                      "speed_um_s": f"{r['speed_um_s']:.9f}",
                      "rel_error": f"{r['rel_error']:.6e}",
@@ -385,10 +351,9 @@ def main():
         xs = [n for n in p["nodes"] if abs(space_err[(mode, n)]) > 0]
         ax1.loglog(xs, [abs(space_err[(mode, n)]) for n in xs], "o-", color=colors[mode],
                    label=mode)
-        for newton, ls in zip(p["newtons"], ["-", "--", ":", "-."]):
-            xs = [s for s in p["steps"] if abs(time_err[(mode, s, newton)]) > 0]
-            ax2.loglog(xs, [abs(time_err[(mode, s, newton)]) for s in xs], "o" + ls,
-                       color=colors[mode], label=f"{mode}, newton={nt(newton)}")
+        xs = [s for s in p["steps"] if abs(time_err[(mode, s)]) > 0]
+        ax2.loglog(xs, [abs(time_err[(mode, s)]) for s in xs], "o-", color=colors[mode],
+                   label=mode)
     for ax, xs in ((ax1, p["nodes"]), (ax2, p["steps"])):
         ax.axhline(TOLERANCE, color="gray", lw=0.8, ls="--", label=f"{TOLERANCE:.1%}")
         ax.set_xticks(xs)
@@ -397,9 +362,8 @@ def main():
         ax.set_ylabel("|relative error| of the mean speed")
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=7)
-    ax1.set_xlabel(f"n_nodes (steps_per_cycle={s_fine}, newton={nt(it_fine)}; "
-                   f"ref {p['node_ref']})")
-    ax2.set_xlabel(f"steps_per_cycle (n_nodes={n0}; ref {s_ref}, newton={nt(it_ref)})")
+    ax1.set_xlabel(f"n_nodes (steps_per_cycle={s_fine}; ref {p['node_ref']})")
+    ax2.set_xlabel(f"steps_per_cycle (n_nodes={n0}; ref {s_ref})")
     fig.suptitle(f"Mean-speed convergence, n_transient={N_TRANSIENT}, n_cycles={N_CYCLES}")
     fig.tight_layout()
     png = io.BytesIO()

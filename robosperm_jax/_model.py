@@ -115,18 +115,22 @@ class Grid(eqx.Module):
         )
 
 
-def elastic_operator(s: Scaled, grid: Grid):
-    """(n, n) map from phi (nodes 1..N-1) to the nodal elastic load w_j (E I phi'''')_j.
+def elastic_operator(s: Scaled, grid: Grid, timoshenko=False):
+    """(n, n) symmetric map from phi (nodes 1..N-1) to the nodal elastic loads w_j (E I phi^(4))_j.
 
-    With the Timoshenko-Rayleigh shear term of Eq 3, (1 - E I/(kappa A G) d2/dq2) f = E I phi'''':
-    the load density is smoothed by (1 - shear d2/dq2)^-1, softening short waves as the
-    Timoshenko beam does (SPEC 1.4).
+    With Eq 3's shear term, (1 - E I/(kappa A G) d2/dq2) f = E I phi^(4), the load of a wave of
+    wavenumber k is E I k^4 / (1 + shear k^2) phi: short waves are softer, as in a Timoshenko
+    beam (SPEC 1.4). It is applied mode by mode to the discrete beam's own modes
+    (A v = lambda W v, k^2 = sqrt(lambda / bending)), which keeps the operator symmetric
+    positive definite, as the step's Cholesky needs, and exact for shear = 0.
     """
     op = s.bending * grid.bending
-    n = grid.bending.shape[0]
-    w = grid.w[1:]
-    smooth = jnp.linalg.inv(jnp.eye(n, dtype=op.dtype) - s.shear * grid.second)
-    return (w[:, None] * smooth) @ (op / w[:, None])
+    if not timoshenko:
+        return op
+    root = jnp.sqrt(grid.w[1:])
+    lam, vec = jnp.linalg.eigh(op / root[:, None] / root[None, :])
+    soft = lam / (1.0 + s.shear * jnp.sqrt(jnp.maximum(lam, 0.0) / s.bending))
+    return (root[:, None] * vec) @ (soft[:, None] * (vec.T * root[None, :]))
 
 
 class Geometry(eqx.Module):
@@ -348,12 +352,22 @@ def implicit_solve(s: Scaled, field, grid: Grid, elastic2, beta, t, rot_n, hist_
     b_body = rot.T @ field.field_at(t * s.period, (x_ex + rot @ c_h) * s.length)
     m_theta = s.moment * hat(jnp.asarray(E_X, dtype)) @ hat(b_body)
     dexp = dexp_inv_matrix(theta_ex)
-    r_xx = r_xx.at[3:, 3:].add(-beta * m_theta @ dexp)
     rhs_r = r_xp @ hist_c + jnp.concatenate(
         [ext.force, ext.torque + m_theta @ (hist_theta - theta_ex)])
-    mat = jnp.concatenate([jnp.concatenate([l_pp, l_px], axis=1),
+    # With the lateral rows divided by beta the matrix is the symmetric positive definite
+    # dissipation form of [dphi/dt, V, Omega] (drag + elastic / beta + head), except for the
+    # magnetic stiffness G = -beta m_theta dexp^-1 in the Omega block (non-symmetric when the
+    # head is off the field). Cholesky of the symmetric part and a rank-3 Woodbury update for G.
+    sym = jnp.concatenate([jnp.concatenate([l_pp / beta, r_xp.T], axis=1),
                            jnp.concatenate([r_xp, r_xx], axis=1)], axis=0)
-    z = jnp.linalg.solve(mat, jnp.concatenate([rhs_l, rhs_r]))
+    g = -beta * m_theta @ dexp
+    chol = jax.scipy.linalg.cho_factor(sym)
+    e_om = jnp.zeros((2 * n + 6, 3), dtype).at[2 * n + 3:].set(eye3)
+    sol = jax.scipy.linalg.cho_solve(chol, jnp.concatenate(
+        [jnp.concatenate([rhs_l / beta, rhs_r])[:, None], e_om], axis=1))
+    zb, ze = sol[:, 0], sol[:, 1:]
+    corr = jnp.linalg.solve(eye3 + g @ ze[2 * n + 3:], g @ zb[2 * n + 3:])
+    z = zb - ze @ corr
     phi = z[:2 * n].reshape(2, n).T
     v, om = z[2 * n:2 * n + 3], z[2 * n + 3:]
     theta = hist_theta + beta * dexp @ om

@@ -88,7 +88,7 @@ def _run(robot, fluid, field, config, n_transient, full=True):
     dtype = jnp.result_type(robot.tail_length, fluid.viscosity, field.frequency, float)
     s = scale(robot, fluid, field, timoshenko=config.timoshenko)
     grid = Grid.make(config.n_nodes, dtype)
-    elastic = elastic_operator(s, grid)
+    elastic = elastic_operator(s, grid, timoshenko=config.timoshenko)
     n = config.n_nodes - 1
     dt = 1.0 / config.steps_per_cycle
     step = make_step(s, field, grid, elastic, dt, inertia=config.timoshenko)

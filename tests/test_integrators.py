@@ -91,9 +91,10 @@ def test_timoshenko_terms_change_the_speed_very_little():
     s = _model.scale(robot, FLUID, field, timoshenko=True)
     # The option is live (shear and inertia parameters non-zero) ...
     assert float(s.shear) > 0 and float(s.inertia) > 0 and float(s.rotary) > 0
-    # ... and, at Re ~ 1e-5 and L/r = 200, changes the mean speed by far less than 0.1 %.
+    # ... and, at Re ~ 1e-5 and L/r = 200, changes the mean speed by ~1e-5: shear k^2 E I / (kappa A G)
+    # ~ 2e-4 for the tail wave, inertia ~ 1e-8.
     assert u_eb != u_ti
-    assert abs(u_ti - u_eb) / abs(u_eb) < 1e-3
+    assert abs(u_ti - u_eb) / abs(u_eb) < 1e-4
 
 
 def test_switching_field_reaches_the_second_fields_periodic_state():
