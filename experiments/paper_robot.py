@@ -37,7 +37,7 @@ def measured_speeds():
     out = {}
     with open(MEASUREMENTS) as fh:
         for row in csv.DictReader(fh):
-            if row["quantity"] == "mean_speed" and row["frequency_Hz"] == "1":
+            if row["quantity"] == "mean_speed" and float(row["frequency_Hz"] or "nan") == 1.0:
                 out[(row["mode"], float(row["viscosity_Pa_s"]))] = (
                     float(row["value"]), float(row["uncertainty"]))
     return out

@@ -66,7 +66,8 @@ def slope_matrix(n_nodes):
 
 
 def second_difference_matrix(n_nodes):
-    """d2/dq2 at nodes 1..N-1 of a nodal load (N-1 values), zero-slope ends, for Eq 3's f_qq."""
+    """d2/dq2 at nodes 1..N-1 of a tail quantity that vanishes at the clamp (phi, or phi_tt for
+    Eq 3's rotary inertia), with zero slope at the free tip."""
     n = n_nodes - 1
     h = 1.0 / n
     m = np.zeros((n, n))
@@ -76,6 +77,7 @@ def second_difference_matrix(n_nodes):
             m[i, i - 1] = 1.0
         if i < n - 1:
             m[i, i + 1] = 1.0
-    m[0, 0] = -1.0
+    # Node 1's left neighbour is the clamped node (phi_0 = 0, so its entry simply drops);
+    # zero slope at the free tip (ghost value equal to the tip's).
     m[n - 1, n - 1] = -1.0
     return m / h**2

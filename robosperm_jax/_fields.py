@@ -40,10 +40,21 @@ class AbstractField(eqx.Module):
         raise NotImplementedError
 
     def heading_vector(self):
-        """Unit swimming direction: the direction of the field's mean over one period."""
+        """Unit swimming direction: the direction of the field's mean over one period.
+
+        A field whose mean vanishes (one rotating in a plane) has no such direction: override
+        this method; until then the lab x axis is used.
+        """
         t = jnp.arange(64) / (64 * self.frequency)
         mean = jnp.mean(jnp.stack([self(ti) for ti in t]), axis=0)
-        return mean / jnp.linalg.norm(mean)
+        norm = jnp.linalg.norm(mean)
+        ok = norm > 1e-9 * jnp.max(jnp.abs(self(0.0)))
+        return jnp.where(ok, mean / jnp.where(ok, norm, 1.0),
+                         jnp.array([1.0, 0.0, 0.0], dtype=mean.dtype))
+
+    def gradient_at(self, t):
+        """The constant field gradient in force at time t (s), T/m."""
+        return self.gradient
 
     def reference_strength(self):
         return jnp.linalg.norm(self(0.0))
@@ -158,6 +169,10 @@ class SwitchingField(AbstractField):
 
     def field_at(self, t, x):
         return jnp.where(t < self.switch_time, self.first.field_at(t, x), self.second.field_at(t, x))
+
+    def gradient_at(self, t):
+        return jnp.where(t < self.switch_time, self.first.gradient_at(t),
+                         self.second.gradient_at(t))
 
     def heading_vector(self):
         return self.first.heading_vector()

@@ -44,6 +44,8 @@ class State(eqx.Module):
     phi_prev: Array  # (n, 2) tail deflections one step earlier
     phi_rate: Array  # (n, 2) last step's mean dphi/dt
     phi_acc: Array  # (n, 2) its change per unit time (Eq 3's inertia terms, timoshenko only)
+    velocity: Array  # (3,) V at this time, body frame (from the step's implicit balance)
+    angular_velocity: Array  # (3,) Omega at this time, body frame
 
 
 def initial_state(field, n, dtype):
@@ -56,7 +58,8 @@ def initial_state(field, n, dtype):
     zero = jnp.zeros((n, 2), dtype)
     return State(x=jnp.zeros(3, dtype), rot=rotation_from_x(heading), phi=zero,
                  x_prev=jnp.zeros(3, dtype), theta_prev=jnp.zeros(3, dtype), phi_prev=zero,
-                 phi_rate=zero, phi_acc=zero)
+                 phi_rate=zero, phi_acc=zero, velocity=jnp.zeros(3, dtype),
+                 angular_velocity=jnp.zeros(3, dtype))
 
 
 # A rotation extrapolated by more than ~0.3 rad per step (a field that jumps, as at a switch)
@@ -92,13 +95,14 @@ def make_step(s, field, grid, elastic, dt, inertia=False):
         th_ex = jnp.where(first, zero3, _limited(-state.theta_prev))
         phi_ex = jnp.where(first, state.phi, 2.0 * state.phi - state.phi_prev)
         acc = state.phi_acc if inertia else None
-        phi, v, _, theta = implicit_solve(s, field, grid, elastic2, beta, (k + 1) * dt,
+        phi, v, om, theta = implicit_solve(s, field, grid, elastic2, beta, (k + 1) * dt,
                                           state.rot, hist_phi, hist_th, th_ex, x_ex, phi_ex, acc)
         rot = orthonormalize(state.rot @ expm_so3(theta))
         x = hist_x + beta * (rot @ v)
         rate = (phi - state.phi) / dt
         return State(x=x, rot=rot, phi=phi, x_prev=state.x, theta_prev=-theta,
-                     phi_prev=state.phi, phi_rate=rate, phi_acc=(rate - state.phi_rate) / dt)
+                     phi_prev=state.phi, phi_rate=rate, phi_acc=(rate - state.phi_rate) / dt,
+                     velocity=v, angular_velocity=om)
 
     return step
 

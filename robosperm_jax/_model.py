@@ -24,7 +24,7 @@ from jaxtyping import Array
 
 from . import _elastic
 from ._hydro import head_resistance, rft_coefficients
-from ._rotation import dexp_inv, dexp_inv_matrix, expm_so3, hat
+from ._rotation import dexp_inv_matrix, expm_so3, hat
 
 E_X = np.array([1.0, 0.0, 0.0])
 
@@ -44,10 +44,15 @@ class Scaled(eqx.Module):
     head_weight: Array  # (rho_h - rho_f) V_h g tau / (mu L^2)  (Eq 8)
     tail_weight: Array  # (rho_t - rho_f) A L g tau / (mu L^2), per unit q / L
     shear: Array  # E I / (kappa A G L^2), Eq 3's shear correction (0 unless timoshenko)
-    inertia: Array  # rho_t A L / (mu tau), Eq 3's translational inertia (0 unless timoshenko)
-    rotary: Array  # xi / (mu tau L), Eq 3's rotary inertia (0 unless timoshenko)
+    inertia: Array  # rho_t A / (mu tau), Eq 3's translational inertia (0 unless timoshenko)
+    rotary: Array  # xi / (mu tau L^2), Eq 3's rotary inertia (0 unless timoshenko)
     length: Array  # L, m
     period: Array  # tau, s
+
+    @property
+    def head_centre(self):
+        """c_h = [a, 0, 0] from the junction, body frame (SPEC 1.5)."""
+        return jnp.stack([self.head_a, 0.0 * self.head_a, 0.0 * self.head_a])
 
 
 def scale(robot, fluid, field, timoshenko=False) -> Scaled:
@@ -68,10 +73,10 @@ def scale(robot, fluid, field, timoshenko=False) -> Scaled:
         g_mod = robot.shear_modulus
         ei = robot.bending_stiffness
         shear = ei / (kappa * tail_area * g_mod) / length**2
-        inertia = robot.tail_density * tail_area * length / (mu * period)
+        inertia = robot.tail_density * tail_area / (mu * period)
         r_gyr2 = robot.second_moment_of_area / tail_area
         xi = robot.tail_density * tail_area * r_gyr2 * (1 + robot.youngs_modulus / (kappa * g_mod))
-        rotary = xi / (mu * period * length)
+        rotary = xi / (mu * period * length**2)
     else:
         shear = inertia = rotary = zero
     return Scaled(
@@ -161,14 +166,14 @@ class Loads(eqx.Module):
 
 def external_loads(s: Scaled, field, geom: Geometry, grid: Grid, rot, x_junction, t):
     """Magnetic torque m x B and force (m . grad) B at the head, gravity and buoyancy (Eq 8)."""
-    c_h = jnp.stack([s.head_a, 0.0 * s.head_a, 0.0 * s.head_a])
+    c_h = s.head_centre
     x_head_si = (x_junction + rot @ c_h) * s.length
     b_lab = field.field_at(t * s.period, x_head_si)
     b_body = rot.T @ b_lab
     ex = jnp.asarray(E_X, b_body.dtype)
     torque_m = s.moment * jnp.cross(ex, b_body)
     # (m . grad) B in the lab, m = |m| R e_x; scaled by L because grad B is per metre.
-    force_m = s.moment * s.length * (rot.T @ (field.gradient @ (rot @ ex)))
+    force_m = s.moment * s.length * (rot.T @ (field.gradient_at(t * s.period) @ (rot @ ex)))
     g_body = rot.T @ jnp.array([0.0, 0.0, -1.0], b_body.dtype)
     # Buoyant weight of the head at its centre (centre of mass = centre of volume there) and of
     # each tail element at its node: their offsets give the gravitational torque (Eq 8's S F_g).
@@ -229,7 +234,7 @@ def solve_velocities(s: Scaled, field, grid: Grid, elastic, phi, rot, x_junction
     known_f = jnp.sum(wt[:, None] * f0, axis=0)
     known_t = jnp.sum(wt[:, None] * jnp.cross(p[1:], f0), axis=0)
     # Head (Eqs 9-13): U_h = V + Omega x c_h, force -D U_h, torque c_h x F - N Omega.
-    c_h = jnp.stack([s.head_a, 0.0 * s.head_a, 0.0 * s.head_a])
+    c_h = s.head_centre
     d = jnp.diag(jnp.stack([s.d_x, s.d_yz, s.d_yz]))
     n_rot = jnp.diag(jnp.stack([s.n_x, s.n_yz, s.n_yz]))
     proj = jnp.concatenate([jnp.eye(3, dtype=d.dtype), -hat(c_h)], axis=1)  # U_h = P [V; Omega]
@@ -261,7 +266,7 @@ def balance_residuals(s: Scaled, field, grid: Grid, elastic, phi, rot, x_junctio
     weight = grid.w * geom.stretch
     tail_f = jnp.sum(weight[:, None] * f, axis=0)
     tail_t = jnp.sum(weight[:, None] * jnp.cross(geom.p, f), axis=0)
-    c_h = jnp.stack([s.head_a, 0.0 * s.head_a, 0.0 * s.head_a])
+    c_h = s.head_centre
     u_h = vel.velocity + jnp.cross(vel.angular_velocity, c_h)
     head_f = -jnp.stack([s.d_x, s.d_yz, s.d_yz]) * u_h
     head_t = jnp.cross(c_h, head_f) - jnp.stack([s.n_x, s.n_yz, s.n_yz]) * vel.angular_velocity
@@ -274,21 +279,6 @@ def balance_residuals(s: Scaled, field, grid: Grid, elastic, phi, rot, x_junctio
     scale_l = jnp.max(jnp.abs(vel.elastic_load))
     return (jnp.max(jnp.abs(res_f)) / scale_f, jnp.max(jnp.abs(res_t)) / scale_t,
             jnp.max(jnp.abs(lat)) / scale_l)
-
-
-def state_rate(s, field, grid, elastic, y, t, rot_n, phi_acc=None):
-    """The semi-discrete system dy/dt for y = [X (3), theta (3), phi (2n)], R = R_n exp(theta).
-
-    X is the junction position (lab, in L), theta the rotation vector relative to R_n (body).
-    """
-    n = grid.bending.shape[0]
-    x = y[:3]
-    theta = y[3:6]
-    phi = y[6:].reshape(n, 2)
-    rot = rot_n @ expm_so3(theta)
-    vel = solve_velocities(s, field, grid, elastic, phi, rot, x, t, phi_acc)
-    return jnp.concatenate([rot @ vel.velocity, dexp_inv(theta, vel.angular_velocity),
-                            vel.phi_rate.reshape(-1)])
 
 
 def implicit_solve(s: Scaled, field, grid: Grid, elastic2, beta, t, rot_n, hist_phi, hist_theta,
@@ -330,7 +320,6 @@ def implicit_solve(s: Scaled, field, grid: Grid, elastic2, beta, t, rot_n, hist_
         jnp.concatenate([jnp.diag(k_ll[:, 0, 0]), jnp.diag(k_ll[:, 0, 1])], axis=1),
         jnp.concatenate([jnp.diag(k_ll[:, 1, 0]), jnp.diag(k_ll[:, 1, 1])], axis=1)], axis=0)
     l_pp = elastic2 + drag
-    l_px = (w1[:, None, None] * kp[1:, 1:, :]).transpose(1, 0, 2).reshape(2 * n, 6)
     hist_c = hist_phi.T.reshape(-1)  # component-major
     rhs_l = drag @ hist_c
     if phi_acc is not None:  # Eq 3's inertia at first order (SPEC 1.4): an explicit load
@@ -338,7 +327,7 @@ def implicit_solve(s: Scaled, field, grid: Grid, elastic2, beta, t, rot_n, hist_
         rhs_l = rhs_l - load.T.reshape(-1)
     # Rigid rows: sum_j W_j P_j^T K_j P_j + head, and the coupling to the new deformation rate.
     r_xx = jnp.einsum("j,jab->ab", weight, pkp)
-    c_h = jnp.stack([s.head_a, 0.0 * s.head_a, 0.0 * s.head_a])
+    c_h = s.head_centre
     d = jnp.diag(jnp.stack([s.d_x, s.d_yz, s.d_yz]))
     head_p = jnp.concatenate([eye3, -hat(c_h)], axis=1)  # U_h = V + Omega x c_h (Eqs 9-13)
     r_xx = r_xx + head_p.T @ d @ head_p
@@ -346,9 +335,10 @@ def implicit_solve(s: Scaled, field, grid: Grid, elastic2, beta, t, rot_n, hist_
     # Columns 1, 2 (y, z) of P^T K P are P^T K_{., l}: the drag of the deformation rate.
     r_xp = (wb[:, None, None] * pkp[1:, :, 1:3]).transpose(1, 2, 0).reshape(6, 2 * n)
     ext = external_loads(s, field, geom, grid, rot, x_ex, t)
-    # Magnetic torque m e_x x B_body at theta_{n+1} = theta_ex + delta: B_body -> B_body + B_body
+    # Magnetic torque m e_x x B_body at theta_{n+1} ~ theta_ex + delta: B_body -> B_body + B_body
     # x delta to first order, so d torque / d delta = m [e_x]x [B_body]x; the torque's stiffness
-    # (the head's alignment) is thereby implicit.
+    # (the head's alignment) is thereby implicit. (delta = theta_{n+1} - theta_ex is O(dt^2);
+    # omitting the right Jacobian at theta_ex = O(dt) makes an O(dt^3) error.)
     b_body = rot.T @ field.field_at(t * s.period, (x_ex + rot @ c_h) * s.length)
     m_theta = s.moment * hat(jnp.asarray(E_X, dtype)) @ hat(b_body)
     dexp = dexp_inv_matrix(theta_ex)

@@ -26,9 +26,11 @@ def expm_so3(theta):
 
 
 def dexp_inv_matrix(theta):
-    """The 3x3 map omega -> d theta/dt for R = R_n exp([theta]), body angular velocity omega.
+    """The 3x3 map Omega -> d theta/dt for R = R_n exp([theta]) with Omega in the body frame.
 
-    dexp^-1 = I - [theta]/2 + c(|theta|) [theta]^2, c = (1 - (t/2) cot(t/2)) / t^2 -> 1/12.
+    d/dt exp([theta]) = exp([theta]) [J_r(theta) theta_dot]x, so theta_dot = J_r^-1 Omega with
+    the inverse right Jacobian J_r^-1 = I + [theta]/2 + c [theta]^2,
+    c = (1 - (t/2) cot(t/2)) / t^2 -> 1/12.
     """
     t2 = jnp.sum(theta**2)
     small = t2 < 1e-8
@@ -36,12 +38,7 @@ def dexp_inv_matrix(theta):
     t = jnp.sqrt(t2s)
     c = jnp.where(small, 1.0 / 12.0 + t2 / 720.0, (1.0 - 0.5 * t / jnp.tan(0.5 * t)) / t2s)
     k = hat(theta)
-    return jnp.eye(3, dtype=theta.dtype) - 0.5 * k + c * (k @ k)
-
-
-def dexp_inv(theta, omega):
-    """d theta/dt for R = R_n exp([theta]) with body angular velocity omega (exact)."""
-    return dexp_inv_matrix(theta) @ omega
+    return jnp.eye(3, dtype=theta.dtype) + 0.5 * k + c * (k @ k)
 
 
 def orthonormalize(r):

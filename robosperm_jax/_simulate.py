@@ -44,7 +44,7 @@ class Result(eqx.Module):
             "sab,snb->sna", self.orientation, self.tail_shape)
 
 
-def transient_cycles(robot, fluid, field, config=None, decay=10.0, max_cycles=400):
+def transient_cycles(robot, fluid, field, decay=10.0, max_cycles=400):
     """Periods to simulate before averaging, from the slowest relaxation times (SPEC 1.9).
 
     - Magnetic alignment: tau_m = R_rot / (m |B|), R_rot the rotational drag of the robot held
@@ -80,7 +80,7 @@ def transient_cycles(robot, fluid, field, config=None, decay=10.0, max_cycles=40
 def _resolve_transient(robot, fluid, field, config):
     if config.n_transient is not None:
         return config.n_transient
-    return transient_cycles(robot, fluid, field, config)
+    return transient_cycles(robot, fluid, field)
 
 
 @functools.partial(jax.jit, static_argnames=("config", "n_transient", "full"))
@@ -104,7 +104,7 @@ def _run(robot, fluid, field, config, n_transient, full=True):
     saved = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[None], b]), start, saved)
     heading = jnp.asarray(field.heading_vector(), dtype)
     length = s.length
-    c_h = jnp.stack([s.head_a, 0.0 * s.head_a, 0.0 * s.head_a])
+    c_h = s.head_centre
     head = (saved.x + jnp.einsum("sab,b->sa", saved.rot, c_h)) * length
     duration = config.n_cycles * s.period
     mean_vel = (head[-1] - head[0]) / duration

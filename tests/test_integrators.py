@@ -55,7 +55,7 @@ def test_scan_agrees_with_diffrax_kvaerno5(field):
     disp = (head(sol.ys[1]) - head(sol.ys[0])) * float(s.length)
     u_ref = float(disp @ field.heading_vector()) / (n_cyc * float(s.period))
     assert abs(u_ref) > 1e-7
-    np.testing.assert_allclose(u_scan, u_ref, rtol=5e-3)
+    np.testing.assert_allclose(u_scan, u_ref, rtol=5e-4)  # measured 1.8e-4 and 1.3e-4
 
 
 def _quat_mul(a, b):

@@ -49,7 +49,8 @@ def test_reversing_the_sweep_phase_leaves_the_speed_unchanged():
     field = rsj.PlanarField(frequency=1.0)
     shifted = TimeShifted(field, 0.5)  # cos(2 pi f t) -> -cos(2 pi f t)
     u0, u1 = speed(robot, fluid, field), speed(robot, fluid, shifted)
-    np.testing.assert_allclose(u1, u0, rtol=2e-3)
+    # The reversed run is the mirror image (y -> -y) of the original, initial state included.
+    np.testing.assert_allclose(u1, u0, rtol=1e-9)
 
 
 def test_mirroring_the_helical_sense_leaves_the_speed_unchanged():
@@ -65,7 +66,9 @@ def test_helical_is_twice_planar_at_small_angles():
     up = speed(robot, fluid, rsj.PlanarField(sweep=angle))
     uh = speed(robot, fluid, rsj.HelicalField(cone_angle=angle))
     assert up > 0
-    np.testing.assert_allclose(uh / up, 2.0, rtol=0.03)
+    # Linear theory: a helix is two planar waves in quadrature, so the speed doubles; the
+    # residue (~0.6 % at 0.1 rad) is second order in the angle.
+    np.testing.assert_allclose(uh / up, 2.0, rtol=0.01)
 
 
 BOX_CONFIG = rsj.SimConfig(n_nodes=16, steps_per_cycle=64, shapes_per_cycle=16, n_cycles=1,
@@ -108,4 +111,27 @@ def test_float32_agrees_with_float64():
     u64 = speed(rsj.Robot(), GRAVITY_OFF, rsj.PlanarField())
     from robosperm_jax._simulate import _run
     assert _run(robot, fluid, field, COARSE, 1, full=False).dtype == f32
-    np.testing.assert_allclose(u32, u64, rtol=0.01)
+    np.testing.assert_allclose(u32, u64, rtol=1e-4)
+
+
+def test_implicit_step_satisfies_the_balance_at_the_new_state_to_second_order():
+    # The step solves the balance on extrapolated geometry; at the new state the exact
+    # instantaneous balance (`solve_velocities`) must give the same (V, Omega) up to O(dt^2).
+    robot, field = rsj.Robot(), rsj.HelicalField(frequency=1.0)
+    s = _model.scale(robot, GRAVITY_OFF, field)
+    grid = _model.Grid.make(16, jnp.float64)
+    elastic = _model.elastic_operator(s, grid)
+    errors = []
+    for steps in (128, 256, 512):
+        dt = 1.0 / steps
+        step = _integrate.make_step(s, field, grid, elastic, dt)
+        state = _integrate.initial_state(field, 15, jnp.float64)
+        state, _ = _integrate.scan_steps(step, state, 0, 3, steps // 2, save=False)  # 1.5 periods
+        exact = _model.solve_velocities(s, field, grid, elastic, state.phi, state.rot, state.x,
+                                        3 * (steps // 2) * dt)
+        xi = jnp.concatenate([state.velocity, state.angular_velocity])
+        ref = jnp.concatenate([exact.velocity, exact.angular_velocity])
+        errors.append(float(jnp.max(jnp.abs(xi - ref)) / jnp.max(jnp.abs(ref))))
+    errors = np.array(errors)
+    assert errors[0] < 0.05  # measured 1.7e-2, 3.7e-3, 8.5e-4
+    assert np.all(np.log2(errors[:-1] / errors[1:]) > 1.8), errors

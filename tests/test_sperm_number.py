@@ -17,13 +17,19 @@ def test_standard_sperm_number_value_and_scaling():
                                2 * sp, rtol=1e-12)
 
 
-def test_paper_convention_helical_over_planar_frequency_ratio():
-    # Fig 7: equal Sp needs f_helical / f_planar = G / E = 1 / (2 (1 + nu)) (SPEC 1.9).
-    robot, fluid = rsj.Robot(), rsj.Fluid(viscosity=5.0)
-    target = 2.1
-    f = np.logspace(-2, 3, 20001)
-    spp = np.asarray(rsj.sperm_number(robot, fluid, f, mode="planar", convention="paper"))
-    sph = np.asarray(rsj.sperm_number(robot, fluid, f, mode="helical", convention="paper"))
-    fp = np.interp(target, spp, f)
-    fh = np.interp(target, sph, f)
-    np.testing.assert_allclose(fh / fp, 1 / (2 * (1 + 0.4)), rtol=2e-3)
+def test_paper_convention_values():
+    # The printed planar formula L (8 f C_n / (r^4 E))^(1/4) is the standard one, since
+    # 8 / r^4 = 2 pi / I for I = pi r^4 / 4; the helical one replaces E by G = E / (2 (1 + nu)).
+    robot = rsj.Robot()
+    for mu, f in [(1.0, 19.7), (5.0, 11.1), (10.0, 5.5)]:
+        fluid = rsj.Fluid(viscosity=mu)
+        std = float(rsj.sperm_number(robot, fluid, f))
+        pp = float(rsj.sperm_number(robot, fluid, f, mode="planar", convention="paper"))
+        ph = float(rsj.sperm_number(robot, fluid, f, mode="helical", convention="paper"))
+        np.testing.assert_allclose(pp, std, rtol=1e-12)
+        np.testing.assert_allclose(ph / pp, (2 * (1 + 0.4)) ** 0.25, rtol=1e-12)
+    # SPEC 1.9: at the paper's Fig 7 helical crossing (1 Pa s, 19.7 Hz) the printed formula
+    # gives ~7.3, not the quoted 2.1.
+    ph = float(rsj.sperm_number(robot, rsj.Fluid(viscosity=1.0), 19.7, mode="helical",
+                                convention="paper"))
+    np.testing.assert_allclose(ph, 7.3, rtol=0.01)
