@@ -25,9 +25,7 @@ import argparse
 import csv
 import io
 import math
-import os
 import pathlib
-import tempfile
 import time
 
 import jax
@@ -42,6 +40,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
 import robosperm_jax as rsj  # noqa: E402
+from _common import atomic_write  # noqa: E402
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 
@@ -63,21 +62,6 @@ for _p in (FULL, QUICK):
     if DEFAULTS[1] < _p["steps_ref"]:
         _p["steps"] = sorted(set(_p["steps"]) | {DEFAULTS[1]})
 MODES = {"planar": rsj.PlanarField, "helical": rsj.HelicalField}
-
-
-def atomic_write(path, data, mode="w"):
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, mode) as fh:
-            fh.write(data)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp creates 0600; give the usual permissions
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 class Runner:

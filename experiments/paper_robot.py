@@ -7,9 +7,7 @@ The magnetic moment and field strength are uncalibrated estimates (see the print
 
 import argparse
 import csv
-import os
 import pathlib
-import tempfile
 
 import jax
 
@@ -23,6 +21,7 @@ import numpy as np  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
 import robosperm_jax as rsj  # noqa: E402
+from _common import atomic_write  # noqa: E402
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 MEASUREMENTS = ROOT.parent / "shared" / "data" / "paper_measurements.csv"
@@ -41,13 +40,6 @@ def measured_speeds():
                 out[(row["mode"], float(row["viscosity_Pa_s"]))] = (
                     float(row["value"]), float(row["uncertainty"]))
     return out
-
-
-def atomic_write(path, text):
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
-    with os.fdopen(fd, "w") as fh:
-        fh.write(text)
-    os.replace(tmp, path)
 
 
 def plot_cycle(res, mode, mu, path):

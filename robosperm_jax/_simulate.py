@@ -40,8 +40,12 @@ class Result(eqx.Module):
 
     def tail_lab(self):
         """(S, N, 3) tail node positions in the lab, m."""
-        return self.junction_position[:, None, :] + jnp.einsum(
-            "sab,snb->sna", self.orientation, self.tail_shape)
+        return _lab_points(self.junction_position, self.orientation, self.tail_shape)
+
+
+def _lab_points(junction, rot, body_points):
+    """Body-frame points (S, N, 3) of a robot at `junction` (S, 3) turned by `rot` (S, 3, 3)."""
+    return junction[:, None, :] + jnp.einsum("sab,snb->sna", rot, body_points)
 
 
 def transient_cycles(robot, fluid, field, decay=10.0, max_cycles=400):
@@ -114,11 +118,14 @@ def _run(robot, fluid, field, config, n_transient, full=True):
     k = config.shapes_per_cycle
     per_cycle = head[k::k] - head[:-k:k]
     cycle_speeds = per_cycle @ heading / s.period
-    up = jnp.array([0.0, 0.0, 1.0], dtype)
-    side = jnp.cross(up, heading)
+    # The horizontal direction across the heading (y for heading x); none for a vertical heading.
+    side = jnp.cross(jnp.array([0.0, 0.0, 1.0], dtype), heading)
     side_norm = jnp.linalg.norm(side)
-    lateral = jnp.where(side_norm > 1e-12, jnp.dot(mean_vel, side / jnp.where(
-        side_norm > 0, side_norm, 1.0)), 0.0)
+    horizontal = side_norm > 1e-12
+    e1 = jnp.where(horizontal, side / jnp.where(horizontal, side_norm, 1.0),
+                   jnp.array([0.0, 1.0, 0.0], dtype))
+    e2 = jnp.cross(heading, e1)
+    lateral = jnp.where(horizontal, mean_vel @ e1, 0.0)
     sinking = -mean_vel[2]
     axis = saved.rot[:, :, 0]
     wobble = jnp.max(jnp.arccos(jnp.clip(axis @ heading, -1.0, 1.0)))
@@ -128,14 +135,11 @@ def _run(robot, fluid, field, config, n_transient, full=True):
     shape_body = jnp.concatenate(
         [jnp.broadcast_to(-q[None, :, None], lat_body.shape[:2] + (1,)), lat_body], axis=2)
     junction = saved.x * length
-    tail_lab = junction[:, None, :] + jnp.einsum("sab,snb->sna", saved.rot, shape_body) * length
+    tail_lab = _lab_points(junction, saved.rot, shape_body * length)
     # Lateral displacement observed in the lab about the mean swimming line (SPEC 1.9).
     times = first_avg * dt * s.period + jnp.arange(n_save + 1) * s.period / k
     line = head[0] + (times - times[0])[:, None] * mean_vel
     rel = tail_lab - line[:, None, :]
-    e1 = jnp.where(side_norm > 1e-12, side / jnp.where(side_norm > 0, side_norm, 1.0),
-                   jnp.array([0.0, 1.0, 0.0], dtype))
-    e2 = jnp.cross(heading, e1)
     lat_lab = jnp.stack([rel @ e1, rel @ e2], axis=-1)[:-1]
     amp, wl = wave_fit(lat_lab, q * length, k)
     return Result(

@@ -1,6 +1,5 @@
 """Small shared fixtures of the physics tests."""
 
-import equinox as eqx
 import jax.numpy as jnp
 
 import robosperm_jax as rsj
@@ -14,11 +13,10 @@ def speed(robot, fluid, field, config=COARSE):
     return float(_run(robot, fluid, field, config, config.n_transient, full=False))
 
 
-class TimeShifted(rsj.AbstractField):
-    """A user field: `base` delayed by `shift` seconds (reverses a planar sweep's phase)."""
+class _Derived(rsj.AbstractField):
+    """A user field built from `base`: frequency, gradient, heading and strength forwarded."""
 
     base: rsj.AbstractField
-    shift: float
 
     @property
     def frequency(self):
@@ -27,35 +25,25 @@ class TimeShifted(rsj.AbstractField):
     @property
     def gradient(self):
         return self.base.gradient
+
+    def heading_vector(self):
+        return self.base.heading_vector()
+
+    def reference_strength(self):
+        return self.base.reference_strength()
+
+
+class TimeShifted(_Derived):
+    """`base` delayed by `shift` seconds (reverses a planar sweep's phase)."""
+
+    shift: float
 
     def __call__(self, t):
         return self.base(t + self.shift)
 
-    def heading_vector(self):
-        return self.base.heading_vector()
 
-    def reference_strength(self):
-        return self.base.reference_strength()
-
-
-class Mirrored(rsj.AbstractField):
-    """A user field: `base` reflected through the lab x-y plane (helical sense reversed)."""
-
-    base: rsj.AbstractField
-
-    @property
-    def frequency(self):
-        return self.base.frequency
-
-    @property
-    def gradient(self):
-        return self.base.gradient
+class Mirrored(_Derived):
+    """`base` reflected through the lab x-y plane (the helical sense reversed)."""
 
     def __call__(self, t):
         return self.base(t) * jnp.array([1.0, 1.0, -1.0])
-
-    def heading_vector(self):
-        return self.base.heading_vector()
-
-    def reference_strength(self):
-        return self.base.reference_strength()
