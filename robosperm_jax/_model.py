@@ -12,8 +12,12 @@ components) and the tail's deformation rate; they solve one linear problem (Eq 7
 - each tail node: E I phi'''' = f_lat |dp/dq| (Eq 3, SPEC 1.3-1.4), with the RFT drag
   f = -[C_t t t^T + C_n (I - t t^T)] (V + Omega x p + dp/dt) (Eqs 4-5 as read in SPEC 5);
 - the whole robot: head drag (Eqs 9-13) + tail drag + magnetic (Eq 8) + gravity (Eq 8) = 0.
-The lateral balance gives dphi/dt node by node in closed form (2x2 Sherman-Morrison); the
-remaining 6x6 symmetric positive definite resistance problem gives (V, Omega).
+Two forms of the same balance live here:
+- `solve_velocities`, the instantaneous problem for a given shape (the semi-discrete ODE's
+  right-hand side): the lateral balance gives dphi/dt node by node in closed form (2x2
+  Sherman-Morrison) and a 6x6 symmetric positive definite resistance problem gives (V, Omega).
+  The tests use it (residuals, the diffrax reference);
+- `implicit_solve`, the time step's linearly implicit BDF2 system (see `_integrate`).
 """
 
 import equinox as eqx
@@ -162,6 +166,7 @@ class Loads(eqx.Module):
 
     force: Array  # (3,) magnetic + gravity, at the junction's generalised coordinates
     torque: Array  # (3,) about the junction
+    b_body: Array  # (3,) the field at the head centre, body frame, T
 
 
 def external_loads(s: Scaled, field, geom: Geometry, grid: Grid, rot, x_junction, t):
@@ -183,7 +188,7 @@ def external_loads(s: Scaled, field, geom: Geometry, grid: Grid, rot, x_junction
         jnp.sum(tail_w[:, None] * geom.p, axis=0), g_body)
     force = force_m + force_g
     torque = torque_m + jnp.cross(c_h, force_m) + torque_g
-    return Loads(force=force, torque=torque)
+    return Loads(force=force, torque=torque, b_body=b_body)
 
 
 class Velocities(eqx.Module):
@@ -339,8 +344,7 @@ def implicit_solve(s: Scaled, field, grid: Grid, elastic2, beta, t, rot_n, hist_
     # x delta to first order, so d torque / d delta = m [e_x]x [B_body]x; the torque's stiffness
     # (the head's alignment) is thereby implicit. (delta = theta_{n+1} - theta_ex is O(dt^2);
     # omitting the right Jacobian at theta_ex = O(dt) makes an O(dt^3) error.)
-    b_body = rot.T @ field.field_at(t * s.period, (x_ex + rot @ c_h) * s.length)
-    m_theta = s.moment * hat(jnp.asarray(E_X, dtype)) @ hat(b_body)
+    m_theta = s.moment * hat(jnp.asarray(E_X, dtype)) @ hat(ext.b_body)
     dexp = dexp_inv_matrix(theta_ex)
     rhs_r = r_xp @ hist_c + jnp.concatenate(
         [ext.force, ext.torque + m_theta @ (hist_theta - theta_ex)])
