@@ -39,7 +39,8 @@ class State(eqx.Module):
     x: Array  # (3,) junction position
     rot: Array  # (3, 3) lab <- body rotation
     phi: Array  # (n, 2) tail deflections at nodes 1..N-1
-    x_prev: Array  # (3,) junction position one step earlier
+    dx_prev: Array  # (3,) the last step's displacement x_n - x_{n-1} (increments keep float32
+    #   positions accurate: x is only ever updated by one rounding per step)
     theta_prev: Array  # (3,) previous orientation in local coordinates at rot (-last increment)
     phi_prev: Array  # (n, 2) tail deflections one step earlier
     phi_rate: Array  # (n, 2) last step's mean dphi/dt
@@ -57,7 +58,7 @@ def initial_state(field, n, dtype):
                         jnp.asarray(field.heading_vector(), dtype))
     zero = jnp.zeros((n, 2), dtype)
     return State(x=jnp.zeros(3, dtype), rot=rotation_from_x(heading), phi=zero,
-                 x_prev=jnp.zeros(3, dtype), theta_prev=jnp.zeros(3, dtype), phi_prev=zero,
+                 dx_prev=jnp.zeros(3, dtype), theta_prev=jnp.zeros(3, dtype), phi_prev=zero,
                  phi_rate=zero, phi_acc=zero, velocity=jnp.zeros(3, dtype),
                  angular_velocity=jnp.zeros(3, dtype))
 
@@ -88,19 +89,20 @@ def make_step(s, field, grid, elastic, dt, inertia=False):
         first = k == 0
         beta = jnp.where(first, 1.0, BDF2_BETA) * dt
         zero3 = jnp.zeros(3, state.x.dtype)
-        hist_x = jnp.where(first, state.x, (4.0 * state.x - state.x_prev) / 3.0)
         hist_th = jnp.where(first, zero3, -state.theta_prev / 3.0)
         hist_phi = jnp.where(first, state.phi, (4.0 * state.phi - state.phi_prev) / 3.0)
-        x_ex = jnp.where(first, state.x, 2.0 * state.x - state.x_prev)
+        x_ex = state.x + jnp.where(first, 0.0, state.dx_prev)
         th_ex = jnp.where(first, zero3, _limited(-state.theta_prev))
         phi_ex = jnp.where(first, state.phi, 2.0 * state.phi - state.phi_prev)
         acc = state.phi_acc if inertia else None
         phi, v, om, theta = implicit_solve(s, field, grid, elastic2, beta, (k + 1) * dt,
                                           state.rot, hist_phi, hist_th, th_ex, x_ex, phi_ex, acc)
         rot = orthonormalize(state.rot @ expm_so3(theta))
-        x = hist_x + beta * (rot @ v)
+        # BDF2: x_{n+1} - x_n = (x_n - x_{n-1}) / 3 + beta R V (backward Euler at the first step).
+        dx = jnp.where(first, 0.0, state.dx_prev / 3.0) + beta * (rot @ v)
+        x = state.x + dx
         rate = (phi - state.phi) / dt
-        return State(x=x, rot=rot, phi=phi, x_prev=state.x, theta_prev=-theta,
+        return State(x=x, rot=rot, phi=phi, dx_prev=dx, theta_prev=-theta,
                      phi_prev=state.phi, phi_rate=rate, phi_acc=(rate - state.phi_rate) / dt,
                      velocity=v, angular_velocity=om)
 

@@ -1,5 +1,9 @@
 """Physics of the model: balances, the scallop theorem, symmetries, the small-angle limit."""
 
+import os
+import subprocess
+import sys
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -135,3 +139,16 @@ def test_implicit_step_satisfies_the_balance_at_the_new_state_to_second_order():
     errors = np.array(errors)
     assert errors[0] < 0.05  # measured 1.7e-2, 3.7e-3, 8.5e-4
     assert np.all(np.log2(errors[:-1] / errors[1:]) > 1.8), errors
+
+
+def test_float32_session_at_the_default_resolution():
+    # A user who never enables x64 gets float32 throughout (SPEC 2: "float32 must also work").
+    code = ("import robosperm_jax as rsj\n"
+            "r = rsj.simulate(rsj.Robot(), rsj.Fluid(), rsj.PlanarField())\n"
+            "print(r.mean_speed.dtype, float(r.mean_speed))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         env={**os.environ, "JAX_ENABLE_X64": "0"})
+    dtype, u32 = out.stdout.split()
+    assert dtype == "float32"
+    u64 = float(rsj.simulate(rsj.Robot(), rsj.Fluid(), rsj.PlanarField()).mean_speed)
+    np.testing.assert_allclose(float(u32), u64, rtol=1e-2)  # measured 3.6e-3
