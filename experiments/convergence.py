@@ -238,26 +238,22 @@ def main():
       "order p = ln(|e_(k-1)| / |e_k|) / ln(h_(k-1) / h_k), with h = 1/(n_nodes - 1) in space "
       "and h = 1/steps_per_cycle in time; it uses errors against the reference, so it is "
       "inflated where the error approaches the reference's own error.\n\n")
+    def study_table(study, key, header):
+        w(f"| mode | {header} | mean speed (um/s) | rel. error | observed order |\n")
+        w("|---|---:|---:|---:|---:|\n")
+        for r in rows:
+            if r["study"] == study:
+                ref_tag = " (ref)" if r["reference"] else ""
+                w(f"| {r['mode']} | {r[key]}{ref_tag} | {r['speed_um_s']:.6f} | "
+                  f"{'-' if r['reference'] else fmt(r['rel_error'], '+.3e')} | "
+                  f"{fmt(r['observed_order'], '.2f')} |\n")
+
     w(f"## (a) Space: n_nodes at steps_per_cycle = {s_fine} "
       f"(reference n_nodes = {p['node_ref']})\n\n")
-    w("| mode | n_nodes | mean speed (um/s) | rel. error | observed order |\n")
-    w("|---|---:|---:|---:|---:|\n")
-    for r in rows:
-        if r["study"] == "space":
-            ref_tag = " (ref)" if r["reference"] else ""
-            w(f"| {r['mode']} | {r['n_nodes']}{ref_tag} | {r['speed_um_s']:.6f} | "
-              f"{'-' if r['reference'] else fmt(r['rel_error'], '+.3e')} | "
-              f"{fmt(r['observed_order'], '.2f')} |\n")
+    study_table("space", "n_nodes", "n_nodes")
     w(f"\n## (b) Time: steps_per_cycle at n_nodes = {n0} "
       f"(reference steps_per_cycle = {s_ref})\n\n")
-    w("| mode | steps_per_cycle | mean speed (um/s) | rel. error | observed order |\n")
-    w("|---|---:|---:|---:|---:|\n")
-    for r in rows:
-        if r["study"] == "time":
-            ref_tag = " (ref)" if r["reference"] else ""
-            w(f"| {r['mode']} | {r['steps_per_cycle']}{ref_tag} | {r['speed_um_s']:.6f} | "
-              f"{'-' if r['reference'] else fmt(r['rel_error'], '+.3e')} | "
-              f"{fmt(r['observed_order'], '.2f')} |\n")
+    study_table("time", "steps_per_cycle", "steps_per_cycle")
 
     issues = []
     for mode in MODES:

@@ -61,7 +61,7 @@ class AbstractField(eqx.Module):
 
     def field_at(self, t, x):
         """B at time t (s) and lab position x (m): the uniform part plus the constant gradient."""
-        return self(t) + self.gradient @ x
+        return self(t) + self.gradient_at(t) @ x
 
 
 class PlanarField(AbstractField):
@@ -160,15 +160,8 @@ class SwitchingField(AbstractField):
     def frequency(self):
         return self.first.frequency
 
-    @property
-    def gradient(self):
-        return self.first.gradient
-
     def __call__(self, t):
         return jnp.where(t < self.switch_time, self.first(t), self.second(t))
-
-    def field_at(self, t, x):
-        return jnp.where(t < self.switch_time, self.first.field_at(t, x), self.second.field_at(t, x))
 
     def gradient_at(self, t):
         return jnp.where(t < self.switch_time, self.first.gradient_at(t),

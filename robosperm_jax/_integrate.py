@@ -43,8 +43,7 @@ class State(eqx.Module):
     #   positions accurate: x is only ever updated by one rounding per step)
     theta_prev: Array  # (3,) previous orientation in local coordinates at rot (-last increment)
     phi_prev: Array  # (n, 2) tail deflections one step earlier
-    phi_rate: Array  # (n, 2) last step's mean dphi/dt
-    phi_acc: Array  # (n, 2) its change per unit time (Eq 3's inertia terms, timoshenko only)
+    phi_acc: Array  # (n, 2) (phi - 2 phi_prev + phi_prev_prev) / dt^2 (Eq 3's inertia terms)
     velocity: Array  # (3,) V at this time, body frame (from the step's implicit balance)
     angular_velocity: Array  # (3,) Omega at this time, body frame
 
@@ -59,7 +58,7 @@ def initial_state(field, n, dtype):
     zero = jnp.zeros((n, 2), dtype)
     return State(x=jnp.zeros(3, dtype), rot=rotation_from_x(heading), phi=zero,
                  dx_prev=jnp.zeros(3, dtype), theta_prev=jnp.zeros(3, dtype), phi_prev=zero,
-                 phi_rate=zero, phi_acc=zero, velocity=jnp.zeros(3, dtype),
+                 phi_acc=zero, velocity=jnp.zeros(3, dtype),
                  angular_velocity=jnp.zeros(3, dtype))
 
 
@@ -101,9 +100,9 @@ def make_step(s, field, grid, elastic, dt, inertia=False):
         # BDF2: x_{n+1} - x_n = (x_n - x_{n-1}) / 3 + beta R V (backward Euler at the first step).
         dx = jnp.where(first, 0.0, state.dx_prev / 3.0) + beta * (rot @ v)
         x = state.x + dx
-        rate = (phi - state.phi) / dt
+        rate, rate_prev = (phi - state.phi) / dt, (state.phi - state.phi_prev) / dt
         return State(x=x, rot=rot, phi=phi, dx_prev=dx, theta_prev=-theta,
-                     phi_prev=state.phi, phi_rate=rate, phi_acc=(rate - state.phi_rate) / dt,
+                     phi_prev=state.phi, phi_acc=(rate - rate_prev) / dt,
                      velocity=v, angular_velocity=om)
 
     return step

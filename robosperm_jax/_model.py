@@ -191,6 +191,15 @@ def external_loads(s: Scaled, field, geom: Geometry, grid: Grid, rot, x_junction
     return Loads(force=force, torque=torque, b_body=b_body)
 
 
+def head_resistance_matrix(s: Scaled):
+    """(6, 6) resistance of the head about the junction, acting on [V; Omega] (Eqs 9-13):
+    U_h = V + Omega x c_h = P [V; Omega], force -D U_h, torque c_h x F - N Omega."""
+    d = jnp.diag(jnp.stack([s.d_x, s.d_yz, s.d_yz]))
+    proj = jnp.concatenate([jnp.eye(3, dtype=d.dtype), -hat(s.head_centre)], axis=1)
+    head = proj.T @ d @ proj
+    return head.at[3:, 3:].add(jnp.diag(jnp.stack([s.n_x, s.n_yz, s.n_yz])))
+
+
 class Velocities(eqx.Module):
     velocity: Array  # (3,) junction velocity V, body frame
     angular_velocity: Array  # (3,) Omega, body frame
@@ -238,13 +247,7 @@ def solve_velocities(s: Scaled, field, grid: Grid, elastic, phi, rot, x_junction
     f0 = jnp.concatenate([f0x[1:, None], g], axis=1)  # (n, 3)
     known_f = jnp.sum(wt[:, None] * f0, axis=0)
     known_t = jnp.sum(wt[:, None] * jnp.cross(p[1:], f0), axis=0)
-    # Head (Eqs 9-13): U_h = V + Omega x c_h, force -D U_h, torque c_h x F - N Omega.
-    c_h = s.head_centre
-    d = jnp.diag(jnp.stack([s.d_x, s.d_yz, s.d_yz]))
-    n_rot = jnp.diag(jnp.stack([s.n_x, s.n_yz, s.n_yz]))
-    proj = jnp.concatenate([jnp.eye(3, dtype=d.dtype), -hat(c_h)], axis=1)  # U_h = P [V; Omega]
-    head = proj.T @ d @ proj
-    head = head.at[3:, 3:].add(n_rot)
+    head = head_resistance_matrix(s)
     ext = external_loads(s, field, geom, grid, rot, x_junction, t)
     rhs = jnp.concatenate([known_f + ext.force, known_t + ext.torque])
     xi = jnp.linalg.solve(resist + head, rhs)  # Eq 7
@@ -332,11 +335,7 @@ def implicit_solve(s: Scaled, field, grid: Grid, elastic2, beta, t, rot_n, hist_
         rhs_l = rhs_l - load.T.reshape(-1)
     # Rigid rows: sum_j W_j P_j^T K_j P_j + head, and the coupling to the new deformation rate.
     r_xx = jnp.einsum("j,jab->ab", weight, pkp)
-    c_h = s.head_centre
-    d = jnp.diag(jnp.stack([s.d_x, s.d_yz, s.d_yz]))
-    head_p = jnp.concatenate([eye3, -hat(c_h)], axis=1)  # U_h = V + Omega x c_h (Eqs 9-13)
-    r_xx = r_xx + head_p.T @ d @ head_p
-    r_xx = r_xx.at[3:, 3:].add(jnp.diag(jnp.stack([s.n_x, s.n_yz, s.n_yz])))
+    r_xx = r_xx + head_resistance_matrix(s)
     # Columns 1, 2 (y, z) of P^T K P are P^T K_{., l}: the drag of the deformation rate.
     r_xp = (wb[:, None, None] * pkp[1:, :, 1:3]).transpose(1, 2, 0).reshape(6, 2 * n)
     ext = external_loads(s, field, geom, grid, rot, x_ex, t)
