@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test bench convergence clean
+.PHONY: run test bench bench-grad convergence clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -20,6 +20,9 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_simulate.py
+
+bench-grad: $(STAMP)
+	$(BIN)/python benchmarks/bench_gradient.py
 
 convergence: $(STAMP)
 	$(BIN)/python experiments/convergence.py

@@ -108,21 +108,36 @@ def make_step(s, field, grid, elastic, dt, inertia=False):
     return step
 
 
+def _group_size(n_outer, n_inner):
+    """Blocks per checkpointed group: the divisor of n_outer that brings the steps per group
+    nearest to sqrt(n_outer n_inner) from below."""
+    g = max(1, int((n_outer * n_inner) ** 0.5) // n_inner)
+    while n_outer % g:
+        g -= 1
+    return g
+
+
 def scan_steps(step, state, first_step, n_outer, n_inner, save):
-    """Run n_outer x n_inner steps from global step index `first_step`.
+    """Run n_outer blocks of n_inner steps from global step index `first_step`.
 
-    The inner block is rematerialised in reverse mode (`jax.checkpoint`), so memory grows with
-    n_outer, not with the number of steps. If `save`, returns the states after each block.
+    Reverse mode rematerialises at two levels (`jax.checkpoint`): groups of about
+    sqrt(n_outer n_inner) steps, and each step. A gradient then stores ~2 sqrt(steps) states
+    and one step's residuals (the Cholesky factor), for two forward recomputations.
+    If `save`, returns the states after each block.
     """
+    group = _group_size(n_outer, n_inner)
+    one_step = jax.checkpoint(step)
 
-    @jax.checkpoint
     def block(st, i):
         ks = first_step + i * n_inner + jnp.arange(n_inner)
-        st, _ = jax.lax.scan(lambda c, k: (step(c, k), None), st, ks)
-        return st
-
-    def outer(st, i):
-        st = block(st, i)
+        st, _ = jax.lax.scan(lambda c, k: (one_step(c, k), None), st, ks)
         return st, (st if save else None)
 
-    return jax.lax.scan(outer, state, jnp.arange(n_outer))
+    @jax.checkpoint
+    def run_group(st, g):
+        return jax.lax.scan(block, st, g * group + jnp.arange(group))
+
+    end, saved = jax.lax.scan(run_group, state, jnp.arange(n_outer // group))
+    if save:
+        saved = jax.tree_util.tree_map(lambda a: a.reshape((n_outer,) + a.shape[2:]), saved)
+    return end, saved

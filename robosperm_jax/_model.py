@@ -289,6 +289,18 @@ def balance_residuals(s: Scaled, field, grid: Grid, elastic, phi, rot, x_junctio
             jnp.max(jnp.abs(lat)) / scale_l)
 
 
+def spd_solve(a, b):
+    """a^-1 b for a symmetric positive definite `a` by Cholesky, differentiated implicitly.
+
+    The derivative is that of the linear system (a cotangent costs one more solve with the same
+    factor), not of the factorisation, which reverse mode would otherwise store and transpose.
+    """
+    factor = jax.scipy.linalg.cho_factor(jax.lax.stop_gradient(a))
+    return jax.lax.custom_linear_solve(
+        lambda x: a @ x, b, solve=lambda _, r: jax.scipy.linalg.cho_solve(factor, r),
+        symmetric=True)
+
+
 def implicit_solve(s: Scaled, field, grid: Grid, elastic2, beta, t, rot_n, hist_phi, hist_theta,
                    theta_ex, x_ex, phi_ex, phi_acc=None):
     """The linearised BDF2 system of one step (see `_integrate`).
@@ -323,13 +335,13 @@ def implicit_solve(s: Scaled, field, grid: Grid, elastic2, beta, t, rot_n, hist_
     w1 = weight[1:]
     wb = w1 / beta
     # Lateral rows (nodes 1..N-1), component-major: elastic diag(E, E) + W K_ll / beta.
-    k_ll = k[1:, 1:, 1:] * wb[:, None, None]
+    k_ll = k[1:, 1:, 1:] * wb[:, None, None]  # (n, 2, 2): the drag's four diagonals
     drag = jnp.concatenate([
         jnp.concatenate([jnp.diag(k_ll[:, 0, 0]), jnp.diag(k_ll[:, 0, 1])], axis=1),
         jnp.concatenate([jnp.diag(k_ll[:, 1, 0]), jnp.diag(k_ll[:, 1, 1])], axis=1)], axis=0)
     l_pp = elastic2 + drag
     hist_c = hist_phi.T.reshape(-1)  # component-major
-    rhs_l = drag @ hist_c
+    rhs_l = jnp.einsum("jab,jb->aj", k_ll, hist_phi).reshape(-1)  # = drag @ hist_c
     if phi_acc is not None:  # Eq 3's inertia at first order (SPEC 1.4): an explicit load
         load = grid.w[1:, None] * (s.inertia * phi_acc - s.rotary * (grid.second @ phi_acc))
         rhs_l = rhs_l - load.T.reshape(-1)
@@ -354,9 +366,8 @@ def implicit_solve(s: Scaled, field, grid: Grid, elastic2, beta, t, rot_n, hist_
     sym = jnp.concatenate([jnp.concatenate([l_pp / beta, r_xp.T], axis=1),
                            jnp.concatenate([r_xp, r_xx], axis=1)], axis=0)
     g = -beta * m_theta @ dexp
-    chol = jax.scipy.linalg.cho_factor(sym)
     e_om = jnp.zeros((2 * n + 6, 3), dtype).at[2 * n + 3:].set(eye3)
-    sol = jax.scipy.linalg.cho_solve(chol, jnp.concatenate(
+    sol = spd_solve(sym, jnp.concatenate(
         [jnp.concatenate([rhs_l / beta, rhs_r])[:, None], e_om], axis=1))
     zb, ze = sol[:, 0], sol[:, 1:]
     corr = jnp.linalg.solve(eye3 + g @ ze[2 * n + 3:], g @ zb[2 * n + 3:])

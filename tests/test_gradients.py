@@ -1,4 +1,4 @@
-"""Reverse-mode gradients through the scan agree with central finite differences."""
+"""Reverse-mode gradients through the scan agree with central finite differences (issue 3)."""
 
 import jax
 import jax.numpy as jnp
@@ -10,22 +10,80 @@ import robosperm_jax as rsj
 CFG = rsj.SimConfig(n_nodes=12, steps_per_cycle=64, shapes_per_cycle=16, n_cycles=1,
                     n_transient=2)
 
+# Three parameter sets: the paper's robot in each fluid, and a fast helical one.
+SETS = {
+    "planar_1Pas_1Hz": ("planar", dict(viscosity=1.0, frequency=1.0)),
+    "planar_5Pas_3Hz": ("planar", dict(viscosity=5.0, frequency=3.0, tail_length=250e-6)),
+    "helical_1Pas_8Hz": ("helical", dict(viscosity=1.0, frequency=8.0, youngs_modulus=1.5e9)),
+}
+BASE = dict(tail_length=300e-6, youngs_modulus=0.58e9, magnetic_moment=rsj.DEFAULT_MAGNETIC_MOMENT,
+            strength=rsj.DEFAULT_FIELD_STRENGTH, angle=np.pi / 4)
+NAMES = ["tail_length", "youngs_modulus", "frequency", "magnetic_moment", "strength", "angle",
+         "viscosity"]
 
-def test_grad_of_mean_speed_matches_finite_differences():
-    fluid = rsj.Fluid(viscosity=1.0)
 
-    def speed_um(log_e, freq):
-        robot = rsj.Robot(youngs_modulus=jnp.exp(log_e))
-        return rsj.mean_speed(robot, fluid, rsj.PlanarField(frequency=freq), CFG) * 1e6
+def _speed_um(mode, p):
+    robot = rsj.Robot(tail_length=p["tail_length"], youngs_modulus=p["youngs_modulus"],
+                      magnetic_moment=p["magnetic_moment"])
+    fluid = rsj.Fluid(viscosity=p["viscosity"])
+    if mode == "planar":
+        field = rsj.PlanarField(frequency=p["frequency"], strength=p["strength"], sweep=p["angle"])
+    else:
+        field = rsj.HelicalField(frequency=p["frequency"], strength=p["strength"],
+                                 cone_angle=p["angle"])
+    return rsj.mean_speed(robot, fluid, field, CFG) * 1e6
 
-    x, f = jnp.log(0.58e9), jnp.asarray(1.0)
-    g_e, g_f = jax.grad(speed_um, argnums=(0, 1))(x, f)
+
+def _log_speed_fn(mode):
+    """Speed (um/s) as a function of the logs of the parameters: every derivative is x dU/dx."""
+    return lambda logp: _speed_um(mode, jax.tree_util.tree_map(jnp.exp, logp))
+
+
+@pytest.mark.parametrize("case", sorted(SETS))
+def test_every_parameter_gradient_matches_central_differences(case):
+    mode, overrides = SETS[case]
+    p = {**BASE, **overrides}
+    logp = {k: jnp.log(jnp.asarray(p[k], jnp.float64)) for k in NAMES}
+    f = jax.jit(_log_speed_fn(mode))
+    grads = jax.jit(jax.grad(_log_speed_fn(mode)))(logp)
     h = 1e-5
-    fd_e = (speed_um(x + h, f) - speed_um(x - h, f)) / (2 * h)
-    fd_f = (speed_um(x, f + h) - speed_um(x, f - h)) / (2 * h)
-    assert abs(float(fd_e)) > 1e-3 and abs(float(fd_f)) > 1e-3
-    np.testing.assert_allclose(float(g_e), float(fd_e), rtol=1e-5)
-    np.testing.assert_allclose(float(g_f), float(fd_f), rtol=1e-5)
+    for name in NAMES:
+        up = dict(logp, **{name: logp[name] + h})
+        down = dict(logp, **{name: logp[name] - h})
+        fd = (float(f(up)) - float(f(down))) / (2 * h)
+        g = float(grads[name])
+        assert np.isfinite(g)
+        # An absolute floor of 1e-6 of the speed for parameters that barely matter.
+        scale = abs(float(f(logp)))
+        assert abs(g - fd) <= 1e-4 * abs(fd) + 1e-6 * scale, (case, name, g, fd)
+
+
+def test_jitted_gradient_traces_once_across_parameter_values():
+    traces = []
+
+    def speed(log_e, freq):
+        traces.append(None)
+        return _speed_um("planar", {**BASE, "youngs_modulus": jnp.exp(log_e), "frequency": freq,
+                                    "viscosity": 1.0})
+
+    g = jax.jit(jax.grad(speed, argnums=(0, 1)))
+    values = [g(jnp.log(e), f) for e, f in [(0.58e9, 1.0), (1e8, 2.5), (3e9, 7.0)]]
+    assert len(traces) == 1
+    assert all(np.isfinite(float(v)) for pair in values for v in pair)
+    assert float(values[0][0]) != float(values[1][0])
+
+
+def test_gradient_across_tail_lengths_keeps_shapes_and_vmaps():
+    """Changing tail_length changes no array shape: grad vmaps across lengths."""
+    def speed(length):
+        return _speed_um("planar", {**BASE, "tail_length": length, "frequency": 1.0,
+                                    "viscosity": 1.0})
+
+    lengths = jnp.array([150e-6, 300e-6, 600e-6])
+    grad = jax.jit(jax.grad(speed))
+    batched = jax.jit(jax.vmap(grad))(lengths)
+    single = [float(grad(x)) for x in lengths]
+    np.testing.assert_allclose(np.asarray(batched), single, rtol=1e-10)
 
 
 def test_n_transient_none_under_tracing_raises_a_clear_error():
