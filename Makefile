@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test bench bench-grad convergence clean
+.PHONY: run test bench bench-grad convergence calibrate design beyond clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -26,6 +26,15 @@ bench-grad: $(STAMP)
 
 convergence: $(STAMP)
 	$(BIN)/python experiments/convergence.py
+
+calibrate: $(STAMP)
+	$(BIN)/python optimize/calibrate.py
+
+design: $(STAMP)
+	$(BIN)/python optimize/design.py
+
+beyond: $(STAMP)
+	$(BIN)/python optimize/beyond.py
 
 clean:
 	rm -rf $(VENV) results

@@ -1,7 +1,25 @@
 """Small helpers shared by the experiment scripts (not part of the library)."""
 
+import csv
 import os
+import pathlib
 import tempfile
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+# Every number the paper reports (Khalil et al. 2018), one row each, with its figure.
+MEASUREMENTS = ROOT / "data" / "paper_measurements.csv"
+
+
+def paper_rows(quantity=None):
+    """Rows of data/paper_measurements.csv (dicts of strings), optionally of one quantity."""
+    with open(MEASUREMENTS) as fh:
+        return [r for r in csv.DictReader(fh) if quantity is None or r["quantity"] == quantity]
+
+
+def measured_speeds(frequency=1.0):
+    """{(mode, viscosity Pa s): (speed um/s, uncertainty um/s)} of the measured mean speeds."""
+    return {(r["mode"], float(r["viscosity_Pa_s"])): (float(r["value"]), float(r["uncertainty"]))
+            for r in paper_rows("mean_speed") if float(r["frequency_Hz"]) == frequency}
 
 
 def atomic_write(path, data, mode="w"):

@@ -1,12 +1,12 @@
 """Main job (`make run`): the paper's robot in planar and helical mode at 1 and 5 Pa s, 1 Hz.
 
-Prints the simulated mean speeds beside the measured ones of shared/data/paper_measurements.csv
+Prints the simulated mean speeds beside the measured ones of data/paper_measurements.csv
 and saves the tail over one cycle for each mode (like the paper's Fig 3 and Fig 5) to results/.
-The magnetic moment and field strength are uncalibrated estimates (see the printout).
+The magnetic moment and field strength are the calibrated defaults (optimize/calibrate.py:
+the fit of m B0 runs to its physical bound, see the printout).
 """
 
 import argparse
-import csv
 import pathlib
 
 import jax
@@ -21,25 +21,7 @@ import numpy as np  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
 import robosperm_jax as rsj  # noqa: E402
-from _common import atomic_write  # noqa: E402
-
-ROOT = pathlib.Path(__file__).resolve().parent.parent
-MEASUREMENTS = ROOT.parent / "shared" / "data" / "paper_measurements.csv"
-# The four 1-Hz speeds of the paper (Fig 4b, Fig 8b), used when the shared data file is absent.
-FALLBACK = {("planar", 1.0): (18.9, 0.5), ("helical", 1.0): (38.1, 0.6),
-            ("planar", 5.0): (15.2, 2.0), ("helical", 5.0): (18.1, 0.3)}
-
-
-def measured_speeds():
-    if not MEASUREMENTS.exists():
-        return FALLBACK
-    out = {}
-    with open(MEASUREMENTS) as fh:
-        for row in csv.DictReader(fh):
-            if row["quantity"] == "mean_speed" and float(row["frequency_Hz"] or "nan") == 1.0:
-                out[(row["mode"], float(row["viscosity_Pa_s"]))] = (
-                    float(row["value"]), float(row["uncertainty"]))
-    return out
+from _common import ROOT, atomic_write, measured_speeds  # noqa: E402
 
 
 def plot_cycle(res, mode, mu, path):
@@ -82,8 +64,9 @@ def main():
     config = rsj.SimConfig()
     print("robosperm_jax main job: the paper's robot (SPEC 1.1 defaults), 1 Hz")
     print(f"  magnetic moment m = {float(robot.magnetic_moment):.3g} A m^2 and field strength "
-          f"B0 = {rsj.DEFAULT_FIELD_STRENGTH * 1e3:.0f} mT are UNCALIBRATED estimates "
-          f"(m B0 = {float(robot.magnetic_moment) * rsj.DEFAULT_FIELD_STRENGTH:.2g} N m)")
+          f"B0 = {rsj.DEFAULT_FIELD_STRENGTH * 1e3:.0f} mT: calibrated m B0 = "
+          f"{float(robot.magnetic_moment) * rsj.DEFAULT_FIELD_STRENGTH:.3g} N m, at its physical "
+          "bound (optimize/calibrate.py)")
     print(f"  numerics: {config.n_nodes} nodes, {config.steps_per_cycle} steps per cycle, "
           f"{config.n_cycles} averaged cycles, transient from the physics")
     measured = measured_speeds()

@@ -4,17 +4,30 @@ Model: Khalil et al., "Controllable switching between planar and helical flagell
 of a soft robotic sperm", PLoS ONE (2018). The project's SPEC lists the readings used.
 """
 
+from ._calibrate import MODULUS_PRIOR as MODULUS_PRIOR
+from ._calibrate import CalibrationResult as CalibrationResult
+from ._calibrate import SpeedMeasurement as SpeedMeasurement
+from ._calibrate import calibrate as calibrate
+from ._design import DESIGN_BOUNDS as DESIGN_BOUNDS
+from ._design import OBJECTIVES as OBJECTIVES
+from ._design import DesignResult as DesignResult
+from ._design import DesignStep as DesignStep
+from ._design import evaluate_designs as evaluate_designs
+from ._design import optimize_design as optimize_design
 from ._diagnostics import frenet_frame as frenet_frame
 from ._diagnostics import sperm_number as sperm_number
 from ._diagnostics import wave_fit as wave_fit
 from ._fields import DEFAULT_FIELD_STRENGTH as DEFAULT_FIELD_STRENGTH
 from ._fields import AbstractField as AbstractField
+from ._fields import FourierPlanarField as FourierPlanarField
 from ._fields import HelicalField as HelicalField
 from ._fields import PlanarField as PlanarField
 from ._fields import SwitchingField as SwitchingField
 from ._hydro import head_resistance as head_resistance
 from ._hydro import rft_coefficients as rft_coefficients
+from ._params import COIL_MAX_FIELD as COIL_MAX_FIELD
 from ._params import DEFAULT_MAGNETIC_MOMENT as DEFAULT_MAGNETIC_MOMENT
+from ._params import MAGNETIC_MOMENT_BOUND as MAGNETIC_MOMENT_BOUND
 from ._params import Fluid as Fluid
 from ._params import Robot as Robot
 from ._params import SimConfig as SimConfig

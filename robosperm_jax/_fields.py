@@ -20,8 +20,8 @@ from jaxtyping import Array
 
 from ._validate import check_range
 
-# Uncalibrated estimate (see `DEFAULT_MAGNETIC_MOMENT`); the coils give at most 70 mT.
-DEFAULT_FIELD_STRENGTH = 50e-3  # T
+# The coils' largest field, 70 mT: with `DEFAULT_MAGNETIC_MOMENT` the calibrated product m B0.
+DEFAULT_FIELD_STRENGTH = 70e-3  # T
 
 
 def _arr(x):
@@ -72,7 +72,7 @@ class PlanarField(AbstractField):
 
     **Arguments:**
     - `frequency`: f, Hz. Default 1.0.
-    - `strength`: B0, T. Default `DEFAULT_FIELD_STRENGTH` (uncalibrated).
+    - `strength`: B0, T. Default `DEFAULT_FIELD_STRENGTH` (calibrated with the moment).
     - `sweep`: beta0, rad, in [0, pi/2]. Default pi/4.
     - `heading`: psi, rad, the mean field direction in the lab x-y plane. Default 0.
     - `gradient`: constant dB_i/dx_j, T/m, shape (3, 3). Default zero.
@@ -108,7 +108,7 @@ class HelicalField(AbstractField):
 
     **Arguments:**
     - `frequency`: f, Hz. Default 1.0.
-    - `strength`: B0, T. Default `DEFAULT_FIELD_STRENGTH` (uncalibrated).
+    - `strength`: B0, T. Default `DEFAULT_FIELD_STRENGTH` (calibrated with the moment).
     - `cone_angle`: a, rad, in [0, pi/2]. Default pi/4.
     - `gradient`: constant dB_i/dx_j, T/m, shape (3, 3). Default zero.
     """
@@ -134,6 +134,58 @@ class HelicalField(AbstractField):
 
     def heading_vector(self):
         return jnp.array([1.0, 0.0, 0.0], dtype=jnp.result_type(self.strength))
+
+    def reference_strength(self):
+        return self.strength
+
+
+class FourierPlanarField(AbstractField):
+    """Planar field of any periodic sweep waveform (issue 3's waveform design):
+    B0 [cos angle(t), sin angle(t), 0], angle = psi + sum_k a_k cos(2 pi k f t) + b_k sin(2 pi k f t).
+
+    `PlanarField` is the case cosine = (beta0,), sine = ().
+
+    **Arguments:**
+    - `frequency`: f, Hz. Default 1.0.
+    - `strength`: B0, T. Default `DEFAULT_FIELD_STRENGTH`.
+    - `cosine`: a_k (k = 1..K), rad. Default (pi/4,).
+    - `sine`: b_k (k = 1..K'), rad. Default ().
+    - `heading`: psi, rad. Default 0.
+    - `gradient`: constant dB_i/dx_j, T/m, shape (3, 3). Default zero.
+    """
+
+    frequency: Array = eqx.field(default=1.0, converter=_arr)
+    strength: Array = eqx.field(default=DEFAULT_FIELD_STRENGTH, converter=_arr)
+    cosine: Array = eqx.field(default_factory=lambda: jnp.array([jnp.pi / 4]), converter=_arr)
+    sine: Array = eqx.field(default_factory=lambda: jnp.zeros(0), converter=_arr)
+    heading: Array = eqx.field(default=0.0, converter=_arr)
+    gradient: Array = eqx.field(default_factory=_zero_gradient, converter=_arr)
+
+    def __check_init__(self):
+        check_range("FourierPlanarField", "frequency", self.frequency, "Hz", 0.0)
+        check_range("FourierPlanarField", "strength", self.strength, "T", 0.0, lo_open=False)
+        check_range("FourierPlanarField", "heading", self.heading, "rad")
+        for name in ("cosine", "sine"):
+            if jnp.ndim(getattr(self, name)) != 1:
+                raise ValueError(f"FourierPlanarField.{name} must be a 1-D array of Fourier "
+                                 f"coefficients (rad), got shape {jnp.shape(getattr(self, name))}")
+
+    def sweep_angle(self, t):
+        """angle(t) - psi, rad."""
+        phase = 2 * jnp.pi * self.frequency * t
+
+        def series(coef, fn):
+            k = jnp.arange(1, coef.shape[0] + 1, dtype=jnp.result_type(phase))
+            return jnp.sum(coef * fn(k * phase))
+
+        return series(self.cosine, jnp.cos) + series(self.sine, jnp.sin)
+
+    def __call__(self, t):
+        angle = self.heading + self.sweep_angle(t)
+        return self.strength * jnp.stack([jnp.cos(angle), jnp.sin(angle), jnp.zeros_like(angle)])
+
+    def heading_vector(self):
+        return jnp.stack([jnp.cos(self.heading), jnp.sin(self.heading), jnp.zeros_like(self.heading)])
 
     def reference_strength(self):
         return self.strength

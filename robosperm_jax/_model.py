@@ -52,6 +52,7 @@ class Scaled(eqx.Module):
     rotary: Array  # xi / (mu tau L^2), Eq 3's rotary inertia (0 unless timoshenko)
     length: Array  # L, m
     period: Array  # tau, s
+    profile: Array  # (K,) cosine coefficients of the relative bending stiffness (Robot)
 
     @property
     def head_centre(self):
@@ -100,6 +101,7 @@ def scale(robot, fluid, field, timoshenko=False) -> Scaled:
         rotary=rotary,
         length=length,
         period=period,
+        profile=robot.stiffness_profile,
     )
 
 
@@ -109,6 +111,7 @@ class Grid(eqx.Module):
     q: Array  # (N,)
     w: Array  # (N,) trapezoid weights
     bending: Array  # (n, n), n = N - 1
+    curvature: Array  # (N, n) kappa at the nodes from phi (clamp ghost node, free tip)
     slope: Array  # (N, n)
     second: Array  # (n, n) d2/dq2 of nodal loads (Eq 3 shear term)
 
@@ -119,9 +122,26 @@ class Grid(eqx.Module):
             q=jnp.asarray(q, dtype),
             w=jnp.asarray(w, dtype),
             bending=jnp.asarray(_elastic.bending_matrix(n_nodes), dtype),
+            curvature=jnp.asarray(_elastic.curvature_matrix(n_nodes), dtype),
             slope=jnp.asarray(_elastic.slope_matrix(n_nodes), dtype),
             second=jnp.asarray(_elastic.second_difference_matrix(n_nodes), dtype),
         )
+
+
+def stiffness_along(s: Scaled, grid: Grid):
+    """(N,) E I(q) / E I at the nodes: g / mean(g), g = exp(sum_k c_k cos(k pi q)) (Robot)."""
+    k = jnp.arange(1, s.profile.shape[0] + 1, dtype=grid.q.dtype)
+    g = jnp.exp(jnp.cos(jnp.pi * grid.q[:, None] * k[None, :]) @ s.profile)
+    return g / jnp.sum(grid.w * g)
+
+
+def bending_matrix(s: Scaled, grid: Grid):
+    """The (n, n) SPD bending matrix, per unit E I: D2^T diag(w E I(q)/E I) D2 from the
+    energy (1/2) sum_j w_j E I(q_j) kappa_j^2 (see `_elastic`); the constant one if uniform."""
+    if s.profile.shape[0] == 0:
+        return grid.bending
+    g = stiffness_along(s, grid)
+    return grid.curvature.T @ ((grid.w * g)[:, None] * grid.curvature)
 
 
 def elastic_operator(s: Scaled, grid: Grid, timoshenko=False):
@@ -133,7 +153,7 @@ def elastic_operator(s: Scaled, grid: Grid, timoshenko=False):
     (A v = lambda W v, k^2 = sqrt(lambda / bending)), which keeps the operator symmetric
     positive definite, as the step's Cholesky needs, and exact for shear = 0.
     """
-    op = s.bending * grid.bending
+    op = s.bending * bending_matrix(s, grid)
     if not timoshenko:
         return op
     root = jnp.sqrt(grid.w[1:])

@@ -9,12 +9,14 @@ from jaxtyping import Array
 
 from ._validate import check_int, check_range
 
-# Not given by the paper (SPEC 1.1): a documented, *uncalibrated* estimate. Only the product
-# magnetic_moment * field strength enters a uniform-field simulation. Saturated magnetite at
-# ~24 vol % in the 1.3e-14 m^3 head bounds the moment at ~1.5e-9 A m^2; we take 80 % of that
-# bound, with a 50 mT field (the coils give at most 70 mT): m B0 = 6e-11 N m. Below ~1e-11 N m
-# the head barely follows the field and the robot hardly swims.
-DEFAULT_MAGNETIC_MOMENT = 1.2e-9  # A m^2
+# Not given by the paper (SPEC 1.1). Calibrated (optimize/calibrate.py, fit A): the weighted
+# least-squares fit of m B0 to the four measured 1-Hz speeds runs to the physical bound, so the
+# default is that bound: saturated magnetite at ~24 vol % in the 1.3e-14 m^3 head, 1.5e-9 A m^2,
+# in the coils' strongest field, 70 mT (m B0 = 1.05e-10 N m). Even there the small-deflection
+# model swims at 0.43 (planar) and 0.42 (helical) of the measured speeds at 1 Pa s.
+DEFAULT_MAGNETIC_MOMENT = 1.5e-9  # A m^2
+MAGNETIC_MOMENT_BOUND = DEFAULT_MAGNETIC_MOMENT  # A m^2, the bound above
+COIL_MAX_FIELD = 70e-3  # T, the paper's 8 coils at 4 A
 # Particles:polystyrene 3:2 by weight (magnetite 5170 kg/m^3, polystyrene 1050 kg/m^3).
 DEFAULT_HEAD_DENSITY = 2010.0  # kg/m^3
 
@@ -35,10 +37,13 @@ class Robot(eqx.Module):
     - `poisson_ratio`: tail Poisson ratio nu, -. Default 0.4 (SPEC 1.1: implied by Fig 7).
     - `head_length`: head major diameter, m. Default 56e-6.
     - `head_width`: head minor diameter, m. Default 21e-6.
-    - `magnetic_moment`: head moment |m| along +x_r, A m^2. Default: uncalibrated estimate
-      `DEFAULT_MAGNETIC_MOMENT`.
+    - `magnetic_moment`: head moment |m| along +x_r, A m^2. Default: `DEFAULT_MAGNETIC_MOMENT`,
+      1.5e-9, calibrated with the 70 mT default field (optimize/calibrate.py: at its bound).
     - `head_density`: head density, kg/m^3. Default 2010 (3:2 particles:polystyrene by weight).
     - `tail_density`: tail density, kg/m^3. Default 1050 (polystyrene).
+    - `stiffness_profile`: coefficients c_k (k = 1..K, -) of a bending stiffness varying along
+      the tail at the same mean: E I(q) = E I g(q) / mean(g), g = exp(sum_k c_k cos(k pi q / L)).
+      Default empty: uniform.
     """
 
     tail_length: Array = eqx.field(default=300e-6, converter=_arr)
@@ -50,9 +55,13 @@ class Robot(eqx.Module):
     magnetic_moment: Array = eqx.field(default=DEFAULT_MAGNETIC_MOMENT, converter=_arr)
     head_density: Array = eqx.field(default=DEFAULT_HEAD_DENSITY, converter=_arr)
     tail_density: Array = eqx.field(default=1050.0, converter=_arr)
+    stiffness_profile: Array = eqx.field(default_factory=lambda: jnp.zeros(0), converter=_arr)
 
     def __check_init__(self):
         c = "Robot"
+        if jnp.ndim(self.stiffness_profile) != 1:
+            raise ValueError("Robot.stiffness_profile must be a 1-D array of cosine coefficients "
+                             f"(-), got shape {jnp.shape(self.stiffness_profile)}")
         check_range(c, "tail_length", self.tail_length, "m", 0.0)
         # RFT (Eq 5) needs ln(L/r) - 0.807 > 0 and a slender tail; ask for L/r > 10.
         check_range(c, "tail_radius", self.tail_radius, "m", 0.0)

@@ -1,0 +1,251 @@
+"""Calibration: weighted least-squares fit of unknown parameters to measured speeds (issue 3).
+
+The paper does not give the magnetic moment m or the field strength B0; in a uniform field only
+the product m B0 enters the dynamics (SPEC 1.1), so the fit varies m at the field's B0 and
+reports m B0. Other parameters may be freed: the sweep and cone angles (the paper's coil signals
+give beta0 = pi/4; the cone angle is not printed) and the tail modulus, with a Gaussian prior
+from the indentation measurement, 0.58 +/- 0.05 GPa.
+
+Each free parameter x is fitted in an unconstrained coordinate u: a logit of log x between
+bounds (the moment: m B0 at most `MAGNETIC_MOMENT_BOUND` x `COIL_MAX_FIELD`, what saturated
+particles in the strongest field the coils make could give), a logit for angles in (0, pi/2),
+log x otherwise. A parameter that ends at its bound is reported as such and held there for
+the covariance of the others. Levenberg-Marquardt on the weighted residuals
+(U_model - U_measured) / sigma, with the Jacobian by forward-mode differentiation through the
+simulation; the covariance is the Gauss-Newton one, (J^T J)^-1 in the physical parameters.
+"""
+
+import dataclasses
+from collections.abc import Callable, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._design import apply_design, bucket_transient
+from ._fields import HelicalField, PlanarField
+from ._params import COIL_MAX_FIELD, MAGNETIC_MOMENT_BOUND, Fluid, Robot, SimConfig
+from ._simulate import _run, transient_cycles
+
+# Parameter -> (where it lives, unconstrained coordinate).
+CALIBRATION_PARAMETERS = {
+    "magnetic_moment": ("robot", "log"),
+    "youngs_modulus": ("robot", "log"),
+    "tail_radius": ("robot", "log"),
+    "sweep": ("planar", "angle"),
+    "cone_angle": ("helical", "angle"),
+}
+AT_BOUND = 6.0  # |u| beyond which a bounded parameter is within 0.25 % of its range's end
+# Indentation modulus of the tail (paper, Experimental section): 0.58 +/- 0.05 GPa.
+MODULUS_PRIOR = (0.58e9, 0.05e9)
+
+
+@dataclasses.dataclass(frozen=True)
+class SpeedMeasurement:
+    """One measured mean speed (SI units): mode 'planar' or 'helical'."""
+
+    mode: str
+    viscosity: float  # Pa s
+    frequency: float  # Hz
+    speed: float  # m/s
+    uncertainty: float  # m/s, one standard deviation
+
+
+@dataclasses.dataclass(frozen=True)
+class CalibrationResult:
+    values: dict  # fitted parameters, SI
+    std: dict  # their standard deviations (Gauss-Newton)
+    covariance: np.ndarray  # in the order of `names` (NaN rows for those at a bound)
+    names: tuple
+    at_bound: tuple  # names of parameters that ended at a bound (held fixed for `covariance`)
+    predictions: np.ndarray  # model speeds at the measurements, m/s
+    residuals: np.ndarray  # (model - measured) / uncertainty, one per measurement
+    prior_residuals: dict  # (value - prior mean) / prior std
+    chi2: float  # sum of squares of all residuals (measurements and priors)
+    n_transient: tuple  # transient cycles used per measurement
+    history: list  # (step, chi2, values) per accepted step
+
+
+def _coordinate(kind, bounds):
+    """(x(u), u(x)) of one parameter: 'log', 'angle' (0, pi/2) or 'log' within `bounds`."""
+    if kind == "angle":
+        lo, hi, log = 0.0, np.pi / 2, False
+    elif bounds is not None:
+        (lo, hi), log = np.log(bounds), True
+    else:
+        return jnp.exp, np.log
+    span = hi - lo
+
+    def to_x(u):
+        y = lo + span * jax.nn.sigmoid(u)
+        return jnp.exp(y) if log else y
+
+    def to_u(x):  # a start on (or beyond) a bound moves 2 % of the range inside
+        s = np.clip(((np.log(x) if log else x) - lo) / span, 0.02, 0.98)
+        return np.log(s) - np.log1p(-s)
+
+    return to_x, to_u
+
+
+def model_speed(robot, planar, helical, m: SpeedMeasurement, config, n_transient):
+    """The simulated mean speed (m/s) at the conditions of measurement `m` (traceable)."""
+    fluid = Fluid(viscosity=m.viscosity)
+    if m.mode == "planar":
+        field = apply_design(robot, planar, {"frequency": m.frequency})[1]
+    elif m.mode == "helical":
+        field = apply_design(robot, helical, {"frequency": m.frequency})[1]
+    else:
+        raise ValueError(f"measurement mode must be 'planar' or 'helical', got {m.mode!r}")
+    return _run(robot, fluid, field, config, n_transient, full=False)
+
+
+def _split(values):
+    """{name: value} -> {'robot': {...}, 'planar': {...}, 'helical': {...}}."""
+    parts = {"robot": {}, "planar": {}, "helical": {}}
+    for name, v in values.items():
+        parts[CALIBRATION_PARAMETERS[name][0]][name] = v
+    return parts
+
+
+def calibrate(
+    measurements: Sequence[SpeedMeasurement],
+    robot: Robot | None = None,
+    planar: PlanarField | None = None,
+    helical: HelicalField | None = None,
+    config: SimConfig | None = None,
+    *,
+    free: Sequence[str] = ("magnetic_moment",),
+    priors: dict | None = None,
+    bounds: dict | None = None,
+    max_steps: int = 40,
+    tol: float = 1e-5,
+    callback: Callable[[int, float, dict], None] | None = None,
+) -> CalibrationResult:
+    """Fit the `free` parameters (names of `CALIBRATION_PARAMETERS`) to `measurements`.
+
+    **Arguments:**
+    - `robot`, `planar`, `helical`: the starting values and everything held fixed; each
+      measurement runs `planar` or `helical` at its frequency in a `Fluid(viscosity=...)`.
+    - `config`: resolution; its `n_transient=None` picks each measurement's transient from
+      `transient_cycles` (rounded up to a bucket) at the start and again at the solution,
+      refitting until it no longer grows.
+    - `priors`: {name: (mean, std)} Gaussian priors, added as residuals
+      (default: `MODULUS_PRIOR` on youngs_modulus when it is free).
+    - `bounds`: {name: (lo, hi)} for positive parameters (default: the physical bound on the
+      magnetic moment at the fields' B0). Angles are always within (0, pi/2).
+    - `max_steps`, `tol`: Levenberg-Marquardt iterations, and the relative decrease of chi^2
+      below which it stops.
+    - `callback(step, chi2, values)` after each accepted step.
+    """
+    robot = Robot() if robot is None else robot
+    planar = PlanarField() if planar is None else planar
+    helical = HelicalField() if helical is None else helical
+    config = SimConfig() if config is None else config
+    free = tuple(free)
+    for name in free:
+        if name not in CALIBRATION_PARAMETERS:
+            raise ValueError(f"cannot calibrate {name!r}; choose from {tuple(CALIBRATION_PARAMETERS)}")
+    if priors is None:
+        priors = {"youngs_modulus": MODULUS_PRIOR} if "youngs_modulus" in free else {}
+    if bounds is None:
+        b0 = float(jnp.maximum(planar.strength, helical.strength))
+        bounds = {"magnetic_moment": (1e-14, MAGNETIC_MOMENT_BOUND * COIL_MAX_FIELD / b0)}
+    coords = [_coordinate(CALIBRATION_PARAMETERS[n][1], bounds.get(n)) for n in free]
+    owners = {"robot": robot, "planar": planar, "helical": helical}
+    x0 = [float(getattr(owners[CALIBRATION_PARAMETERS[n][0]], n)) for n in free]
+    u = np.array([c[1](x) for c, x in zip(coords, x0)])
+    meas = list(measurements)
+    target = jnp.array([m.speed for m in meas])
+    sigma = jnp.array([m.uncertainty for m in meas])
+
+    def build(uv):
+        values = {n: c[0](uv[i]) for i, (n, c) in enumerate(zip(free, coords))}
+        parts = _split(values)
+        r = apply_design(robot, planar, parts["robot"])[0]
+        p = apply_design(r, planar, parts["planar"])[1]
+        h = apply_design(r, helical, parts["helical"])[1]
+        return values, r, p, h
+
+    def transients(uv):
+        if config.n_transient is not None:
+            return tuple(config.n_transient for _ in meas)
+        _, r, p, h = build(jnp.asarray(uv))
+        out = []
+        for m in meas:
+            f = apply_design(r, p if m.mode == "planar" else h, {"frequency": m.frequency})[1]
+            out.append(bucket_transient(transient_cycles(r, Fluid(viscosity=m.viscosity), f)))
+        return tuple(out)
+
+    def residual_fn(uv, n_tr):
+        values, r, p, h = build(uv)
+        speeds = jnp.stack([model_speed(r, p, h, m, config, n) for m, n in zip(meas, n_tr)])
+        prior = [(values[n] - mu) / sd for n, (mu, sd) in priors.items() if n in values]
+        return jnp.concatenate([(speeds - target) / sigma, jnp.asarray(prior).reshape(-1)])
+
+    fun = jax.jit(residual_fn, static_argnums=1)
+    jac = jax.jit(jax.jacfwd(residual_fn), static_argnums=1)
+    history = []
+    n_tr = transients(u)
+    while True:
+        u, chi2 = _levenberg_marquardt(fun, jac, u, n_tr, max_steps, tol, history, build,
+                                       callback)
+        longer = tuple(max(a, b) for a, b in zip(n_tr, transients(u)))
+        if longer == n_tr:
+            break
+        n_tr = longer
+    u_j = jnp.asarray(u)
+    res = np.asarray(fun(u_j, n_tr))
+    # Gauss-Newton covariance in u, (J_u^T J_u)^-1, mapped to x by the diagonal dx/du;
+    # parameters pinned at a bound are held fixed.
+    dx_du = np.array([float(jax.grad(lambda ui, c=c: c[0](ui))(u_j[i]))
+                      for i, c in enumerate(coords)])
+    j_u = np.asarray(jac(u_j, n_tr))
+    values = {n: float(v) for n, v in build(u_j)[0].items()}
+    bounded = [CALIBRATION_PARAMETERS[n][1] == "angle" or n in bounds for n in free]
+    at_bound = tuple(n for i, n in enumerate(free) if bounded[i] and abs(u[i]) > AT_BOUND)
+    inner = [i for i, n in enumerate(free) if n not in at_bound]
+    cov = np.full((len(free), len(free)), np.nan)
+    if inner:
+        sub = j_u[:, inner]
+        d = dx_du[inner]
+        cov[np.ix_(inner, inner)] = d[:, None] * np.linalg.pinv(sub.T @ sub) * d[None, :]
+    n_m = len(meas)
+    return CalibrationResult(
+        values=values, std={n: float(np.sqrt(cov[i, i])) for i, n in enumerate(free)},
+        covariance=cov, names=free, at_bound=at_bound,
+        predictions=np.asarray(target) + res[:n_m] * np.asarray(sigma),
+        residuals=res[:n_m],
+        prior_residuals={n: float(r) for n, r in zip([p for p in priors if p in values],
+                                                      res[n_m:])},
+        chi2=float(np.sum(res**2)), n_transient=n_tr, history=history)
+
+
+def _levenberg_marquardt(fun, jac, u, n_tr, max_steps, tol, history, build, callback):
+    r = np.asarray(fun(jnp.asarray(u), n_tr))
+    chi2 = float(r @ r)
+    lam = 1e-2
+    for _ in range(max_steps):
+        j = np.asarray(jac(jnp.asarray(u), n_tr))
+        jtj, g = j.T @ j, j.T @ r
+        improved = False
+        for _ in range(12):
+            step = -np.linalg.solve(jtj + lam * np.diag(np.diag(jtj) + 1e-12), g)
+            u_new = u + step
+            r_new = np.asarray(fun(jnp.asarray(u_new), n_tr))
+            chi2_new = float(r_new @ r_new)
+            if np.isfinite(chi2_new) and chi2_new < chi2:
+                improved = True
+                break
+            lam *= 4.0
+        if not improved:
+            break
+        done = chi2 - chi2_new <= tol * chi2
+        u, r, chi2 = u_new, r_new, chi2_new
+        lam = max(lam / 4.0, 1e-6)
+        values = {n: float(v) for n, v in build(jnp.asarray(u))[0].items()}
+        history.append((len(history) + 1, chi2, values))
+        if callback is not None:
+            callback(len(history), chi2, values)
+        if done:
+            break
+    return u, chi2

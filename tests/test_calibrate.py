@@ -1,0 +1,53 @@
+"""Calibration recovers known parameters from synthetic measurements (issue 3)."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+import robosperm_jax as rsj
+from robosperm_jax._calibrate import model_speed
+
+TINY = rsj.SimConfig(n_nodes=12, steps_per_cycle=64, shapes_per_cycle=16, n_cycles=1,
+                     n_transient=3)
+CONDITIONS = [("planar", 1.0, 1.0), ("helical", 1.0, 1.0), ("planar", 5.0, 1.0),
+              ("helical", 5.0, 2.0)]
+
+
+def synthetic(robot, planar, helical, rel_sigma=0.02):
+    out = []
+    for mode, mu, f in CONDITIONS:
+        m = rsj.SpeedMeasurement(mode=mode, viscosity=mu, frequency=f, speed=0.0, uncertainty=1.0)
+        u = float(model_speed(robot, planar, helical, m, TINY, TINY.n_transient))
+        out.append(dataclasses.replace(m, speed=u, uncertainty=rel_sigma * abs(u)))
+    return out
+
+
+def test_fit_recovers_the_moment_and_cone_angle_and_scales_its_uncertainty():
+    truth_m, truth_cone = 0.7e-9, 0.9
+    meas = synthetic(rsj.Robot(magnetic_moment=truth_m), rsj.PlanarField(),
+                     rsj.HelicalField(cone_angle=truth_cone))
+    res = rsj.calibrate(meas, config=TINY, free=("magnetic_moment", "cone_angle"))
+    assert res.values["magnetic_moment"] == pytest.approx(truth_m, rel=1e-5)
+    assert res.values["cone_angle"] == pytest.approx(truth_cone, rel=1e-5)
+    assert res.chi2 < 1e-8 and res.at_bound == ()
+    np.testing.assert_allclose(res.predictions, [m.speed for m in meas], rtol=1e-6)
+    # Gauss-Newton: doubling every uncertainty doubles the parameters' standard deviations.
+    wide = [dataclasses.replace(m, uncertainty=2 * m.uncertainty) for m in meas]
+    res2 = rsj.calibrate(wide, config=TINY, free=("magnetic_moment", "cone_angle"))
+    for n in res.names:
+        assert res2.std[n] == pytest.approx(2 * res.std[n], rel=1e-3)
+
+
+def test_a_moment_beyond_its_bound_is_reported_at_the_bound():
+    meas = synthetic(rsj.Robot(magnetic_moment=3e-9), rsj.PlanarField(), rsj.HelicalField())
+    res = rsj.calibrate(meas, config=TINY, free=("magnetic_moment",),
+                        bounds={"magnetic_moment": (1e-12, 1.5e-9)})
+    assert res.at_bound == ("magnetic_moment",)
+    assert res.values["magnetic_moment"] == pytest.approx(1.5e-9, rel=1e-2)
+    assert np.isnan(res.std["magnetic_moment"])
+
+
+def test_unknown_calibration_parameter_raises():
+    with pytest.raises(ValueError, match="cannot calibrate"):
+        rsj.calibrate([], config=TINY, free=("head_colour",))
