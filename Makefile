@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test bench bench-grad convergence calibrate design beyond clean
+.PHONY: run test bench bench-grad convergence calibrate design beyond map reproduce clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -13,7 +13,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 run: $(STAMP)
-	$(BIN)/python experiments/paper_robot.py
+	$(BIN)/robosperm reproduce --quick
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
@@ -26,6 +26,12 @@ bench-grad: $(STAMP)
 
 convergence: $(STAMP)
 	$(BIN)/python experiments/convergence.py
+
+reproduce: $(STAMP)
+	$(BIN)/robosperm reproduce
+
+map: $(STAMP)
+	$(BIN)/robosperm map
 
 calibrate: $(STAMP)
 	$(BIN)/python optimize/calibrate.py

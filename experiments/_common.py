@@ -37,3 +37,20 @@ def atomic_write(path, data, mode="w"):
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+
+
+def paper_value(quantity, mode, viscosity=None):
+    """The value (a string, as printed) of the paper's `quantity` for `mode` (and viscosity)."""
+    for r in paper_rows(quantity):
+        if r["mode"] == mode and (viscosity is None or float(r["viscosity_Pa_s"]) == viscosity):
+            return r["value"]
+    return ""
+
+
+def crossover(freqs, helical, planar):
+    """The frequency (linear interpolation) where helical stops beating planar; None if never."""
+    d = [h - p for h, p in zip(helical, planar)]
+    for i in range(len(d) - 1):
+        if d[i] > 0 >= d[i + 1]:
+            return float(freqs[i] + (freqs[i + 1] - freqs[i]) * d[i] / (d[i] - d[i + 1]))
+    return None

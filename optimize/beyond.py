@@ -50,6 +50,10 @@ def waveform_field(coeffs, strength):
     return rsj.FourierPlanarField(strength=strength, cosine=c[:N_HARMONICS], sine=c[N_HARMONICS:])
 
 
+def profile_speed_at(c, fluid, field, config):
+    return rsj.mean_speed(rsj.Robot(stiffness_profile=c), fluid, field, config)
+
+
 def ascend(name, speed_fn, x0, steps, lr):
     """Adam on -speed (in um/s); returns the best x, its speed and the history of speeds."""
     value_and_grad = jax.jit(jax.value_and_grad(lambda x: -speed_fn(x) * 1e6))
@@ -85,7 +89,7 @@ def main():
     uniform = float(rsj.mean_speed(robot, fluid, planar, config))
 
     def profile_speed(c):
-        return rsj.mean_speed(rsj.Robot(stiffness_profile=c), fluid, planar, config)
+        return profile_speed_at(c, fluid, planar, config)
 
     c_best, u_profile, h_profile = ascend("stiffness profile", profile_speed,
                                           jnp.zeros(N_PROFILE), steps, 0.15)
@@ -96,6 +100,14 @@ def main():
     w0 = jnp.zeros(2 * N_HARMONICS).at[0].set(BETA0).at[1].set(0.05).at[N_HARMONICS].set(0.05)
     w_best, u_wave, h_wave = ascend("sweep waveform", wave_speed, w0, steps, 0.05)
     field = waveform_field(w_best, planar.strength)
+    # The gains checked at twice the resolution in space and time and twice the transient.
+    fine = rsj.SimConfig(n_nodes=2 * config.n_nodes - 1, steps_per_cycle=2 * config.steps_per_cycle,
+                         n_transient=2 * n_tr)
+    check = {
+        "uniform": float(rsj.mean_speed(robot, fluid, planar, fine)),
+        "profile": float(profile_speed_at(c_best, fluid, planar, fine)),
+        "waveform": float(rsj.mean_speed(robot, fluid, field, fine)),
+    }
     record = {
         "command": "optimize/beyond.py " + " ".join(sys.argv[1:]),
         "config": {"n_nodes": config.n_nodes, "steps_per_cycle": config.steps_per_cycle,
@@ -103,6 +115,12 @@ def main():
         "uniform_sinusoid_speed_um_s": uniform * 1e6,
         "profile": {"coefficients": np.asarray(c_best).tolist(), "speed_um_s": u_profile * 1e6,
                     "gain": u_profile / uniform - 1, "history_um_s": h_profile},
+        "refined_check": {"config": {"n_nodes": fine.n_nodes,
+                                     "steps_per_cycle": fine.steps_per_cycle,
+                                     "n_transient": fine.n_transient},
+                          "speeds_um_s": {k: v * 1e6 for k, v in check.items()},
+                          "profile_gain": check["profile"] / check["uniform"] - 1,
+                          "waveform_gain": check["waveform"] / check["uniform"] - 1},
         "waveform": {"cosine": np.asarray(field.cosine).tolist(),
                      "sine": np.asarray(field.sine).tolist(), "speed_um_s": u_wave * 1e6,
                      "gain": u_wave / uniform - 1, "history_um_s": h_wave},
@@ -115,6 +133,10 @@ def main():
     print(f"(b) waveform a = {np.round(np.asarray(field.cosine), 3).tolist()}, "
           f"b = {np.round(np.asarray(field.sine), 3).tolist()} rad: {u_wave * 1e6:.3f} um/s, "
           f"gain {100 * (u_wave / uniform - 1):+.1f} %")
+    print(f"refined check ({fine.n_nodes} nodes, {fine.steps_per_cycle} steps, "
+          f"{fine.n_transient} transient cycles): gains "
+          f"{100 * record['refined_check']['profile_gain']:+.1f} % (profile), "
+          f"{100 * record['refined_check']['waveform_gain']:+.1f} % (waveform)")
     print(f"wrote {out / 'beyond.json'}, {out / 'beyond.png'}")
 
 

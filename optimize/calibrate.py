@@ -39,7 +39,7 @@ import robosperm_jax as rsj  # noqa: E402
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "experiments"))
-from _common import atomic_write, paper_rows  # noqa: E402
+from _common import atomic_write, crossover, paper_rows, paper_value  # noqa: E402
 
 FITS = {
     "A": ("magnetic_moment",),
@@ -56,13 +56,6 @@ def measurements():
                                  frequency=float(r["frequency_Hz"]), speed=float(r["value"]) * 1e-6,
                                  uncertainty=float(r["uncertainty"]) * 1e-6)
             for r in paper_rows("mean_speed")]
-
-
-def paper_value(quantity, mode, viscosity=None):
-    for r in paper_rows(quantity):
-        if r["mode"] == mode and (viscosity is None or float(r["viscosity_Pa_s"]) == viscosity):
-            return float(r["value"])
-    raise KeyError((quantity, mode, viscosity))
 
 
 def run_fit(name, meas, config):
@@ -85,15 +78,6 @@ def fitted_models(res):
     planar = rsj.PlanarField(strength=B0, sweep=res.values.get("sweep", np.pi / 4))
     helical = rsj.HelicalField(strength=B0, cone_angle=res.values.get("cone_angle", np.pi / 4))
     return robot, {"planar": planar, "helical": helical}
-
-
-def crossover(freqs, helical, planar):
-    """The frequency (linear interpolation) where helical stops beating planar; None if never."""
-    d = np.asarray(helical) - np.asarray(planar)
-    for i in range(len(d) - 1):
-        if d[i] > 0 >= d[i + 1]:
-            return float(freqs[i] + (freqs[i + 1] - freqs[i]) * d[i] / (d[i] - d[i + 1]))
-    return None
 
 
 def predictions(res, config):
@@ -157,15 +141,15 @@ def prediction_table(pred):
         c = pred["crossover_Hz"][f"{mu:g}"]
         paper = paper_value("crossover_frequency_helical_faster_below", "both", mu)
         lines.append(f"| helical faster below, {mu:g} Pa s (Hz) | "
-                     f"{'none in 1-8 Hz' if c is None else f'{c:.2f}'} | {paper:g} |")
+                     f"{'none in 1-8 Hz' if c is None else f'{c:.2f}'} | {paper} |")
     lines.append(f"| speed ratio helical/planar at 2 Hz, 1 Pa s | {pred['ratio_2Hz']:.2f} | "
-                 f"{paper_value('speed_ratio_helical_over_planar', 'switch'):g} |")
+                 f"{paper_value('speed_ratio_helical_over_planar', 'switch')} |")
     for mode in MODES:
         w = pred["two_hz"][mode]
         lines.append(f"| {mode} wave amplitude at 2 Hz (um) | {w['amplitude_um']:.1f} | "
-                     f"{paper_value('wave_amplitude', mode):g} |")
+                     f"{paper_value('wave_amplitude', mode)} |")
         lines.append(f"| {mode} wavelength at 2 Hz (um) | {w['wavelength_um']:.0f} | "
-                     f"{paper_value('wavelength', mode):g} |")
+                     f"{paper_value('wavelength', mode)} |")
     lines += ["", "Frequency responses (um/s):", "",
               "| f (Hz) | " + " | ".join(f"{m} {mu:g} Pa s" for mu in (1.0, 5.0) for m in MODES)
               + " |", "|---" * 5 + "|"]

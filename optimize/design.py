@@ -58,12 +58,12 @@ def parse():
                          "frequency")
     ap.add_argument("--length-um", type=pair, default=(50.0, 1000.0),
                     help="tail length bounds lo,hi in um")
-    ap.add_argument("--modulus-pa", type=pair, default=(1e7, 1e10),
+    ap.add_argument("--modulus-pa", type=pair, default=(1e8, 1e10),
                     help="Young's modulus bounds lo,hi in Pa")
     ap.add_argument("--frequency-hz", type=pair, default=(0.1, 50.0),
                     help="frequency bounds lo,hi in Hz")
     ap.add_argument("--steps", type=int, default=60, help="optimiser steps per start")
-    ap.add_argument("--learning-rate", type=float, default=0.3,
+    ap.add_argument("--learning-rate", type=float, default=0.2,
                     help="adam step in the unconstrained coordinates (cosine-decayed)")
     ap.add_argument("--grid", type=int, default=20, help="grid points per free axis")
     ap.add_argument("--quick", action="store_true", help="coarse resolution, small grid")
@@ -72,12 +72,14 @@ def parse():
 
 
 def starts(free, bounds):
-    """Three starts: near the low corner, the centre and the high corner (in log space)."""
+    """Three starts at 30 %, 50 % and 70 % of each log-range (the second parameter's order
+    reversed, so the paths come from different sides). Nearer the corner of long, soft tails
+    (Sp > 6, under-resolved by 24 nodes, transients of hundreds of periods) the speed keeps
+    rising towards the bounds: another, boundary, maximum outside the model's good range."""
     out = []
-    for frac in (0.2, 0.5, 0.8):
+    for frac in (0.3, 0.5, 0.7):
         out.append({n: float(np.exp(np.log(bounds[n][0]) + frac * np.log(bounds[n][1] / bounds[n][0])))
                     for n in free})
-    # Off-diagonal starts for two or more parameters, so the paths come from different sides.
     if len(free) >= 2:
         out[0][free[1]], out[2][free[1]] = out[2][free[1]], out[0][free[1]]
     return out

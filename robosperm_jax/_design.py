@@ -8,8 +8,8 @@ so every step of the optimiser is inside the box and the step sizes are relative
 
 The transient before averaging is a static scan length. With `SimConfig(n_transient=None)` it
 is chosen at every iterate from `transient_cycles` (concrete values), rounded up to one of a
-few `TRANSIENT_BUCKETS`, and never shortened during a run, so the gradient recompiles only
-when the physics needs a longer transient and the objective does not flicker between two.
+few `TRANSIENT_BUCKETS`, and shortened during a run only when a four times shorter one will
+do, so the gradient recompiles rarely and the objective does not flicker between two.
 """
 
 import bisect
@@ -32,12 +32,14 @@ DESIGN_BOUNDS = {
     "frequency": (0.1, 50.0),  # Hz
 }
 OBJECTIVES = ("speed", "body_lengths_per_cycle", "speed_per_strength")
-TRANSIENT_BUCKETS = (2, 4, 8, 12, 16, 24, 32, 48, 64, 96, 128, 192, 256, 320, 400)
+TRANSIENT_BUCKETS = (4, 8, 12, 16, 24, 32, 48, 64, 96, 128, 192, 256, 320, 400)
 _ROBOT_FIELDS = {f.name for f in dataclasses.fields(Robot)}
 
 
 def bucket_transient(n):
-    """The smallest bucket >= n (n beyond the last bucket is returned as it is)."""
+    """The smallest bucket >= n (n beyond the last bucket is returned as it is). The first
+    bucket, 4 cycles, is a floor: two cycles (the least `transient_cycles` returns) leave
+    ~0.4 % of the start-up in a short robot's speed."""
     i = bisect.bisect_left(TRANSIENT_BUCKETS, n)
     return TRANSIENT_BUCKETS[i] if i < len(TRANSIENT_BUCKETS) else int(n)
 
@@ -177,10 +179,14 @@ def optimize_design(
     for k in range(steps + 1):
         design = {n: float(v) for n, v in from_unconstrained(u, free_bounds).items()}
         n_tr = config.n_transient
-        if n_tr is None:  # never shortened during a run: the objective stays one function
+        if n_tr is None:
             r, f = apply_design(robot, field, design)
-            n_tr = max(bucket_transient(transient_cycles(r, fluid, f)),
-                       history[-1].n_transient if history else 0)
+            n_tr = bucket_transient(transient_cycles(r, fluid, f))
+            if history and n_tr < history[-1].n_transient:
+                # Shortened only by a factor 4 or more (hysteresis): the objective does not
+                # flicker between two transients, yet a path out of a slow region speeds up.
+                last = history[-1].n_transient
+                n_tr = n_tr if 4 * n_tr <= last else last
         val, grad = value_and_grad(u, n_tr)
         val = float(val)
         scale = scale or max(abs(val), 1e-300)

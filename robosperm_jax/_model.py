@@ -309,6 +309,14 @@ def balance_residuals(s: Scaled, field, grid: Grid, elastic, phi, rot, x_junctio
             jnp.max(jnp.abs(lat)) / scale_l)
 
 
+def solve3(a, b):
+    """a^-1 b for a 3x3 `a` by its adjugate: elementwise arithmetic that fuses, where a LAPACK
+    call per step (and per step of the gradient) costs more than the arithmetic."""
+    c0, c1, c2 = jnp.cross(a[1], a[2]), jnp.cross(a[2], a[0]), jnp.cross(a[0], a[1])
+    det = jnp.dot(a[0], c0)
+    return jnp.stack([c0, c1, c2], axis=1) @ b / det
+
+
 def spd_solve(a, b):
     """a^-1 b for a symmetric positive definite `a` by Cholesky, differentiated implicitly.
 
@@ -390,7 +398,7 @@ def implicit_solve(s: Scaled, field, grid: Grid, elastic2, beta, t, rot_n, hist_
     sol = spd_solve(sym, jnp.concatenate(
         [jnp.concatenate([rhs_l / beta, rhs_r])[:, None], e_om], axis=1))
     zb, ze = sol[:, 0], sol[:, 1:]
-    corr = jnp.linalg.solve(eye3 + g @ ze[2 * n + 3:], g @ zb[2 * n + 3:])
+    corr = solve3(eye3 + g @ ze[2 * n + 3:], g @ zb[2 * n + 3:])
     z = zb - ze @ corr
     phi = z[:2 * n].reshape(2, n).T
     v, om = z[2 * n:2 * n + 3], z[2 * n + 3:]

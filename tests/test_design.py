@@ -26,7 +26,7 @@ def test_reparameterisation_round_trips_and_never_leaves_the_box():
 
 
 def test_transient_buckets_round_up():
-    assert bucket_transient(2) == 2
+    assert bucket_transient(2) == 4
     assert bucket_transient(5) == 8
     assert bucket_transient(33) == 48
     assert bucket_transient(1000) == 1000
@@ -70,7 +70,7 @@ def test_optimiser_climbs_and_stays_in_bounds():
 
 def test_gradient_of_the_design_objective_matches_finite_differences():
     """The optimiser's gradient (through the sigmoid-log reparameterisation) is right."""
-    robot, fluid, field = rsj.Robot(), rsj.Fluid(), rsj.PlanarField()
+    fluid, field = rsj.Fluid(), rsj.PlanarField()
 
     def f(u):
         x = from_unconstrained({"tail_length": u}, BOUNDS)

@@ -41,6 +41,8 @@ def _log_speed_fn(mode):
 
 @pytest.mark.parametrize("case", sorted(SETS))
 def test_every_parameter_gradient_matches_central_differences(case):
+    """x dU/dx (um/s) by reverse mode against central differences in log x; `pytest -s`
+    prints the table."""
     mode, overrides = SETS[case]
     p = {**BASE, **overrides}
     logp = {k: jnp.log(jnp.asarray(p[k], jnp.float64)) for k in NAMES}
@@ -55,6 +57,7 @@ def test_every_parameter_gradient_matches_central_differences(case):
         assert np.isfinite(g)
         # An absolute floor of 1e-6 of the speed for parameters that barely matter.
         scale = abs(float(f(logp)))
+        print(f"| {case} | {name} | {g:+.6e} | {fd:+.6e} | {abs(g - fd) / abs(fd):.1e} |")
         assert abs(g - fd) <= 1e-4 * abs(fd) + 1e-6 * scale, (case, name, g, fd)
 
 

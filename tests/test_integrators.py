@@ -2,7 +2,6 @@
 of the same semi-discrete equations, and the model options (Timoshenko terms, switching)."""
 
 import diffrax
-import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest

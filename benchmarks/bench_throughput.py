@@ -1,0 +1,97 @@
+"""Throughput of batched sweeps: 2 modes x 4 viscosities x 64 frequencies = 512 simulations.
+
+At the default resolution (SimConfig(): 24 nodes, 256 steps per cycle, 5 averaged cycles) with
+a fixed transient (`--transient`, default 8 cycles: under vmap the scan length is static), in
+float64. Measured in one run:
+- batched: one jitted `jax.vmap` of `rsj.mean_speed` per mode over its 256 points (compiled
+  first, then timed), total for the 512;
+- single: the same jitted function of one point, called `--singles` times per mode;
+- the batched / single cost per simulation.
+`--physics` also times `rsj.sweep` over the same grid with each point's transient chosen from
+the physics (grouped by transient bucket; compile included), which is what a user's sweep costs.
+Run: `.venv/bin/python benchmarks/bench_throughput.py`.
+"""
+
+import argparse
+import platform
+import time
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+import robosperm_jax as rsj  # noqa: E402
+
+TARGET = 30.0  # s for the 512 simulations
+VISCOSITIES = (0.1, 1.0, 5.0, 10.0)  # Pa s
+FREQUENCIES = np.linspace(0.5, 8.0, 64)  # Hz
+FIELDS = {"planar": rsj.PlanarField, "helical": rsj.HelicalField}
+
+
+def speed_fn(mode, config):
+    def speed(mu, f):
+        return rsj.mean_speed(rsj.Robot(), rsj.Fluid(viscosity=mu), FIELDS[mode](frequency=f),
+                              config)
+    return speed
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--transient", type=int, default=8, help="fixed transient cycles (default 8)")
+    ap.add_argument("--singles", type=int, default=8, help="single calls timed per mode")
+    ap.add_argument("--physics", action="store_true",
+                    help="also time rsj.sweep with physics-chosen transients")
+    args = ap.parse_args()
+    config = rsj.SimConfig(n_transient=args.transient)
+    mu, f = (a.ravel() for a in np.meshgrid(VISCOSITIES, FREQUENCIES, indexing="ij"))
+    mu, f = jnp.asarray(mu), jnp.asarray(f)
+    dev = jax.devices()[0]
+    steps = (args.transient + config.n_cycles) * config.steps_per_cycle
+    print(f"robosperm_jax {rsj.__version__}, jax {jax.__version__}, {dev.platform} "
+          f"({dev.device_kind}), {jax.device_count()} device(s), python "
+          f"{platform.python_version()}, float64")
+    print(f"grid: 2 modes x {len(VISCOSITIES)} viscosities x {len(FREQUENCIES)} frequencies = "
+          f"{2 * mu.size} simulations of {steps} steps (N={config.n_nodes}, "
+          f"{config.steps_per_cycle} steps/cycle, {args.transient}+{config.n_cycles} cycles)")
+    batched_s, single_s, compile_s = 0.0, 0.0, 0.0
+    for mode in FIELDS:
+        fn = speed_fn(mode, config)
+        t0 = time.perf_counter()
+        batched = jax.jit(jax.vmap(fn)).lower(mu, f).compile()
+        single = jax.jit(fn).lower(mu[0], f[0]).compile()
+        compile_s += time.perf_counter() - t0
+        t0 = time.perf_counter()
+        out = jax.block_until_ready(batched(mu, f))
+        batched_s += time.perf_counter() - t0
+        assert np.all(np.isfinite(np.asarray(out))), f"non-finite speeds in {mode}"
+        idx = np.linspace(0, mu.size - 1, args.singles).astype(int)
+        jax.block_until_ready(single(mu[idx[0]], f[idx[0]]))
+        t0 = time.perf_counter()
+        for i in idx:
+            jax.block_until_ready(single(mu[i], f[i]))
+        single_s += (time.perf_counter() - t0) / len(idx) * mu.size
+    n = 2 * mu.size
+    print("| quantity | value |")
+    print("|---|---|")
+    print(f"| compile (both modes, batched + single) | {compile_s:.1f} s |")
+    print(f"| batched, 512 simulations | {batched_s:.1f} s (target <= {TARGET:.0f} s: "
+          f"{'met' if batched_s <= TARGET else 'NOT met'}) |")
+    print(f"| batched, per simulation | {batched_s / n * 1e3:.1f} ms |")
+    print(f"| single jitted calls, per simulation | {single_s / n * 1e3:.1f} ms |")
+    print(f"| batched / single cost per simulation | {batched_s / single_s:.2f} |")
+    if args.physics:
+        t0 = time.perf_counter()
+        ds = rsj.sweep(rsj.Robot(), rsj.Fluid(), {m: c() for m, c in FIELDS.items()},
+                       rsj.SimConfig(), grid={"viscosity": list(VISCOSITIES),
+                                              "frequency": FREQUENCIES})
+        t = time.perf_counter() - t0
+        n_tr = ds.n_transient.values
+        print(f"| rsj.sweep with physics transients ({n_tr.min()}-{n_tr.max()} cycles, "
+              f"mean {n_tr.mean():.0f}), compile included | {t:.0f} s |")
+
+
+if __name__ == "__main__":
+    main()

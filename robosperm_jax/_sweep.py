@@ -1,0 +1,280 @@
+"""Batched parameter sweeps returning an `xarray.Dataset` (issue 4).
+
+`sweep` evaluates the mean speed and chosen diagnostics over the Cartesian product of any
+parameters (Robot fields, Fluid fields, field fields, and a `mode` axis over named fields),
+with `jax.vmap` in chunks, grouped by the transient each point needs (a static scan length),
+and sharded over all JAX devices when there are several. With `path`, the Dataset is written
+to netCDF (atomically) after every chunk, and a sweep started again with the same arguments
+resumes from the points already saved.
+"""
+
+import dataclasses
+import hashlib
+import itertools
+import json
+import os
+import tempfile
+from collections.abc import Callable, Mapping, Sequence
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._design import bucket_transient
+from ._diagnostics import sperm_number
+from ._fields import AbstractField, HelicalField
+from ._params import Fluid, Robot, SimConfig
+from ._simulate import _run, transient_cycles
+
+# Diagnostics of `Result` a sweep can store: name -> (unit, description).
+DIAGNOSTICS = {
+    "mean_speed": ("m/s", "mean swimming speed along the heading"),
+    "wave_amplitude": ("m", "lab-observed tail wave amplitude at the tip (first harmonic)"),
+    "wavelength": ("m", "lab-observed tail wavelength"),
+    "head_wobble": ("rad", "largest angle between the head axis and the heading"),
+    "lateral_drift": ("m/s", "horizontal velocity across the heading"),
+    "sinking_velocity": ("m/s", "downward velocity"),
+}
+UNITS = {
+    "viscosity": "Pa s", "density": "kg/m^3", "gravity": "m/s^2", "frequency": "Hz",
+    "strength": "T", "sweep": "rad", "cone_angle": "rad", "heading": "rad",
+    "tail_length": "m", "tail_radius": "m", "youngs_modulus": "Pa", "poisson_ratio": "-",
+    "head_length": "m", "head_width": "m", "magnetic_moment": "A m^2",
+    "head_density": "kg/m^3", "tail_density": "kg/m^3",
+}
+_ROBOT = {f.name for f in dataclasses.fields(Robot)}
+_FLUID = {f.name for f in dataclasses.fields(Fluid)}
+
+
+def _set(module, name, value):
+    return eqx.tree_at(lambda m: getattr(m, name), module, jnp.asarray(value))
+
+
+def _build(robot, fluid, field, point):
+    """robot, fluid, field with the swept parameters of `point` set. A parameter a field does
+    not have (the sweep angle of a helical field) is skipped: it is not that mode's."""
+    for name, value in point.items():
+        if name in _ROBOT:
+            robot = _set(robot, name, value)
+        elif name in _FLUID:
+            fluid = _set(fluid, name, value)
+        elif name in {f.name for f in dataclasses.fields(field)}:
+            field = _set(field, name, value)
+    return robot, fluid, field
+
+
+def _check_names(names, fields):
+    field_names = set().union(*({f.name for f in dataclasses.fields(v)} for v in fields.values()))
+    for n in names:
+        if n not in _ROBOT | _FLUID | field_names:
+            raise ValueError(f"cannot sweep {n!r}: not a field of Robot, Fluid or the fields")
+
+
+def _fingerprint(robot, fluid, fields, config, grid, diagnostics):
+    """A hash of everything that defines the sweep: a saved file resumes only if it matches."""
+    leaves = jax.tree_util.tree_leaves((robot, fluid, list(fields.values())))
+    h = hashlib.sha256()
+    for leaf in leaves:
+        h.update(np.asarray(leaf, dtype=float).tobytes())
+    h.update(repr((sorted(fields), [type(f).__name__ for f in fields.values()], config,
+                   {k: np.asarray(v).tolist() for k, v in grid.items()},
+                   tuple(diagnostics))).encode())
+    return h.hexdigest()
+
+
+def _describe(module):
+    return {f.name: np.asarray(getattr(module, f.name)).tolist()
+            for f in dataclasses.fields(module) if isinstance(getattr(module, f.name), jax.Array)}
+
+
+def sweep(
+    robot: Robot,
+    fluid: Fluid,
+    fields: AbstractField | Mapping[str, AbstractField],
+    config: SimConfig | None = None,
+    *,
+    grid: Mapping[str, Sequence[float]],
+    diagnostics: Sequence[str] = ("mean_speed",),
+    chunk: int = 64,
+    path: str | os.PathLike | None = None,
+    callback: Callable[[int, int], None] | None = None,
+):
+    """Evaluate `diagnostics` over the Cartesian product of `grid`; returns an xarray.Dataset.
+
+    **Arguments:**
+    - `robot`, `fluid`: the values of everything not swept.
+    - `fields`: one field, or {mode name: field} (e.g. {"planar": PlanarField(),
+      "helical": HelicalField()}) for a `mode` dimension.
+    - `config`: resolution; `n_transient=None` chooses each point's transient from the
+      physics (`transient_cycles`, rounded up to a bucket); the value used is stored.
+    - `grid`: {parameter name: 1-D values, SI units}: any field of Robot, Fluid or the fields.
+      A parameter only some fields have (sweep, cone_angle) leaves the others unchanged.
+    - `diagnostics`: names of `DIAGNOSTICS`; `"sperm_number"` adds the standard Sp.
+    - `chunk`: simulations per vmapped batch (rounded up to a multiple of the device count).
+    - `path`: netCDF file written after every chunk; an existing one made by the same sweep
+      is resumed (its finished points are not recomputed).
+    - `callback(done, total)` after every chunk (progress bars).
+
+    **Returns:** an `xarray.Dataset` with dimensions (mode,) + grid names, one variable per
+    diagnostic with its unit, `n_transient`, and the configuration in its attributes.
+    """
+    import xarray as xr
+
+    config = SimConfig() if config is None else config
+    if isinstance(fields, AbstractField):
+        fields, has_mode = {type(fields).__name__: fields}, False
+    else:
+        fields, has_mode = dict(fields), True
+    names = list(grid)
+    _check_names(names, fields)
+    want = [d for d in diagnostics if d != "sperm_number"]
+    for d in want:
+        if d not in DIAGNOSTICS:
+            raise ValueError(f"unknown diagnostic {d!r}; choose from {tuple(DIAGNOSTICS)} "
+                             "or 'sperm_number'")
+    axes = {n: np.asarray(grid[n], dtype=float).reshape(-1) for n in names}
+    shape = (len(fields),) + tuple(len(a) for a in axes.values())
+    total = int(np.prod(shape))
+    key = _fingerprint(robot, fluid, fields, config, axes, diagnostics)
+    values = {d: np.full(shape, np.nan) for d in want}
+    n_tr = np.zeros(shape, dtype=np.int64)
+    done = np.zeros(shape, dtype=bool)
+    if path is not None and os.path.exists(path):
+        with xr.open_dataset(path, engine="scipy") as old:
+            if old.attrs.get("fingerprint") == key:
+                for d in want:
+                    values[d] = old[d].values.reshape(shape).copy()
+                n_tr = old["n_transient"].values.reshape(shape).astype(np.int64)
+                done = old["done"].values.reshape(shape).astype(bool)
+    points = list(itertools.product(*[range(s) for s in shape]))
+    ndev = jax.device_count()
+    chunk = -(-chunk // ndev) * ndev
+    mode_names = list(fields)
+
+    def point_values(p):
+        return {n: axes[n][p[i + 1]] for i, n in enumerate(names)}
+
+    # Transient per point (concrete values), then groups of one (mode, transient), cut into
+    # chunks from the whole grid: a resumed sweep evaluates exactly the batches an
+    # uninterrupted one would, so its numbers are the same bit for bit.
+    groups = {}
+    for p in points:
+        field = fields[mode_names[p[0]]]
+        r, f, fl = _build(robot, fluid, field, point_values(p))
+        n = config.n_transient if config.n_transient is not None else bucket_transient(
+            transient_cycles(r, f, fl))
+        groups.setdefault((p[0], int(n)), []).append(p)
+    full = any(d != "mean_speed" for d in want)
+    finished = int(done.sum())
+    if callback is not None:
+        callback(finished, total)
+    for (m, n), members in groups.items():
+        field = fields[mode_names[m]]
+
+        def one(vals, field=field, n=n):
+            r, f, fl = _build(robot, fluid, field, vals)
+            out = _run(r, f, fl, config, n, full=full)
+            return {d: getattr(out, d) for d in want} if full else {"mean_speed": out}
+
+        batched = jax.jit(jax.vmap(one))
+        for s in range(0, len(members), chunk):
+            part = members[s:s + chunk]
+            if all(done[p] for p in part):
+                continue
+            size = min(chunk, -(-len(part) // ndev) * ndev)
+            padded = part + [part[-1]] * (size - len(part))
+            batch = _shard({k: np.array([point_values(p)[k] for p in padded]) for k in names},
+                           ndev)
+            out = {d: np.asarray(v)[:len(part)] for d, v in batched(batch).items()}
+            for i, p in enumerate(part):
+                for d in want:
+                    values[d][p] = out[d][i]
+                n_tr[p] = n
+                done[p] = True
+            finished += len(part)
+            if path is not None:
+                _write(_dataset(values, n_tr, done, axes, mode_names, has_mode, robot, fluid,
+                                fields, config, key, diagnostics), path)
+            if callback is not None:
+                callback(finished, total)
+    ds = _dataset(values, n_tr, done, axes, mode_names, has_mode, robot, fluid, fields, config,
+                  key, diagnostics)
+    if "sperm_number" in diagnostics:
+        ds["sperm_number"] = _sperm_numbers(ds, robot, fluid, fields, axes, mode_names, has_mode)
+    if path is not None:
+        _write(ds, path)
+    return ds
+
+
+def _shard(batch, ndev):
+    """Place the batch on all devices along its leading axis (one device: unchanged)."""
+    if ndev == 1:
+        return {k: jnp.asarray(v) for k, v in batch.items()}
+    mesh = jax.sharding.Mesh(np.array(jax.devices()), ("batch",))
+    spec = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch"))
+    return {k: jax.device_put(jnp.asarray(v), spec) for k, v in batch.items()}
+
+
+def _dataset(values, n_tr, done, axes, mode_names, has_mode, robot, fluid, fields, config, key,
+             diagnostics):
+    import xarray as xr
+
+    dims = ["mode"] + list(axes)
+    coords = {"mode": mode_names, **axes}
+    sl = (slice(None),) if has_mode else (0,)
+    if not has_mode:
+        dims, coords = dims[1:], {k: v for k, v in coords.items() if k != "mode"}
+    data = {}
+    for d, v in values.items():
+        unit, desc = DIAGNOSTICS[d]
+        data[d] = (dims, v[sl], {"units": unit, "long_name": desc})
+    data["n_transient"] = (dims, n_tr[sl], {"units": "cycles",
+                                            "long_name": "transient periods before averaging"})
+    data["done"] = (dims, done[sl].astype(np.int8), {"long_name": "point computed (1) or not"})
+    ds = xr.Dataset(data, coords=coords)
+    for n in axes:
+        ds[n].attrs["units"] = UNITS.get(n, "SI")
+    ds.attrs.update({
+        "title": "robosperm_jax sweep",
+        "fingerprint": key,
+        "robot": json.dumps(_describe(robot)),
+        "fluid": json.dumps(_describe(fluid)),
+        "fields": json.dumps({k: {"type": type(f).__name__, **_describe(f)}
+                              for k, f in fields.items()}),
+        "config": json.dumps(dataclasses.asdict(config)),
+        "diagnostics": json.dumps(list(diagnostics)),
+        "jax_devices": jax.device_count(),
+    })
+    return ds
+
+
+def _sperm_numbers(ds, robot, fluid, fields, axes, mode_names, has_mode):
+    """Standard Sp at every point (planar waves: E I; helical: G J, SPEC 1.9)."""
+    import xarray as xr
+
+    shape = (len(mode_names),) + tuple(len(a) for a in axes.values())
+    sp = np.empty(shape)
+    for p in itertools.product(*[range(s) for s in shape]):
+        field = fields[mode_names[p[0]]]
+        vals = {n: axes[n][p[i + 1]] for i, n in enumerate(axes)}
+        r, f, fl = _build(robot, fluid, field, vals)
+        mode = "helical" if isinstance(fl, HelicalField) else "planar"
+        sp[p] = float(sperm_number(r, f, fl.frequency, mode=mode))
+    dims = (["mode"] if has_mode else []) + list(axes)
+    return xr.DataArray(sp if has_mode else sp[0], dims=dims,
+                        attrs={"units": "-", "long_name": "sperm number L (C_n omega / K)^(1/4)"})
+
+
+def _write(ds, path):
+    """netCDF through a temporary file and a rename: a killed sweep leaves the last good file."""
+    path = os.fspath(path)
+    fd, tmp = tempfile.mkstemp(dir=os.path.dirname(os.path.abspath(path)), suffix=".nc.tmp")
+    os.close(fd)
+    try:
+        ds.to_netcdf(tmp, engine="scipy")
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise

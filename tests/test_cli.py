@@ -1,0 +1,58 @@
+"""The `robosperm` command line: help, one-line errors with exit status 2, simulate, sweep."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+TINY = ["--nodes", "12", "--steps-per-cycle", "64", "--cycles", "1", "--transient", "2"]
+
+
+def robosperm(*args):
+    return subprocess.run([sys.executable, "-m", "robosperm_jax.cli", *args],
+                          capture_output=True, text=True, timeout=600)
+
+
+def test_help_lists_every_command_and_flag_units():
+    top = robosperm("--help")
+    assert top.returncode == 0
+    for cmd in ("simulate", "sweep", "map", "optimize", "calibrate", "reproduce"):
+        assert cmd in top.stdout
+    sim = robosperm("simulate", "--help")
+    assert sim.returncode == 0
+    for unit in ("um", "GPa", "Hz", "Pa s", "mT", "degrees"):
+        assert unit in sim.stdout
+
+
+@pytest.mark.parametrize("args", [
+    ["simulate", "--viscosity", "-1"],
+    ["simulate", "--frequency", "abc"],
+    ["simulate", "--mode", "spiral"],
+    ["sweep", "--frequency", "1:2"],
+    ["sweep"],
+    ["teleport"],
+])
+def test_bad_arguments_give_one_line_and_status_2(args):
+    r = robosperm(*args)
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "error" in lines[0] and "Traceback" not in r.stderr
+
+
+def test_simulate_prints_and_saves(tmp_path):
+    r = robosperm("simulate", "--mode", "helical", *TINY, "--out", str(tmp_path))
+    assert r.returncode == 0, r.stderr
+    assert "mean_speed_um_s" in r.stdout
+    summary = json.loads((tmp_path / "result.json").read_text())
+    assert summary["mean_speed_um_s"] > 0 and summary["n_transient"] == 2
+    assert (tmp_path / "trajectory.npz").exists()
+
+
+def test_sweep_writes_netcdf(tmp_path):
+    xr = pytest.importorskip("xarray")
+    out = tmp_path / "grid.nc"
+    r = robosperm("sweep", "--modes", "planar", "--frequency", "1,2", *TINY, "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    with xr.open_dataset(out, engine="scipy") as ds:
+        assert ds.mean_speed.shape == (1, 1, 2)

@@ -1,0 +1,118 @@
+"""Batched sweeps: values, resume after SIGKILL, sharding over 4 host devices (issue 4)."""
+
+import os
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+import robosperm_jax as rsj
+from robosperm_jax._simulate import _run
+
+xr = pytest.importorskip("xarray")
+
+# Shared by the test process and the worker subprocesses.
+SETUP = """
+import jax
+jax.config.update("jax_enable_x64", True)
+import robosperm_jax as rsj
+CFG = rsj.SimConfig(n_nodes=12, steps_per_cycle=64, shapes_per_cycle=16, n_cycles=1,
+                    n_transient=2)
+FIELDS = {"planar": rsj.PlanarField(), "helical": rsj.HelicalField()}
+GRID = {"viscosity": [1.0, 5.0], "frequency": [0.5, 1.0, 2.0]}
+def run(path=None, callback=None):
+    return rsj.sweep(rsj.Robot(), rsj.Fluid(), FIELDS, CFG, grid=GRID, chunk=2, path=path,
+                     callback=callback, diagnostics=("mean_speed", "wave_amplitude"))
+"""
+ns = {}
+exec(SETUP, ns)
+
+
+def _worker(code, tmp_path, env=None):
+    script = tmp_path / "worker.py"
+    script.write_text(SETUP + textwrap.dedent(code))
+    return subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                          env={**os.environ, **(env or {})}, timeout=600)
+
+
+@pytest.fixture(scope="module")
+def reference():
+    return ns["run"]()
+
+
+def test_sweep_values_dims_and_metadata(reference):
+    ds = reference
+    assert ds.mean_speed.dims == ("mode", "viscosity", "frequency")
+    assert list(ds.mode.values) == ["planar", "helical"]
+    assert ds.mean_speed.attrs["units"] == "m/s" and ds.viscosity.attrs["units"] == "Pa s"
+    assert "config" in ds.attrs and int(ds.done.min()) == 1
+    for mode, field in ns["FIELDS"].items():
+        for mu in (1.0, 5.0):
+            point = ds.sel(mode=mode, viscosity=mu, frequency=2.0)
+            f = type(field)(frequency=2.0)
+            single = _run(rsj.Robot(), rsj.Fluid(viscosity=mu), f, ns["CFG"],
+                          int(point.n_transient), full=False)
+            np.testing.assert_allclose(float(point.mean_speed), float(single), rtol=1e-10)
+
+
+def test_sweep_killed_midway_resumes_to_the_same_numbers_bit_for_bit(reference, tmp_path):
+    path = tmp_path / "sweep.nc"
+    killed = _worker(f"""
+import os, signal
+calls = []
+def die(done, total):
+    calls.append(done)
+    if len(calls) == 3:  # after two chunks were written
+        os.kill(os.getpid(), signal.SIGKILL)
+run(path={str(path)!r}, callback=die)
+""", tmp_path)
+    assert killed.returncode == -9, killed.stderr
+    partial = xr.open_dataset(path, engine="scipy")
+    n_done = int(partial.done.sum())
+    partial.close()
+    assert 0 < n_done < 12
+    seen = []
+    resumed = ns["run"](path=path, callback=lambda d, t: seen.append(d))
+    assert seen[0] == n_done  # the saved points were not recomputed
+    for name in ("mean_speed", "wave_amplitude", "n_transient"):
+        assert np.array_equal(resumed[name].values, reference[name].values), name
+    on_disk = xr.open_dataset(path, engine="scipy")
+    assert np.array_equal(on_disk.mean_speed.values, reference.mean_speed.values)
+    on_disk.close()
+
+
+def test_sweep_sharded_over_four_host_devices_matches_one_device(reference, tmp_path):
+    out = tmp_path / "sharded.nc"
+    proc = _worker(f"""
+assert jax.device_count() == 4, jax.devices()
+run(path={str(out)!r})
+""", tmp_path, env={"XLA_FLAGS": "--xla_force_host_platform_device_count=4"})
+    assert proc.returncode == 0, proc.stderr
+    sharded = xr.open_dataset(out, engine="scipy")
+    assert int(sharded.attrs["jax_devices"]) == 4
+    np.testing.assert_allclose(sharded.mean_speed.values, reference.mean_speed.values,
+                               rtol=1e-12, atol=0)
+    sharded.close()
+
+
+def test_sweep_groups_points_by_the_transient_each_needs():
+    cfg = rsj.SimConfig(n_nodes=12, steps_per_cycle=64, shapes_per_cycle=16, n_cycles=1)
+    ds = rsj.sweep(rsj.Robot(), rsj.Fluid(), rsj.PlanarField(), cfg,
+                   grid={"frequency": [0.5, 4.0]})
+    assert ds.mean_speed.dims == ("frequency",)
+    n = ds.n_transient.values
+    assert n[0] < n[1]
+    for f, ni, v in zip([0.5, 4.0], n, ds.mean_speed.values):
+        single = _run(rsj.Robot(), rsj.Fluid(), rsj.PlanarField(frequency=f), cfg, int(ni),
+                      full=False)
+        np.testing.assert_allclose(v, float(single), rtol=1e-10)
+
+
+def test_bad_sweep_requests_raise():
+    with pytest.raises(ValueError, match="cannot sweep"):
+        rsj.sweep(rsj.Robot(), rsj.Fluid(), rsj.PlanarField(), grid={"colour": [1.0]})
+    with pytest.raises(ValueError, match="unknown diagnostic"):
+        rsj.sweep(rsj.Robot(), rsj.Fluid(), rsj.PlanarField(), grid={"frequency": [1.0]},
+                  diagnostics=("speediness",))
