@@ -36,7 +36,7 @@ FIG7_VISCOSITIES = (0.1, 1.0, 5.0, 10.0)
 
 
 def run_map(config, quick, out):
-    freqs = np.geomspace(0.3, 12.0, 6 if quick else 14)
+    freqs = np.geomspace(0.03, 12.0, 6 if quick else 16)
     grid = {"viscosity": [1.0, 5.0], "youngs_modulus": [0.2e9, 0.58e9, 2.0e9] if not quick
             else [0.58e9, 2.0e9], "frequency": freqs}
     fields = {"planar": rsj.PlanarField(), "helical": rsj.HelicalField()}
@@ -59,27 +59,34 @@ def run_map(config, quick, out):
 
 
 def collapse(ds, mode):
-    """Spread across the (viscosity, modulus) series of U/(L f) at a common Sp, and the Sp of
-    the maximum of the pooled curve (quadratic fit in log Sp about the best point)."""
+    """How far the (viscosity, modulus) series of U/(L f) are from one curve of Sp, and where
+    each has its maximum.
+
+    - spread: the largest |U_i(Sp) - U_ref(Sp)| / U_ref(Sp) over the Sp the series i shares with
+      the reference series (1 Pa s, 0.58 GPa), interpolated in log Sp;
+    - the Sp of each series' maximum, None where it lies at an end of the frequency range (no
+      maximum resolved), refined by a parabola in log Sp through the best point and its
+      neighbours.
+    """
     sub = ds.sel(mode=mode)
-    sp = sub.sperm_number.values.reshape(-1, sub.sizes["frequency"])
-    u = sub.u_over_lf.values.reshape(-1, sub.sizes["frequency"])
-    lo, hi = np.max(sp[:, 0]), np.min(sp[:, -1])
-    common = np.geomspace(lo, hi, 20) if hi > lo else np.array([])
-    curves = np.array([np.interp(np.log(common), np.log(s), v) for s, v in zip(sp, u)])
-    spread = float(np.max(np.ptp(curves, axis=0) / np.max(np.abs(curves), axis=0))) \
-        if len(common) else float("nan")
-    flat_sp, flat_u = sp.ravel(), u.ravel()
-    i = int(np.argmax(flat_u))
-    near = np.argsort(np.abs(np.log(flat_sp) - np.log(flat_sp[i])))[:5]
-    x = np.log(flat_sp[near])
-    a, b, _ = np.polyfit(x, flat_u[near], 2)
-    vertex = -b / (2 * a) if a < 0 else np.nan
-    inside = x.min() <= vertex <= x.max()
-    sp_max = float(np.exp(vertex)) if inside else float(flat_sp[i])
-    per_series = [float(s[np.argmax(v)]) for s, v in zip(sp, u)]
-    return {"spread": spread, "sp_range": (float(lo), float(hi)), "sp_max": sp_max,
-            "u_max": float(flat_u[i]), "sp_max_per_series": per_series}
+    ref = sub.sel(viscosity=1.0, youngs_modulus=0.58e9)
+    ref_sp, ref_u = np.log(ref.sperm_number.values), ref.u_over_lf.values
+    spread, maxima = 0.0, {}
+    for mu in sub.viscosity.values:
+        for e in sub.youngs_modulus.values:
+            s = sub.sel(viscosity=mu, youngs_modulus=e)
+            x, u = np.log(s.sperm_number.values), s.u_over_lf.values
+            inside = (x >= ref_sp.min()) & (x <= ref_sp.max())
+            if inside.any():
+                r = np.interp(x[inside], ref_sp, ref_u)
+                spread = max(spread, float(np.max(np.abs(u[inside] - r) / np.abs(r))))
+            i = int(np.argmax(u))
+            if 0 < i < len(u) - 1:
+                a, b, _ = np.polyfit(x[i - 1:i + 2], u[i - 1:i + 2], 2)
+                maxima[f"{mu:g} Pa s, {e / 1e9:g} GPa"] = float(np.exp(-b / (2 * a)))
+            else:
+                maxima[f"{mu:g} Pa s, {e / 1e9:g} GPa"] = None
+    return {"spread": spread, "maxima": maxima}
 
 
 def fig7(out):
@@ -128,7 +135,9 @@ def plot_map(ds, stats, path):
                 ax.plot(s.sperm_number, s.u_over_lf, marker=markers.get(float(e), "s"), color=c,
                         ls="-", lw=0.8, ms=4, label=f"{mu:g} Pa s, E {e / 1e9:g} GPa")
         ax.axvline(SP_OPT, color="k", ls="--", lw=0.8, label="Sp = 2.1 (paper)")
-        ax.axvline(stats[mode]["sp_max"], color="tab:green", lw=0.8, label="maximum here")
+        for sp in stats[mode]["maxima"].values():
+            if sp is not None:
+                ax.axvline(sp, color="tab:green", lw=0.6)
         ax.set_xscale("log")
         ax.set_xlabel("Sp = L (C_n 2 pi f / E I)^(1/4)")
         ax.set_ylabel("U / (L f)")
@@ -157,13 +166,16 @@ def main():
     md = ["# Sperm-number map", "",
           f"Command: `.venv/bin/python experiments/sperm_number_map.py{' --quick' if args.quick else ''}`"
           f" (SimConfig(n_nodes={config.n_nodes}, steps_per_cycle={config.steps_per_cycle}))", "",
-          "| mode | Sp of the maximum of U/(L f) | max U/(L f) | per series | spread at equal Sp "
-          "| common Sp range |", "|---|---|---|---|---|---|"]
+          "Maximum of U/(L f) along each series (frequency varied at one viscosity and "
+          "modulus): its Sp, or 'edge' where it lies at an end of the frequency range. "
+          "Spread: the largest relative distance of a series from the reference (1 Pa s, "
+          "0.58 GPa) at equal Sp.", "",
+          "| mode | " + " | ".join(stats[MODES[0]]["maxima"]) + " | spread at equal Sp |",
+          "|---" * (len(stats[MODES[0]]["maxima"]) + 2) + "|"]
     for m in MODES:
         s = stats[m]
-        md.append(f"| {m} | {s['sp_max']:.2f} (paper: 2.1) | {s['u_max']:.4f} | "
-                  f"{', '.join(f'{v:.2f}' for v in s['sp_max_per_series'])} | "
-                  f"{100 * s['spread']:.0f} % | {s['sp_range'][0]:.2f}-{s['sp_range'][1]:.2f} |")
+        cells = ["edge" if v is None else f"{v:.2f}" for v in s["maxima"].values()]
+        md.append(f"| {m} | " + " | ".join(cells) + f" | {100 * s['spread']:.0f} % |")
     md += ["", "## Fig 7: frequency where Sp = 2.1", "",
            "| viscosity (Pa s) | mode | convention | f at Sp = 2.1 (Hz) | paper (Hz) |",
            "|---|---|---|---|---|"]

@@ -73,7 +73,7 @@ class PlanarField(AbstractField):
     **Arguments:**
     - `frequency`: f, Hz. Default 1.0.
     - `strength`: B0, T. Default `DEFAULT_FIELD_STRENGTH` (calibrated with the moment).
-    - `sweep`: beta0, rad, in [0, pi/2]. Default pi/4.
+    - `sweep`: beta0, rad, in (0, pi/2). Default pi/4.
     - `heading`: psi, rad, the mean field direction in the lab x-y plane. Default 0.
     - `gradient`: constant dB_i/dx_j, T/m, shape (3, 3). Default zero.
     """
@@ -87,7 +87,7 @@ class PlanarField(AbstractField):
     def __check_init__(self):
         check_range("PlanarField", "frequency", self.frequency, "Hz", 0.0)
         check_range("PlanarField", "strength", self.strength, "T", 0.0, lo_open=False)
-        check_range("PlanarField", "sweep", self.sweep, "rad", 0.0, jnp.pi / 2, lo_open=False)
+        check_range("PlanarField", "sweep", self.sweep, "rad", 0.0, jnp.pi / 2, hi_open=True)
         check_range("PlanarField", "heading", self.heading, "rad")
 
     def __call__(self, t):
@@ -109,7 +109,7 @@ class HelicalField(AbstractField):
     **Arguments:**
     - `frequency`: f, Hz. Default 1.0.
     - `strength`: B0, T. Default `DEFAULT_FIELD_STRENGTH` (calibrated with the moment).
-    - `cone_angle`: a, rad, in [0, pi/2]. Default pi/4.
+    - `cone_angle`: a, rad, in (0, pi/2). Default pi/4.
     - `gradient`: constant dB_i/dx_j, T/m, shape (3, 3). Default zero.
     """
 
@@ -122,7 +122,7 @@ class HelicalField(AbstractField):
         check_range("HelicalField", "frequency", self.frequency, "Hz", 0.0)
         check_range("HelicalField", "strength", self.strength, "T", 0.0, lo_open=False)
         check_range("HelicalField", "cone_angle", self.cone_angle, "rad", 0.0, jnp.pi / 2,
-                    lo_open=False)
+                    hi_open=True)
 
     def __call__(self, t):
         phase = 2 * jnp.pi * self.frequency * t

@@ -63,12 +63,16 @@ class Robot(eqx.Module):
             raise ValueError("Robot.stiffness_profile must be a 1-D array of cosine coefficients "
                              f"(-), got shape {jnp.shape(self.stiffness_profile)}")
         check_range(c, "tail_length", self.tail_length, "m", 0.0)
-        # RFT (Eq 5) needs ln(L/r) - 0.807 > 0 and a slender tail; ask for L/r > 10.
+        # Slender-body theory (RFT, Eq 5) needs a slender tail: radius < tail_length / 20.
         check_range(c, "tail_radius", self.tail_radius, "m", 0.0)
-        check_range(c, "tail_length / tail_radius", self.tail_length / self.tail_radius, "-", 10.0)
+        check_range(c, "tail_length / tail_radius", self.tail_length / self.tail_radius, "-", 20.0)
         check_range(c, "youngs_modulus", self.youngs_modulus, "Pa", 0.0)
-        check_range(c, "poisson_ratio", self.poisson_ratio, "-", -1.0, 0.5, hi_open=False)
+        check_range(c, "poisson_ratio", self.poisson_ratio, "-", -1.0, 0.5, hi_open=True)
         check_range(c, "head_width", self.head_width, "m", 0.0)
+        # The tail is clamped to the head's rear pole: a head narrower than the tail is not
+        # the robot of the model.
+        check_range(c, "head_width / (2 tail_radius)", self.head_width / (2 * self.tail_radius),
+                    "-", 1.0)
         # Prolate spheroid (Eqs 12-13): major >= minor diameter.
         check_range(c, "head_length", self.head_length, "m", 0.0)
         check_range(c, "head_length / head_width", self.head_length / self.head_width, "-",

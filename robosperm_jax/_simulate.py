@@ -12,6 +12,7 @@ from ._diagnostics import wave_fit
 from ._hydro import head_resistance, rft_coefficients
 from ._integrate import initial_state, make_step, scan_steps
 from ._model import Grid, elastic_operator, scale
+from ._fields import SwitchingField
 from ._params import SimConfig
 
 
@@ -82,13 +83,56 @@ def transient_cycles(robot, fluid, field, decay=10.0, max_cycles=400):
 
 
 def _resolve_transient(robot, fluid, field, config):
-    if config.n_transient is not None:
-        return config.n_transient
-    return transient_cycles(robot, fluid, field)
+    n = config.n_transient if config.n_transient is not None else transient_cycles(
+        robot, fluid, field)
+    _check_switch(field, config, n)
+    return n
+
+
+def _check_switch(field, config, n_transient):
+    """A switching field must switch within the run (a concrete check, before compiling)."""
+    if not isinstance(field, SwitchingField):
+        return
+    try:
+        t_s, f = float(np.asarray(field.switch_time)), float(np.asarray(field.frequency))
+    except (jax.errors.ConcretizationTypeError, jax.errors.TracerArrayConversionError,
+            TypeError):
+        return
+    end = (n_transient + config.n_cycles) / f
+    if not 0.0 < t_s < end:
+        raise ValueError(f"SwitchingField.switch_time = {t_s:g} s is invalid: valid range is "
+                         f"(0, {end:g}) s, the run's {n_transient} + {config.n_cycles} periods")
+
+
+# Checked again inside jit (traced values, e.g. under vmap or grad): (owner, field, unit, lo).
+_TRACED_CHECKS = (
+    ("Robot", "tail_length", "m", 0.0), ("Robot", "tail_radius", "m", 0.0),
+    ("Robot", "youngs_modulus", "Pa", 0.0), ("Robot", "head_length", "m", 0.0),
+    ("Robot", "head_width", "m", 0.0), ("Robot", "magnetic_moment", "A m^2", None),
+    ("Fluid", "viscosity", "Pa s", 0.0), ("field", "frequency", "Hz", 0.0),
+)
+
+
+def _guarded(robot, fluid, field):
+    """`robot`, `fluid`, `field` with equinox runtime checks on their main fields: a traced
+    NaN, infinite or non-positive value stops the computation with an error naming the field."""
+    mods = {"Robot": robot, "Fluid": fluid, "field": field}
+    for owner, name, unit, lo in _TRACED_CHECKS:
+        v = getattr(mods[owner], name, None)
+        if not isinstance(v, jax.Array) or not isinstance(v, jax.core.Tracer):
+            continue
+        bad = ~jnp.isfinite(v) if lo is None else ~(jnp.isfinite(v) & (v > lo))
+        label = type(field).__name__ if owner == "field" else owner
+        rng = "finite" if lo is None else f"in ({lo:g}, inf) {unit}"
+        checked = eqx.error_if(v, jnp.any(bad), f"{label}.{name} is invalid (traced value): "
+                               f"it must be {rng}")
+        mods[owner] = eqx.tree_at(lambda m, n=name: getattr(m, n), mods[owner], checked)
+    return mods["Robot"], mods["Fluid"], mods["field"]
 
 
 @functools.partial(jax.jit, static_argnames=("config", "n_transient", "full"))
 def _run(robot, fluid, field, config, n_transient, full=True):
+    robot, fluid, field = _guarded(robot, fluid, field)
     dtype = jnp.result_type(robot.tail_length, fluid.viscosity, field.frequency, float)
     s = scale(robot, fluid, field, timoshenko=config.timoshenko)
     grid = Grid.make(config.n_nodes, dtype)
