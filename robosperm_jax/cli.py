@@ -220,15 +220,15 @@ def main(argv=None):
     if argv and argv[0] in SCRIPTS:
         return _run_script(argv[0], argv[1:])
     args = build_parser().parse_args(argv)
-    if getattr(args, "float32", False) is False:
-        import jax
+    import jax
 
-        jax.config.update("jax_enable_x64", True)
-    try:
-        return {"simulate": cmd_simulate, "sweep": cmd_sweep}[args.command](args)
-    except ValueError as err:  # invalid physical input, named by the library
-        print(f"robosperm: error: {err}", file=sys.stderr)
-        return 2
+    # float64 unless --float32, scoped to this command (the library never sets it globally).
+    with jax.enable_x64(not args.float32):
+        try:
+            return {"simulate": cmd_simulate, "sweep": cmd_sweep}[args.command](args)
+        except ValueError as err:  # invalid physical input, named by the library
+            print(f"robosperm: error: {err}", file=sys.stderr)
+            return 2
 
 
 if __name__ == "__main__":
