@@ -22,10 +22,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._design import apply_design, bucket_transient
+from ._batch import transient_for
+from ._design import apply_design
 from ._fields import HelicalField, PlanarField
 from ._params import COIL_MAX_FIELD, MAGNETIC_MOMENT_BOUND, Fluid, Robot, SimConfig
-from ._simulate import _run, transient_cycles
+from ._simulate import _run
 
 # Parameter -> (where it lives, unconstrained coordinate).
 CALIBRATION_PARAMETERS = {
@@ -167,14 +168,10 @@ def calibrate(
         return values, r, p, h
 
     def transients(uv):
-        if config.n_transient is not None:
-            return tuple(config.n_transient for _ in meas)
         _, r, p, h = build(jnp.asarray(uv))
-        out = []
-        for m in meas:
-            f = apply_design(r, p if m.mode == "planar" else h, {"frequency": m.frequency})[1]
-            out.append(bucket_transient(transient_cycles(r, Fluid(viscosity=m.viscosity), f)))
-        return tuple(out)
+        return tuple(transient_for(r, Fluid(viscosity=m.viscosity), apply_design(
+            r, p if m.mode == "planar" else h, {"frequency": m.frequency})[1], config)
+            for m in meas)
 
     def residual_fn(uv, n_tr):
         values, r, p, h = build(uv)

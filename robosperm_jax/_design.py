@@ -12,7 +12,6 @@ few `TRANSIENT_BUCKETS`, and shortened during a run only when a four times short
 do, so the gradient recompiles rarely and the objective does not flicker between two.
 """
 
-import bisect
 import dataclasses
 from collections.abc import Callable, Sequence
 
@@ -22,6 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from ._batch import bucket_transient, chunks, transient_for
 from ._params import Robot, SimConfig
 from ._simulate import _run, transient_cycles
 
@@ -32,16 +32,7 @@ DESIGN_BOUNDS = {
     "frequency": (0.1, 50.0),  # Hz
 }
 OBJECTIVES = ("speed", "body_lengths_per_cycle", "speed_per_strength")
-TRANSIENT_BUCKETS = (4, 8, 12, 16, 24, 32, 48, 64, 96, 128, 192, 256, 320, 400)
 _ROBOT_FIELDS = {f.name for f in dataclasses.fields(Robot)}
-
-
-def bucket_transient(n):
-    """The smallest bucket >= n (n beyond the last bucket is returned as it is). The first
-    bucket, 4 cycles, is a floor: two cycles (the least `transient_cycles` returns) leave
-    ~0.4 % of the start-up in a short robot's speed."""
-    i = bisect.bisect_left(TRANSIENT_BUCKETS, n)
-    return TRANSIENT_BUCKETS[i] if i < len(TRANSIENT_BUCKETS) else int(n)
 
 
 def _owner(name, field):
@@ -224,13 +215,12 @@ def evaluate_designs(
     names = list(designs)
     cols = {n: np.asarray(designs[n], dtype=float) for n in names}
     m = len(next(iter(cols.values())))
-    if config.n_transient is not None:
-        n_tr = np.full(m, config.n_transient, dtype=int)
-    else:
-        n_tr = np.empty(m, dtype=int)
-        for i in range(m):
-            r, f = apply_design(robot, field, {n: cols[n][i] for n in names})
-            n_tr[i] = bucket_transient(transient_cycles(r, fluid, f))
+
+    def transient(i):
+        r, f = apply_design(robot, field, {n: cols[n][i] for n in names})
+        return transient_for(r, fluid, f, config)
+
+    n_tr = np.array([transient(i) for i in range(m)], dtype=int)
 
     def one(vals, n):
         r, f = apply_design(robot, field, vals)
@@ -239,15 +229,11 @@ def evaluate_designs(
     batched = jax.jit(jax.vmap(one, in_axes=(0, None)), static_argnums=1)
     out = np.full(m, np.nan)
     done = 0
-    for n in np.unique(n_tr):
-        idx = np.flatnonzero(n_tr == n)
-        for s in range(0, len(idx), chunk):
-            part = idx[s:s + chunk]
-            size = min(chunk, 1 << (len(part) - 1).bit_length())  # few distinct shapes
-            pad = np.concatenate([part, np.repeat(part[-1:], size - len(part))])
-            vals = {k: jnp.asarray(cols[k][pad]) for k in names}
-            out[part] = np.asarray(batched(vals, int(n)))[:len(part)]
-            done += len(part)
-            if callback is not None:
-                callback(done)
+    pow2 = lambda k: min(chunk, 1 << (k - 1).bit_length())  # noqa: E731
+    for n, part, padded in chunks(n_tr.tolist(), chunk, pow2):
+        vals = {k: jnp.asarray(cols[k][padded]) for k in names}
+        out[part] = np.asarray(batched(vals, int(n)))[:len(part)]
+        done += len(part)
+        if callback is not None:
+            callback(done)
     return out, n_tr

@@ -21,11 +21,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._design import bucket_transient
+from ._batch import chunks, transient_for
 from ._diagnostics import sperm_number
 from ._fields import AbstractField, HelicalField
 from ._params import Fluid, Robot, SimConfig
-from ._simulate import _run, transient_cycles
+from ._simulate import _run
 
 # Diagnostics of `Result` a sweep can store: name -> (unit, description).
 DIAGNOSTICS = {
@@ -158,46 +158,40 @@ def sweep(
     # Transient per point (concrete values), then groups of one (mode, transient), cut into
     # chunks from the whole grid: a resumed sweep evaluates exactly the batches an
     # uninterrupted one would, so its numbers are the same bit for bit.
-    groups = {}
+    keys = []
     for p in points:
-        field = fields[mode_names[p[0]]]
-        r, f, fl = _build(robot, fluid, field, point_values(p))
-        n = config.n_transient if config.n_transient is not None else bucket_transient(
-            transient_cycles(r, f, fl))
-        groups.setdefault((p[0], int(n)), []).append(p)
+        r, f, fl = _build(robot, fluid, fields[mode_names[p[0]]], point_values(p))
+        keys.append((p[0], int(transient_for(r, f, fl, config))))
     full = any(d != "mean_speed" for d in want)
     finished = int(done.sum())
     if callback is not None:
         callback(finished, total)
-    for (m, n), members in groups.items():
-        field = fields[mode_names[m]]
+    compiled = {}
+    by_device = lambda k: min(chunk, -(-k // ndev) * ndev)  # noqa: E731
+    for (m, n), part, padded in chunks(keys, chunk, by_device):
+        part, padded = [points[i] for i in part], [points[i] for i in padded]
+        if all(done[p] for p in part):
+            continue
+        if (m, n) not in compiled:
+            def one(vals, field=fields[mode_names[m]], n=n):
+                r, f, fl = _build(robot, fluid, field, vals)
+                out = _run(r, f, fl, config, n, full=full)
+                return {d: getattr(out, d) for d in want} if full else {"mean_speed": out}
 
-        def one(vals, field=field, n=n):
-            r, f, fl = _build(robot, fluid, field, vals)
-            out = _run(r, f, fl, config, n, full=full)
-            return {d: getattr(out, d) for d in want} if full else {"mean_speed": out}
-
-        batched = jax.jit(jax.vmap(one))
-        for s in range(0, len(members), chunk):
-            part = members[s:s + chunk]
-            if all(done[p] for p in part):
-                continue
-            size = min(chunk, -(-len(part) // ndev) * ndev)
-            padded = part + [part[-1]] * (size - len(part))
-            batch = _shard({k: np.array([point_values(p)[k] for p in padded]) for k in names},
-                           ndev)
-            out = {d: np.asarray(v)[:len(part)] for d, v in batched(batch).items()}
-            for i, p in enumerate(part):
-                for d in want:
-                    values[d][p] = out[d][i]
-                n_tr[p] = n
-                done[p] = True
-            finished += len(part)
-            if path is not None:
-                _write(_dataset(values, n_tr, done, axes, mode_names, has_mode, robot, fluid,
-                                fields, config, key, diagnostics), path)
-            if callback is not None:
-                callback(finished, total)
+            compiled[(m, n)] = jax.jit(jax.vmap(one))
+        batch = _shard({k: np.array([point_values(p)[k] for p in padded]) for k in names}, ndev)
+        out = {d: np.asarray(v)[:len(part)] for d, v in compiled[(m, n)](batch).items()}
+        for i, p in enumerate(part):
+            for d in want:
+                values[d][p] = out[d][i]
+            n_tr[p] = n
+            done[p] = True
+        finished += len(part)
+        if path is not None:
+            _write(_dataset(values, n_tr, done, axes, mode_names, has_mode, robot, fluid,
+                            fields, config, key, diagnostics), path)
+        if callback is not None:
+            callback(finished, total)
     ds = _dataset(values, n_tr, done, axes, mode_names, has_mode, robot, fluid, fields, config,
                   key, diagnostics)
     if "sperm_number" in diagnostics:
