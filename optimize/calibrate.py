@@ -93,10 +93,12 @@ def predictions(res, config):
                     bar.update(n - done[0])
                     done[0] = n
 
-                speeds, _ = rsj.evaluate_designs(robot, rsj.Fluid(viscosity=mu), fields[mode],
-                                                 config, {"frequency": FREQUENCIES},
-                                                 callback=step)
+                speeds, _, status = rsj.evaluate_designs(
+                    robot, rsj.Fluid(viscosity=mu), fields[mode], config,
+                    {"frequency": FREQUENCIES}, callback=step)
                 out["frequency_response"][f"{mode}_{mu:g}"] = (speeds * 1e6).tolist()
+                out.setdefault("status", {})[f"{mode}_{mu:g}"] = [
+                    rsj.Status(int(c)).name for c in status]
     fr = out["frequency_response"]
     out["crossover_Hz"] = {f"{mu:g}": crossover(FREQUENCIES, fr[f"helical_{mu:g}"],
                                                 fr[f"planar_{mu:g}"]) for mu in (1.0, 5.0)}
@@ -104,10 +106,10 @@ def predictions(res, config):
     waves = {}
     for mode in MODES:
         field = eqx.tree_at(lambda f: f.frequency, fields[mode], jnp.asarray(2.0))
-        r = rsj.simulate(robot, fluid, field, config)
+        r = rsj.simulate(robot, fluid, field, config, throw=False)
         waves[mode] = {"speed_um_s": float(r.mean_speed) * 1e6,
                        "amplitude_um": float(r.wave_amplitude) * 1e6,
-                       "wavelength_um": float(r.wavelength) * 1e6}
+                       "wavelength_um": float(r.wavelength) * 1e6, "status": r.status_name}
     out["two_hz"] = waves
     out["ratio_2Hz"] = waves["helical"]["speed_um_s"] / waves["planar"]["speed_um_s"]
     return out

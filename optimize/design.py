@@ -160,9 +160,11 @@ def main():
             bar.set_postfix(objective=f"{h.objective:.4g}", transient=h.n_transient)
             bar.update(1)
 
+        # A checkpoint per start: run the script again after an interruption and it resumes.
         runs.append(rsj.optimize_design(robot, fluid, field, config, free=free, bounds=bounds,
                                         objective=args.objective, start=start, steps=args.steps,
-                                        learning_rate=args.learning_rate, callback=progress))
+                                        learning_rate=args.learning_rate, callback=progress,
+                                        checkpoint=out / f".design_start{i + 1}.ckpt"))
         bar.close()
     t_opt = time.perf_counter() - t0
     # Dense grid over the same box, log-spaced.
@@ -177,16 +179,16 @@ def main():
         done[0] = n
 
     t1 = time.perf_counter()
-    values, n_tr = rsj.evaluate_designs(robot, fluid, field, config, designs,
+    values, n_tr, status = rsj.evaluate_designs(robot, fluid, field, config, designs,
                                         objective=args.objective, callback=grid_progress)
     bar.close()
     t_grid = time.perf_counter() - t1
     # The optima re-evaluated by the grid's own rule (transient per point), for a fair match.
     optima = {n: np.array([r.values[n] for r in runs]) for n in free}
-    opt_values, _ = rsj.evaluate_designs(robot, fluid, field, config, optima,
+    opt_values, _, _ = rsj.evaluate_designs(robot, fluid, field, config, optima,
                                          objective=args.objective)
     best_grid = int(np.nanargmax(values))
-    best_run = int(np.argmax(opt_values))
+    best_run = int(np.nanargmax(opt_values))
     ratio = opt_values[best_run] / values[best_grid]
     spread = {n: float(np.ptp(np.log(optima[n]))) for n in free}
     scale, unit = OBJECTIVE_UNITS[args.objective]
@@ -199,10 +201,13 @@ def main():
         "runs": [{"start": r.history[0].values, "optimum": r.values, "objective": r.objective,
                   "objective_regrid": float(v),
                   "history": [{"step": h.step, "values": h.values, "objective": h.objective,
-                               "n_transient": h.n_transient} for h in r.history]}
+                               "n_transient": h.n_transient, "status": h.status}
+                              for h in r.history],
+                  "stopped": r.stopped}
                  for r, v in zip(runs, opt_values)],
         "grid": {"axes": {n: a.tolist() for n, a in axes}, "values": values.tolist(),
                  "n_transient": n_tr.tolist(),
+                 "status": [rsj.Status(int(c)).name for c in status],
                  "best": {n: float(points[best_grid, i]) for i, n in enumerate(free)},
                  "best_value": float(values[best_grid])},
         "optimum_over_grid_best": float(ratio),
@@ -220,6 +225,9 @@ def main():
     gvals = ", ".join(f"{n} = {points[best_grid, i] / UNITS[n][0]:.4g} {UNITS[n][1]}"
                       for i, n in enumerate(free))
     print(f"grid best ({len(points)} points): {gvals}: {values[best_grid] / scale:.4g} {unit}")
+    failed = {rsj.Status(c).name: int(np.sum(status == c)) for c in np.unique(status) if c}
+    if failed:
+        print(f"grid points not simulated ok (NaN, blank on the map): {failed}")
     print(f"optimum / grid best = {ratio:.4f}; spread of the optima (log): "
           + ", ".join(f"{n} {s:.3g}" for n, s in spread.items()))
     print(f"optimisation {t_opt:.0f} s, grid {t_grid:.0f} s; wrote {out / 'design.json'}, "

@@ -32,6 +32,8 @@ from ._params import Fluid as Fluid
 from ._params import Robot as Robot
 from ._params import SimConfig as SimConfig
 from ._simulate import Result as Result
+from ._status import SimulationError as SimulationError
+from ._status import Status as Status
 from ._sweep import DIAGNOSTICS as DIAGNOSTICS
 from ._sweep import sweep as sweep
 from ._simulate import mean_speed as mean_speed

@@ -27,6 +27,7 @@ from ._design import apply_design
 from ._fields import HelicalField, PlanarField
 from ._params import COIL_MAX_FIELD, MAGNETIC_MOMENT_BOUND, Fluid, Robot, SimConfig
 from ._simulate import _run
+from ._status import Status
 
 # Parameter -> (where it lives, unconstrained coordinate).
 CALIBRATION_PARAMETERS = {
@@ -65,6 +66,7 @@ class CalibrationResult:
     chi2: float  # sum of squares of all residuals (measurements and priors)
     n_transient: tuple  # transient cycles used per measurement
     history: list  # (step, chi2, values) per accepted step
+    status: tuple  # `Status` name of the simulation at each measurement (all 'ok' when fitted)
 
 
 def _coordinate(kind, bounds):
@@ -89,7 +91,8 @@ def _coordinate(kind, bounds):
 
 
 def model_speed(robot, planar, helical, m: SpeedMeasurement, config, n_transient):
-    """The simulated mean speed (m/s) at the conditions of measurement `m` (traceable)."""
+    """The simulated mean speed (m/s) and its `Status` at the conditions of measurement `m`
+    (traceable)."""
     fluid = Fluid(viscosity=m.viscosity)
     if m.mode == "planar":
         field = apply_design(robot, planar, {"frequency": m.frequency})[1]
@@ -97,7 +100,8 @@ def model_speed(robot, planar, helical, m: SpeedMeasurement, config, n_transient
         field = apply_design(robot, helical, {"frequency": m.frequency})[1]
     else:
         raise ValueError(f"measurement mode must be 'planar' or 'helical', got {m.mode!r}")
-    return _run(robot, fluid, field, config, n_transient, full=False)
+    out = _run(robot, fluid, field, config, n_transient, full=False)
+    return out.speed, out.status
 
 
 def _split(values):
@@ -173,16 +177,29 @@ def calibrate(
             r, p if m.mode == "planar" else h, {"frequency": m.frequency})[1], config)
             for m in meas)
 
-    def residual_fn(uv, n_tr):
+    def residual_and_status(uv, n_tr):
         values, r, p, h = build(uv)
-        speeds = jnp.stack([model_speed(r, p, h, m, config, n) for m, n in zip(meas, n_tr)])
+        out = [model_speed(r, p, h, m, config, n) for m, n in zip(meas, n_tr)]
+        status = jnp.stack([st for _, st in out])
+        # A point that is not `ok` (outside the model, diverged) has no residual: NaN, which
+        # the Levenberg-Marquardt step rejects like a rise of chi^2.
+        speeds = jnp.where(status == Status.ok, jnp.stack([sp for sp, _ in out]), jnp.nan)
         prior = [(values[n] - mu) / sd for n, (mu, sd) in priors.items() if n in values]
-        return jnp.concatenate([(speeds - target) / sigma, jnp.asarray(prior).reshape(-1)])
+        res = jnp.concatenate([(speeds - target) / sigma, jnp.asarray(prior).reshape(-1)])
+        return res, status
 
+    residual_fn = lambda uv, n_tr: residual_and_status(uv, n_tr)[0]  # noqa: E731
     fun = jax.jit(residual_fn, static_argnums=1)
+    status_fn = jax.jit(lambda uv, n_tr: residual_and_status(uv, n_tr)[1], static_argnums=1)
     jac = jax.jit(jax.jacfwd(residual_fn), static_argnums=1)
     history = []
     n_tr = transients(u)
+    start = np.asarray(status_fn(jnp.asarray(u), n_tr))
+    if np.any(start != Status.ok):
+        bad = {f"{m.mode} {m.viscosity:g} Pa s {m.frequency:g} Hz": Status(int(c)).name
+               for m, c in zip(meas, start) if c != Status.ok}
+        raise ValueError(f"calibration cannot start: the starting values are not simulated "
+                         f"ok at {bad}")
     while True:
         u, chi2 = _levenberg_marquardt(fun, jac, u, n_tr, max_steps, tol, history, build,
                                        callback)
@@ -214,7 +231,8 @@ def calibrate(
         residuals=res[:n_m],
         prior_residuals={n: float(r) for n, r in zip([p for p in priors if p in values],
                                                       res[n_m:])},
-        chi2=float(np.sum(res**2)), n_transient=n_tr, history=history)
+        chi2=float(np.sum(res**2)), n_transient=n_tr, history=history,
+        status=tuple(Status(int(c)).name for c in np.asarray(status_fn(u_j, n_tr))))
 
 
 def _levenberg_marquardt(fun, jac, u, n_tr, max_steps, tol, history, build, callback):

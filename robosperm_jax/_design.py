@@ -13,6 +13,9 @@ do, so the gradient recompiles rarely and the objective does not flicker between
 """
 
 import dataclasses
+import hashlib
+import os
+import pickle
 from collections.abc import Callable, Sequence
 
 import equinox as eqx
@@ -23,7 +26,9 @@ import optax
 
 from ._batch import bucket_transient, chunks, transient_for
 from ._params import Robot, SimConfig
+from ._io import atomic_write
 from ._simulate import _run, transient_cycles
+from ._status import Status
 
 # The issue's physical box (SI units).
 DESIGN_BOUNDS = {
@@ -57,16 +62,18 @@ def apply_design(robot, field, values):
 
 
 def objective_value(robot, fluid, field, config, n_transient, objective="speed"):
-    """The design objective (traceable): 'speed' (m/s), 'body_lengths_per_cycle'
-    (U / ((L + head_length) f), -) or 'speed_per_strength' (U / B0, m/s/T)."""
+    """(objective, status), traceable. The objective is 'speed' (m/s),
+    'body_lengths_per_cycle' (U / ((L + head_length) f), -) or 'speed_per_strength'
+    (U / B0, m/s/T); NaN where the simulation's `Status` is not ok."""
     if objective not in OBJECTIVES:
         raise ValueError(f"objective must be one of {OBJECTIVES}, got {objective!r}")
-    u = _run(robot, fluid, field, config, n_transient, full=False)
+    out = _run(robot, fluid, field, config, n_transient, full=False)
+    u = jnp.where(out.status == Status.ok, out.speed, jnp.nan)
     if objective == "body_lengths_per_cycle":
-        return u / ((robot.tail_length + robot.head_length) * field.frequency)
-    if objective == "speed_per_strength":
-        return u / field.reference_strength()
-    return u
+        u = u / ((robot.tail_length + robot.head_length) * field.frequency)
+    elif objective == "speed_per_strength":
+        u = u / field.reference_strength()
+    return u, out.status
 
 
 def _check_bounds(free, bounds, start):
@@ -104,17 +111,20 @@ class DesignStep:
     objective: float  # objective at this iterate
     grad_norm: float  # |d objective / d u| (relative to the starting objective)
     n_transient: int
+    status: str = "ok"  # `Status` name; a failed iterate is stepped back towards the last ok one
 
 
 @dataclasses.dataclass(frozen=True)
 class DesignResult:
-    """`values` and `objective` of the best iterate; `history` of every iterate."""
+    """`values` and `objective` of the best iterate (of those simulated ok); `history` of
+    every iterate; `stopped`: why the run ended before `steps` ('' when it did not)."""
 
     values: dict
     objective: float
     history: list
     objective_name: str
     bounds: dict
+    stopped: str = ""
 
 
 def optimize_design(
@@ -131,6 +141,8 @@ def optimize_design(
     learning_rate: float = 0.2,
     optimizer: optax.GradientTransformation | None = None,
     callback: Callable[[DesignStep], None] | None = None,
+    checkpoint: str | os.PathLike | None = None,
+    save_every: int = 5,
 ) -> DesignResult:
     """Maximise `objective` over the `free` parameters within `bounds` by gradient ascent.
 
@@ -143,15 +155,25 @@ def optimize_design(
     - `steps`, `learning_rate`: adam with a cosine-decayed step size, in the unconstrained
       coordinates (a step of 0.2 there moves a parameter by at most 5 % of its log-range);
       or pass any `optimizer`.
-    - `callback(DesignStep)` after every iterate (progress bars, checkpoints).
+    - `callback(DesignStep)` after every iterate (progress bars).
+    - `checkpoint`: a file the optimiser's state is written to (atomically) every
+      `save_every` iterates and at the end; a run started again with the same arguments
+      resumes from it and ends exactly where an uninterrupted run ends. (A custom
+      `optimizer` is not part of the check: resume with the same one.)
 
-    **Returns:** a `DesignResult` (the best iterate, and the history).
+    An iterate whose simulation is not `Status.ok` (outside the model, diverged) is not used:
+    the next iterate is half-way back to the last ok one (the optimiser's state unchanged);
+    after `MAX_BACKTRACKS` such halvings in a row the run stops (`DesignResult.stopped`).
+
+    **Returns:** a `DesignResult` (the best ok iterate, and the history).
     """
     config = SimConfig() if config is None else config
     bounds = {**DESIGN_BOUNDS, **(bounds or {})}
     free = tuple(free)
     if objective not in OBJECTIVES:
         raise ValueError(f"objective must be one of {OBJECTIVES}, got {objective!r}")
+    if not (isinstance(save_every, int) and save_every >= 1):
+        raise ValueError(f"save_every must be an integer >= 1, got {save_every!r}")
     owners = {"robot": robot, "field": field}
     current = {n: float(getattr(owners[_owner(n, field)], n)) for n in free}
     start = {**current, **(start or {})}
@@ -162,38 +184,132 @@ def optimize_design(
         r, f = apply_design(robot, field, from_unconstrained(u, free_bounds))
         return objective_value(r, fluid, f, config, n_tr, objective)
 
-    value_and_grad = jax.jit(jax.value_and_grad(value), static_argnums=1)
+    value_and_grad = jax.jit(jax.value_and_grad(value, has_aux=True), static_argnums=1)
     u = to_unconstrained({n: jnp.asarray(v) for n, v in start.items()}, free_bounds)
     opt = optimizer or optax.adam(optax.cosine_decay_schedule(learning_rate, steps, alpha=0.05))
-    opt_state = opt.init(u)
-    history, scale = [], None
-    for k in range(steps + 1):
+    run = _Run(k=0, u=u, opt_state=opt.init(u), history=[], last_ok=None, backtracks=0,
+               stopped="")
+    key = _fingerprint(robot, fluid, field, config, free, free_bounds, objective, start, steps,
+                       learning_rate, optimizer is None)
+    if checkpoint is not None:
+        run = _load_run(checkpoint, key, run)
+    while run.k <= steps and not run.stopped:
+        k, u = run.k, run.u
         design = {n: float(v) for n, v in from_unconstrained(u, free_bounds).items()}
         n_tr = config.n_transient
         if n_tr is None:
             r, f = apply_design(robot, field, design)
             n_tr = bucket_transient(transient_cycles(r, fluid, f))
-            if history and n_tr < history[-1].n_transient:
+            if run.history and n_tr < run.history[-1].n_transient:
                 # Shortened only by a factor 4 or more (hysteresis): the objective does not
                 # flicker between two transients, yet a path out of a slow region speeds up.
-                last = history[-1].n_transient
+                last = run.history[-1].n_transient
                 n_tr = n_tr if 4 * n_tr <= last else last
-        val, grad = value_and_grad(u, n_tr)
-        val = float(val)
-        scale = scale or max(abs(val), 1e-300)
+        (val, status), grad = value_and_grad(u, n_tr)
+        val, status = float(val), Status(int(status))
+        ok = status is Status.ok and np.isfinite(val) and all(
+            bool(jnp.all(jnp.isfinite(g))) for g in jax.tree_util.tree_leaves(grad))
+        if not ok and status is Status.ok:
+            status = Status.diverged
+        oks = [h.objective for h in run.history if h.status == "ok"] + ([val] if ok else [])
+        scale = max(abs(oks[0]), 1e-300) if oks else 1.0
         grad = jax.tree_util.tree_map(lambda g: -g / scale, grad)  # minimise -objective
-        gnorm = float(optax.tree.norm(grad))
-        rec = DesignStep(step=k, values=design, objective=val, grad_norm=gnorm, n_transient=n_tr)
-        history.append(rec)
+        gnorm = float(optax.tree.norm(grad)) if ok else float("nan")
+        rec = DesignStep(step=k, values=design, objective=val if ok else float("nan"),
+                         grad_norm=gnorm, n_transient=n_tr, status=status.name)
+        run.history.append(rec)
         if callback is not None:
             callback(rec)
-        if k == steps:
-            break
-        updates, opt_state = opt.update(grad, opt_state, u)
-        u = optax.apply_updates(u, updates)
-    best = max(history, key=lambda h: h.objective)
-    return DesignResult(values=best.values, objective=best.objective, history=history,
-                        objective_name=objective, bounds=free_bounds)
+        if k < steps:
+            _advance(run, opt, grad, ok, status)
+        run.k += 1
+        if checkpoint is not None and (run.k % save_every == 0 or run.k > steps
+                                       or run.stopped):
+            _save_run(checkpoint, key, run)
+    good = [h for h in run.history if h.status == "ok"]
+    if not good:
+        raise ValueError(f"no design was simulated ok: the start {start} is "
+                         f"{run.history[0].status}; choose another start or bounds")
+    best = max(good, key=lambda h: h.objective)
+    return DesignResult(values=best.values, objective=best.objective, history=run.history,
+                        objective_name=objective, bounds=free_bounds, stopped=run.stopped)
+
+
+MAX_BACKTRACKS = 8  # halvings towards the last ok iterate before a design run stops
+
+
+@dataclasses.dataclass
+class _Run:
+    """The resumable state of a design run: the next iterate `k` at `u`."""
+
+    k: int
+    u: dict
+    opt_state: object
+    history: list
+    last_ok: dict | None
+    backtracks: int
+    stopped: str
+
+
+def _advance(run, opt, grad, ok, status):
+    """The next iterate: an optimiser step from an ok one; from a failed one, half-way back
+    to the last ok iterate."""
+    if ok:
+        run.last_ok, run.backtracks = run.u, 0
+        updates, run.opt_state = opt.update(grad, run.opt_state, run.u)
+        run.u = optax.apply_updates(run.u, updates)
+        return
+    if run.last_ok is None:
+        run.stopped = f"the start is not simulated ok ({status.name})"
+        return
+    run.backtracks += 1
+    if run.backtracks > MAX_BACKTRACKS:
+        run.stopped = (f"{MAX_BACKTRACKS} halvings towards the last ok design still "
+                       f"{status.name}")
+        return
+    run.u = jax.tree_util.tree_map(lambda a, b: a + 0.5 * (b - a), run.last_ok, run.u)
+
+
+def _fingerprint(*parts):
+    """A hash of what defines a design run; a checkpoint resumes only the same run."""
+    robot, fluid, field, config, *rest = parts
+    h = hashlib.sha256()
+    for leaf in jax.tree_util.tree_leaves((robot, fluid, field)):
+        h.update(np.asarray(leaf, dtype=float).tobytes())
+    h.update(repr((type(field).__name__, config, rest)).encode())
+    return h.hexdigest()
+
+
+def _save_run(path, key, run):
+    as_numpy = lambda tree: jax.tree_util.tree_map(np.asarray, tree)  # noqa: E731
+    state = dataclasses.replace(run, u=as_numpy(run.u), opt_state=as_numpy(run.opt_state),
+                                last_ok=None if run.last_ok is None else as_numpy(run.last_ok))
+    payload = pickle.dumps({"fingerprint": key, "run": state})
+
+    def write(tmp):
+        with open(tmp, "wb") as fh:
+            fh.write(payload)
+
+    atomic_write(path, write)
+
+
+def _load_run(path, key, fresh):
+    """The saved run at `path` if it belongs to this run (same fingerprint), else `fresh`."""
+    if not os.path.exists(path):
+        return fresh
+    with open(path, "rb") as fh:
+        saved = pickle.load(fh)
+    if saved.get("fingerprint") != key:
+        return fresh
+    run = saved["run"]
+    as_jax = lambda tree: jax.tree_util.tree_map(jnp.asarray, tree)  # noqa: E731
+    # The optimiser state's structure comes from a fresh init; its leaves from the file.
+    treedef = jax.tree_util.tree_structure(fresh.opt_state)
+    run.opt_state = jax.tree_util.tree_unflatten(
+        treedef, [jnp.asarray(x) for x in jax.tree_util.tree_leaves(run.opt_state)])
+    run.u = as_jax(run.u)
+    run.last_ok = None if run.last_ok is None else as_jax(run.last_ok)
+    return run
 
 
 def evaluate_designs(
@@ -210,7 +326,8 @@ def evaluate_designs(
     """The objective at many designs in vmapped batches: `designs` is {name: 1-D array}, all
     of one length M. Points are grouped by their transient bucket (a static scan length) and
     evaluated `chunk` at a time; `callback(n_done)` after each batch. Returns (values (M,),
-    n_transient (M,)) as NumPy arrays."""
+    n_transient (M,), status (M,)) as NumPy arrays: values NaN where the `Status` code is not
+    ok (0)."""
     config = SimConfig() if config is None else config
     names = list(designs)
     cols = {n: np.asarray(designs[n], dtype=float) for n in names}
@@ -228,12 +345,14 @@ def evaluate_designs(
 
     batched = jax.jit(jax.vmap(one, in_axes=(0, None)), static_argnums=1)
     out = np.full(m, np.nan)
+    status = np.zeros(m, dtype=np.int32)
     done = 0
     pow2 = lambda k: min(chunk, 1 << (k - 1).bit_length())  # noqa: E731
     for n, part, padded in chunks(n_tr.tolist(), chunk, pow2):
         vals = {k: jnp.asarray(cols[k][padded]) for k in names}
-        out[part] = np.asarray(batched(vals, int(n)))[:len(part)]
+        v, st = batched(vals, int(n))
+        out[part], status[part] = np.asarray(v)[:len(part)], np.asarray(st)[:len(part)]
         done += len(part)
         if callback is not None:
             callback(done)
-    return out, n_tr
+    return out, n_tr, status

@@ -117,13 +117,21 @@ def _group_size(n_outer, n_inner):
     return g
 
 
+def deflection_monitor(state):
+    """max |phi| (tail lengths), NaN if any of the state's position or shape is non-finite:
+    a cheap per-block record of divergence. Not differentiated."""
+    st = jax.lax.stop_gradient(state)
+    return jnp.max(jnp.abs(st.phi)) + 0.0 * (jnp.sum(st.x) + jnp.sum(st.rot))
+
+
 def scan_steps(step, state, first_step, n_outer, n_inner, save):
     """Run n_outer blocks of n_inner steps from global step index `first_step`.
 
     Reverse mode rematerialises at two levels (`jax.checkpoint`): groups of about
     sqrt(n_outer n_inner) steps, and each step. A gradient then stores ~2 sqrt(steps) states
     and one step's residuals (the Cholesky factor), for two forward recomputations.
-    If `save`, returns the states after each block.
+    Returns the end state and, if `save`, the states after each block; otherwise each
+    block's `deflection_monitor` (for the failure status, without storing states).
     """
     group = _group_size(n_outer, n_inner)
     one_step = jax.checkpoint(step)
@@ -131,13 +139,11 @@ def scan_steps(step, state, first_step, n_outer, n_inner, save):
     def block(st, i):
         ks = first_step + i * n_inner + jnp.arange(n_inner)
         st, _ = jax.lax.scan(lambda c, k: (one_step(c, k), None), st, ks)
-        return st, (st if save else None)
+        return st, (st if save else deflection_monitor(st))
 
     @jax.checkpoint
     def run_group(st, g):
         return jax.lax.scan(block, st, g * group + jnp.arange(group))
 
     end, saved = jax.lax.scan(run_group, state, jnp.arange(n_outer // group))
-    if save:
-        saved = jax.tree_util.tree_map(lambda a: a.reshape((n_outer,) + a.shape[2:]), saved)
-    return end, saved
+    return end, jax.tree_util.tree_map(lambda a: a.reshape((n_outer,) + a.shape[2:]), saved)

@@ -141,6 +141,10 @@ class SimConfig(eqx.Module):
       (`transient_cycles`: magnetic alignment and elastic relaxation times). Default None.
     - `shapes_per_cycle`: tail shapes saved per period, -. Default 32.
     - `timoshenko`: include the Timoshenko-Rayleigh terms of Eq 3, bool. Default False.
+    - `periodic_tol`: the averaged cycles' speeds may differ from their mean by this fraction
+      of max(|U|, 1e-3 L f) before the status is `not_periodic`; None skips the check (a field
+      that is not periodic). Default 0.01 (the default transient leaves < 2e-4 over
+      0.1-50 Hz, 1 and 5 Pa s).
     """
 
     n_nodes: int = eqx.field(default=24, static=True)
@@ -149,6 +153,7 @@ class SimConfig(eqx.Module):
     n_transient: int | None = eqx.field(default=None, static=True)
     shapes_per_cycle: int = eqx.field(default=32, static=True)
     timoshenko: bool = eqx.field(default=False, static=True)
+    periodic_tol: float | None = eqx.field(default=0.01, static=True)
 
     def __check_init__(self):
         c = "SimConfig"
@@ -163,6 +168,11 @@ class SimConfig(eqx.Module):
                 f"SimConfig.shapes_per_cycle = {self.shapes_per_cycle} must divide "
                 f"steps_per_cycle = {self.steps_per_cycle}"
             )
+        if self.periodic_tol is not None and not (
+                isinstance(self.periodic_tol, (int, float))
+                and not isinstance(self.periodic_tol, bool) and self.periodic_tol > 0):
+            raise ValueError(f"SimConfig.periodic_tol = {self.periodic_tol!r} is invalid: valid "
+                             "range is (0, inf) (a fraction, -) or None")
         if not isinstance(self.timoshenko, bool):
             raise ValueError(f"SimConfig.timoshenko must be a bool, got {self.timoshenko!r}")
 

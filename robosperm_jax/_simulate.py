@@ -14,6 +14,16 @@ from ._integrate import initial_state, make_step, scan_steps
 from ._model import Grid, elastic_operator, scale
 from ._fields import SwitchingField
 from ._params import SimConfig
+from ._status import (MESSAGES, RUNAWAY_DEFLECTION, SLOPE_LIMIT, SPEED_FLOOR, STEP_OUT_ANGLE,
+                      SimulationError, Status, first_failure)
+
+
+class Outcome(eqx.Module):
+    """What `_run(..., full=False)` returns: the speed and the failure status."""
+
+    speed: Array  # m/s
+    status: Array  # int32 Status code
+    failure_time: Array  # s (NaN when ok)
 
 
 class Result(eqx.Module):
@@ -37,7 +47,17 @@ class Result(eqx.Module):
     wavelength: Array  # m, of the lab-observed tail wave
     heading: Array  # (3,) unit swimming direction
     transient_time: Array  # s, simulated before averaging (n_transient periods)
+    status: Array  # int32 `Status` code (0 = ok); see `robosperm_jax.Status`
+    failure_time: Array  # s, first instant a check failed (NaN when ok)
+    max_slope: Array  # largest body-frame tail slope |dphi/dq| in the averaged cycles, -
+    max_field_angle: Array  # rad, largest angle between the head axis and the field
+    cycle_spread: Array  # max |cycle speed - mean| / max(|U|, 1e-3 L f), -
     n_transient: int = eqx.field(static=True)  # cycles simulated before averaging
+
+    @property
+    def status_name(self) -> str:
+        """'ok', or the failure (a single, unbatched result)."""
+        return Status(int(self.status)).name
 
     def tail_lab(self):
         """(S, N, 3) tail node positions in the lab, m."""
@@ -143,9 +163,10 @@ def _run(robot, fluid, field, config, n_transient, full=True):
     state = initial_state(field, n, dtype)
     inner = config.steps_per_cycle // config.shapes_per_cycle
     first_avg = n_transient * config.steps_per_cycle
+    monitor = jnp.zeros(0, dtype)
     if n_transient > 0:
-        state, _ = scan_steps(step, state, 0, n_transient * config.shapes_per_cycle, inner,
-                              save=False)
+        state, monitor = scan_steps(step, state, 0, n_transient * config.shapes_per_cycle,
+                                    inner, save=False)
     start = state
     n_save = config.n_cycles * config.shapes_per_cycle
     end, saved = scan_steps(step, state, first_avg, n_save, inner, save=True)
@@ -157,11 +178,14 @@ def _run(robot, fluid, field, config, n_transient, full=True):
     duration = config.n_cycles * s.period
     mean_vel = (head[-1] - head[0]) / duration
     speed = jnp.dot(mean_vel, heading)
-    if not full:
-        return speed
     k = config.shapes_per_cycle
     per_cycle = head[k::k] - head[:-k:k]
     cycle_speeds = per_cycle @ heading / s.period
+    times = first_avg * dt * s.period + jnp.arange(n_save + 1) * s.period / k
+    checks = _status_checks(s, field, grid, config, saved, monitor, times, speed, cycle_speeds)
+    status, failure_time = first_failure(checks["checks"], dtype)
+    if not full:
+        return Outcome(speed=speed, status=status, failure_time=failure_time)
     # The horizontal direction across the heading (y for heading x); none for a vertical heading.
     side = jnp.cross(jnp.array([0.0, 0.0, 1.0], dtype), heading)
     side_norm = jnp.linalg.norm(side)
@@ -181,7 +205,6 @@ def _run(robot, fluid, field, config, n_transient, full=True):
     junction = saved.x * length
     tail_lab = _lab_points(junction, saved.rot, shape_body * length)
     # Lateral displacement observed in the lab about the mean swimming line (SPEC 1.9).
-    times = first_avg * dt * s.period + jnp.arange(n_save + 1) * s.period / k
     line = head[0] + (times - times[0])[:, None] * mean_vel
     rel = tail_lab - line[:, None, :]
     lat_lab = jnp.stack([rel @ e1, rel @ e2], axis=-1)[:-1]
@@ -191,32 +214,94 @@ def _run(robot, fluid, field, config, n_transient, full=True):
         tail_shape=shape_body * length, mean_speed=speed, mean_velocity=mean_vel,
         cycle_speeds=cycle_speeds, lateral_drift=lateral, sinking_velocity=sinking,
         head_wobble=wobble, wave_amplitude=amp, wavelength=wl, heading=heading,
-        transient_time=n_transient * s.period, n_transient=n_transient,
+        transient_time=n_transient * s.period, status=status, failure_time=failure_time,
+        max_slope=checks["max_slope"], max_field_angle=checks["max_field_angle"],
+        cycle_spread=checks["cycle_spread"], n_transient=n_transient,
     )
 
 
-def simulate(robot, fluid, field, config=None) -> Result:
+def _status_checks(s, field, grid, config, saved, monitor, times, speed, cycle_speeds):
+    """The failure checks of `_status` on a run: the per-block deflection monitor of the
+    transient, and the states saved over the averaged cycles (`times`, s)."""
+    stop = jax.lax.stop_gradient
+    saved, speed, cycle_speeds = stop(saved), stop(speed), stop(cycle_speeds)
+    k = config.shapes_per_cycle
+    t_transient = (jnp.arange(monitor.shape[0]) + 1) * s.period / k
+    phi_max = jnp.max(jnp.abs(saved.phi), axis=(1, 2)) + 0.0 * jnp.sum(saved.x, axis=1)
+    runaway = lambda m: ~(m <= RUNAWAY_DEFLECTION)  # noqa: E731  (NaN counts as runaway)
+    # Body-frame slope at the nodes, the model's own dphi/dq (Grid.slope; 0 at the clamp).
+    slope = jnp.linalg.norm(jnp.einsum("jn,snc->sjc", grid.slope, saved.phi), axis=-1)
+    max_slope = jnp.max(slope, axis=1)
+    # Angle between the head's magnetisation (body x) and the uniform field at each instant.
+    b = jax.vmap(field)(times)
+    axis = saved.rot[:, :, 0]
+    b_norm = jnp.linalg.norm(b, axis=-1)
+    has_b = b_norm > 0
+    cos = jnp.sum(axis * b, axis=-1) / jnp.where(has_b, b_norm, 1.0)
+    angle = jnp.where(has_b, jnp.arccos(jnp.clip(cos, -1.0, 1.0)), 0.0)
+    floor = SPEED_FLOOR * s.length / s.period
+    spread = jnp.max(jnp.abs(cycle_speeds - speed)) / jnp.maximum(jnp.abs(speed), floor)
+    periodic = config.periodic_tol is None or isinstance(field, SwitchingField)
+    not_periodic = jnp.asarray(False) if periodic else ~(spread <= config.periodic_tol)
+    checks = [
+        (Status.diverged, runaway(monitor), t_transient),
+        (Status.diverged, runaway(phi_max), times),
+        (Status.large_slope, max_slope > SLOPE_LIMIT, times),
+        (Status.step_out, angle > STEP_OUT_ANGLE, times),
+        (Status.not_periodic, not_periodic, times[-1]),
+    ]
+    return {"checks": checks, "max_slope": jnp.max(max_slope), "max_field_angle": jnp.max(angle),
+            "cycle_spread": spread}
+
+
+def _raise_or_flag(speed, status, failure_time):
+    """Raise on a failure: a `SimulationError` for concrete values, an equinox runtime error
+    naming the status inside jit / vmap / grad."""
+    if not isinstance(status, jax.core.Tracer):
+        if np.any(np.asarray(status) != Status.ok):
+            codes = np.asarray(status).ravel()
+            bad = int(np.flatnonzero(codes != Status.ok)[0])
+            raise SimulationError(codes[bad], np.asarray(failure_time).ravel()[bad])
+        return speed
+    return eqx.branched_error_if(speed, status != Status.ok, status, MESSAGES)
+
+
+def simulate(robot, fluid, field, config=None, *, throw=True) -> Result:
     """Simulate the robot swimming in `fluid` under `field` (SPEC 1, 3).
 
     **Arguments:**
     - `robot`: `Robot`; `fluid`: `Fluid`; `field`: any `AbstractField` (planar, helical,
       switching or your own); `config`: `SimConfig` (default `SimConfig()`).
+    - `throw`: raise `SimulationError` if the run did not end `ok` (see `Status`). With
+      `throw=False` the `Result` is returned as computed: check `Result.status` before using
+      its numbers.
 
     **Returns:** a `Result` with the trajectory, orientation, tail shapes of the averaged
-    cycles and the diagnostics of SPEC 1.9. `Result.n_transient` records the transient used.
+    cycles, the diagnostics of SPEC 1.9 and the failure status. `Result.n_transient` records
+    the transient used.
     """
     config = SimConfig() if config is None else config
     n_tr = _resolve_transient(robot, fluid, field, config)
-    return _run(robot, fluid, field, config, n_tr, full=True)
+    result = _run(robot, fluid, field, config, n_tr, full=True)
+    if throw:
+        _raise_or_flag(result.mean_speed, result.status, result.failure_time)
+    return result
 
 
-def mean_speed(robot, fluid, field, config=None):
+def mean_speed(robot, fluid, field, config=None, *, throw=True):
     """Mean swimming speed along the heading, m/s: a differentiable, vmappable JAX scalar.
 
     Net displacement of the head centre along `field.heading_vector()` over `config.n_cycles`
     periods after the transient, divided by their duration (SPEC 1.9).
+
+    With `throw=True` (default) a run that does not end `ok` raises (`SimulationError`, or
+    an equinox runtime error under jit / vmap / grad, naming the status). With `throw=False`
+    returns `(speed, status)`: speed NaN where the status is not `Status.ok`, so one bad
+    point does not stop a batch.
     """
     config = SimConfig() if config is None else config
     n_tr = _resolve_transient(robot, fluid, field, config)
-    return _run(robot, fluid, field, config, n_tr, full=False)
-
+    out = _run(robot, fluid, field, config, n_tr, full=False)
+    if throw:
+        return _raise_or_flag(out.speed, out.status, out.failure_time)
+    return jnp.where(out.status == Status.ok, out.speed, jnp.nan), out.status

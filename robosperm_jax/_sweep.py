@@ -13,7 +13,6 @@ import hashlib
 import itertools
 import json
 import os
-import tempfile
 from collections.abc import Callable, Mapping, Sequence
 
 import equinox as eqx
@@ -24,8 +23,10 @@ import numpy as np
 from ._batch import chunks, transient_for
 from ._diagnostics import sperm_number
 from ._fields import AbstractField, HelicalField
+from ._io import atomic_write
 from ._params import Fluid, Robot, SimConfig
 from ._simulate import _run
+from ._status import Status
 
 # Diagnostics of `Result` a sweep can store: name -> (unit, description).
 DIAGNOSTICS = {
@@ -99,6 +100,7 @@ def sweep(
     chunk: int = 64,
     path: str | os.PathLike | None = None,
     callback: Callable[[int, int], None] | None = None,
+    mask_failures: bool = True,
 ):
     """Evaluate `diagnostics` over the Cartesian product of `grid`; returns an xarray.Dataset.
 
@@ -115,9 +117,13 @@ def sweep(
     - `path`: netCDF file written after every chunk; an existing one made by the same sweep
       is resumed (its finished points are not recomputed).
     - `callback(done, total)` after every chunk (progress bars).
+    - `mask_failures`: diagnostics are NaN where the run's `Status` is not ok (default); with
+      False, outside-model values are kept (diverged ones are NaN regardless). The `status`
+      variable says which is which either way.
 
     **Returns:** an `xarray.Dataset` with dimensions (mode,) + grid names, one variable per
-    diagnostic with its unit, `n_transient`, and the configuration in its attributes.
+    diagnostic with its unit, `status` (a `Status` code per point, CF flag attributes),
+    `failure_time`, `n_transient`, and the configuration in its attributes.
     """
     import xarray as xr
 
@@ -136,9 +142,11 @@ def sweep(
     axes = {n: np.asarray(grid[n], dtype=float).reshape(-1) for n in names}
     shape = (len(fields),) + tuple(len(a) for a in axes.values())
     total = int(np.prod(shape))
-    key = _fingerprint(robot, fluid, fields, config, axes, diagnostics)
+    key = _fingerprint(robot, fluid, fields, config, axes, (tuple(diagnostics), mask_failures))
     values = {d: np.full(shape, np.nan) for d in want}
     n_tr = np.zeros(shape, dtype=np.int64)
+    status = np.zeros(shape, dtype=np.int8)
+    fail_t = np.full(shape, np.nan)
     done = np.zeros(shape, dtype=bool)
     if path is not None and os.path.exists(path):
         with xr.open_dataset(path, engine="scipy") as old:
@@ -146,6 +154,8 @@ def sweep(
                 for d in want:
                     values[d] = old[d].values.reshape(shape).copy()
                 n_tr = old["n_transient"].values.reshape(shape).astype(np.int64)
+                status = old["status"].values.reshape(shape).astype(np.int8)
+                fail_t = old["failure_time"].values.reshape(shape).copy()
                 done = old["done"].values.reshape(shape).astype(bool)
     points = list(itertools.product(*[range(s) for s in shape]))
     ndev = jax.device_count()
@@ -176,7 +186,12 @@ def sweep(
             def one(vals, field=fields[mode_names[m]], n=n):
                 r, f, fl = _build(robot, fluid, field, vals)
                 out = _run(r, f, fl, config, n, full=full)
-                return {d: getattr(out, d) for d in want} if full else {"mean_speed": out}
+                vals = ({d: getattr(out, d) for d in want} if full
+                        else {"mean_speed": out.speed})
+                bad = out.status != Status.ok if mask_failures else (
+                    out.status == Status.diverged)
+                vals = {d: jnp.where(bad, jnp.nan, v) for d, v in vals.items()}
+                return {**vals, "status": out.status, "failure_time": out.failure_time}
 
             compiled[(m, n)] = jax.jit(jax.vmap(one))
         batch = _shard({k: np.array([point_values(p)[k] for p in padded]) for k in names}, ndev)
@@ -184,16 +199,17 @@ def sweep(
         for i, p in enumerate(part):
             for d in want:
                 values[d][p] = out[d][i]
+            status[p], fail_t[p] = out["status"][i], out["failure_time"][i]
             n_tr[p] = n
             done[p] = True
         finished += len(part)
         if path is not None:
-            _write(_dataset(values, n_tr, done, axes, mode_names, has_mode, robot, fluid,
-                            fields, config, key, diagnostics), path)
+            _write(_dataset(values, n_tr, status, fail_t, done, axes, mode_names, has_mode,
+                            robot, fluid, fields, config, key, diagnostics), path)
         if callback is not None:
             callback(finished, total)
-    ds = _dataset(values, n_tr, done, axes, mode_names, has_mode, robot, fluid, fields, config,
-                  key, diagnostics)
+    ds = _dataset(values, n_tr, status, fail_t, done, axes, mode_names, has_mode, robot, fluid,
+                  fields, config, key, diagnostics)
     if "sperm_number" in diagnostics:
         ds["sperm_number"] = _sperm_numbers(ds, robot, fluid, fields, axes, mode_names, has_mode)
     if path is not None:
@@ -210,8 +226,8 @@ def _shard(batch, ndev):
     return {k: jax.device_put(jnp.asarray(v), spec) for k, v in batch.items()}
 
 
-def _dataset(values, n_tr, done, axes, mode_names, has_mode, robot, fluid, fields, config, key,
-             diagnostics):
+def _dataset(values, n_tr, status, fail_t, done, axes, mode_names, has_mode, robot, fluid,
+             fields, config, key, diagnostics):
     import xarray as xr
 
     dims = ["mode"] + list(axes)
@@ -225,6 +241,12 @@ def _dataset(values, n_tr, done, axes, mode_names, has_mode, robot, fluid, field
         data[d] = (dims, v[sl], {"units": unit, "long_name": desc})
     data["n_transient"] = (dims, n_tr[sl], {"units": "cycles",
                                             "long_name": "transient periods before averaging"})
+    data["status"] = (dims, status[sl], {
+        "long_name": "simulation status (robosperm_jax.Status)",
+        "flag_values": np.arange(len(Status), dtype=np.int8),
+        "flag_meanings": " ".join(st.name for st in Status)})
+    data["failure_time"] = (dims, fail_t[sl], {
+        "units": "s", "long_name": "first instant a status check failed (NaN when ok)"})
     data["done"] = (dims, done[sl].astype(np.int8), {"long_name": "point computed (1) or not"})
     ds = xr.Dataset(data, coords=coords)
     for n in axes:
@@ -262,13 +284,4 @@ def _sperm_numbers(ds, robot, fluid, fields, axes, mode_names, has_mode):
 
 def _write(ds, path):
     """netCDF through a temporary file and a rename: a killed sweep leaves the last good file."""
-    path = os.fspath(path)
-    fd, tmp = tempfile.mkstemp(dir=os.path.dirname(os.path.abspath(path)), suffix=".nc.tmp")
-    os.close(fd)
-    try:
-        ds.to_netcdf(tmp, engine="scipy")
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    atomic_write(path, lambda tmp: ds.to_netcdf(tmp, engine="scipy"))

@@ -12,11 +12,9 @@ arguments print one line and exit with status 2; a failed simulation exits with 
 
 import argparse
 import json
-import os
 import pathlib
 import runpy
 import sys
-import tempfile
 
 import numpy as np
 
@@ -97,6 +95,12 @@ def build_parser():
     return parser
 
 
+def atomic_write(path, write):
+    from robosperm_jax._io import atomic_write as write_atomically
+
+    write_atomically(path, write)
+
+
 def _model(args, mode, viscosity, frequency):
     import robosperm_jax as rsj
 
@@ -116,24 +120,13 @@ def _model(args, mode, viscosity, frequency):
     return rsj.Robot(**robot_kw), rsj.Fluid(viscosity=viscosity), field, config
 
 
-def _atomic(path, write):
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def cmd_simulate(args):
     import robosperm_jax as rsj
 
     robot, fluid, field, config = _model(args, args.mode, args.viscosity, args.frequency)
-    res = rsj.simulate(robot, fluid, field, config)
+    res = rsj.simulate(robot, fluid, field, config, throw=False)
     speed = float(res.mean_speed)
+    status = rsj.Status(int(res.status))
     summary = {
         "mode": args.mode, "viscosity_Pa_s": args.viscosity, "frequency_Hz": args.frequency,
         "mean_speed_um_s": speed * 1e6,
@@ -146,6 +139,9 @@ def cmd_simulate(args):
         "sinking_velocity_um_s": float(res.sinking_velocity) * 1e6,
         "sperm_number": float(rsj.sperm_number(robot, fluid, args.frequency, mode=args.mode)),
         "n_transient": res.n_transient,
+        "status": status.name,
+        "max_tail_slope": float(res.max_slope),
+        "max_head_field_angle_deg": float(np.degrees(res.max_field_angle)),
     }
     width = max(len(k) for k in summary)
     for k, v in summary.items():
@@ -153,7 +149,7 @@ def cmd_simulate(args):
     if args.out:
         out = pathlib.Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
-        _atomic(out / "result.json", lambda p: pathlib.Path(p).write_text(
+        atomic_write(out / "result.json", lambda p: pathlib.Path(p).write_text(
             json.dumps(summary, indent=2)))
         arrays = {k: np.asarray(getattr(res, k)) for k in (
             "time", "head_position", "junction_position", "orientation", "tail_shape")}
@@ -163,10 +159,12 @@ def cmd_simulate(args):
             with open(p, "wb") as fh:
                 np.savez(fh, **arrays)
 
-        _atomic(out / "trajectory.npz", save)
+        atomic_write(out / "trajectory.npz", save)
         print(f"wrote {out / 'result.json'}, {out / 'trajectory.npz'} (SI units)")
-    if not np.isfinite(speed):
-        print("robosperm: error: the simulation failed (non-finite speed)", file=sys.stderr)
+    if status != rsj.Status.ok:
+        when = float(res.failure_time)
+        print(f"robosperm: error: simulation {status.message} (at t = {when:.4g} s)",
+              file=sys.stderr)
         return 1
     return 0
 

@@ -10,7 +10,7 @@ COARSE = rsj.SimConfig(n_nodes=16, steps_per_cycle=128, shapes_per_cycle=32, n_c
 
 
 def speed(robot, fluid, field, config=COARSE):
-    return float(_run(robot, fluid, field, config, config.n_transient, full=False))
+    return float(_run(robot, fluid, field, config, config.n_transient, full=False).speed)
 
 
 class _Derived(rsj.AbstractField):

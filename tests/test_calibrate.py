@@ -18,7 +18,9 @@ def synthetic(robot, planar, helical, rel_sigma=0.02):
     out = []
     for mode, mu, f in CONDITIONS:
         m = rsj.SpeedMeasurement(mode=mode, viscosity=mu, frequency=f, speed=0.0, uncertainty=1.0)
-        u = float(model_speed(robot, planar, helical, m, TINY, TINY.n_transient))
+        u, status = model_speed(robot, planar, helical, m, TINY, TINY.n_transient)
+        assert int(status) == rsj.Status.ok, (mode, mu, f, rsj.Status(int(status)))
+        u = float(u)
         out.append(dataclasses.replace(m, speed=u, uncertainty=rel_sigma * abs(u)))
     return out
 
@@ -40,11 +42,11 @@ def test_fit_recovers_the_moment_and_cone_angle_and_scales_its_uncertainty():
 
 
 def test_a_moment_beyond_its_bound_is_reported_at_the_bound():
-    meas = synthetic(rsj.Robot(magnetic_moment=3e-9), rsj.PlanarField(), rsj.HelicalField())
+    meas = synthetic(rsj.Robot(magnetic_moment=1.4e-9), rsj.PlanarField(), rsj.HelicalField())
     res = rsj.calibrate(meas, config=TINY, free=("magnetic_moment",),
-                        bounds={"magnetic_moment": (1e-12, 1.5e-9)})
+                        bounds={"magnetic_moment": (1e-12, 0.7e-9)})
     assert res.at_bound == ("magnetic_moment",)
-    assert res.values["magnetic_moment"] == pytest.approx(1.5e-9, rel=1e-2)
+    assert res.values["magnetic_moment"] == pytest.approx(0.7e-9, rel=1e-2)
     assert np.isnan(res.std["magnetic_moment"])
 
 

@@ -34,10 +34,10 @@ def test_transient_buckets_round_up():
 
 def test_objectives_are_the_speed_rescaled():
     robot, fluid, field = rsj.Robot(), rsj.Fluid(), rsj.PlanarField(frequency=2.0)
-    values, _ = rsj.evaluate_designs(robot, fluid, field, TINY, {"frequency": [2.0]})
-    per_cycle, _ = rsj.evaluate_designs(robot, fluid, field, TINY, {"frequency": [2.0]},
+    values, _, _ = rsj.evaluate_designs(robot, fluid, field, TINY, {"frequency": [2.0]})
+    per_cycle, _, _ = rsj.evaluate_designs(robot, fluid, field, TINY, {"frequency": [2.0]},
                                         objective="body_lengths_per_cycle")
-    per_b, _ = rsj.evaluate_designs(robot, fluid, field, TINY, {"frequency": [2.0]},
+    per_b, _, _ = rsj.evaluate_designs(robot, fluid, field, TINY, {"frequency": [2.0]},
                                     objective="speed_per_strength")
     total = float(robot.tail_length + robot.head_length)
     np.testing.assert_allclose(per_cycle[0], values[0] / (total * 2.0), rtol=1e-12)
@@ -50,10 +50,10 @@ def test_batched_evaluation_matches_single_runs_across_transient_buckets():
     cfg = rsj.SimConfig(n_nodes=12, steps_per_cycle=64, shapes_per_cycle=16, n_cycles=1)
     robot, fluid, field = rsj.Robot(), rsj.Fluid(), rsj.PlanarField()
     freqs = np.array([0.3, 1.0, 2.5, 4.0, 6.0])
-    values, n_tr = rsj.evaluate_designs(robot, fluid, field, cfg, {"frequency": freqs}, chunk=2)
+    values, n_tr, status = rsj.evaluate_designs(robot, fluid, field, cfg, {"frequency": freqs}, chunk=2)
     assert len(set(n_tr.tolist())) >= 2
     for f, v, n in zip(freqs, values, n_tr):
-        single = _run(robot, fluid, rsj.PlanarField(frequency=f), cfg, int(n), full=False)
+        single = _run(robot, fluid, rsj.PlanarField(frequency=f), cfg, int(n), full=False).speed
         np.testing.assert_allclose(v, float(single), rtol=1e-10)
 
 
@@ -75,7 +75,7 @@ def test_gradient_of_the_design_objective_matches_finite_differences():
     def f(u):
         x = from_unconstrained({"tail_length": u}, BOUNDS)
         r = rsj.Robot(tail_length=x["tail_length"])
-        return _run(r, fluid, field, TINY, 2, full=False) * 1e6
+        return _run(r, fluid, field, TINY, 2, full=False).speed * 1e6
 
     u0, h = jnp.asarray(-0.7), 1e-5
     g = float(jax.grad(f)(u0))
@@ -93,3 +93,59 @@ def test_bad_design_requests_raise(kwargs, match):
     with pytest.raises(ValueError, match=match):
         rsj.optimize_design(rsj.Robot(), rsj.Fluid(), rsj.PlanarField(), TINY, steps=1,
                             **kwargs)
+
+
+def _u(h):
+    return float(to_unconstrained({"tail_length": jnp.asarray(h.values["tail_length"])},
+                                  {"tail_length": (100e-6, 1000e-6)})["tail_length"])
+
+
+def test_an_iterate_outside_the_model_is_stepped_back_half_way():
+    # A soft tail: lengths beyond ~150 um bend past the small-deflection range (slope > 1).
+    res = rsj.optimize_design(rsj.Robot(youngs_modulus=1e8), rsj.Fluid(), rsj.PlanarField(),
+                              TINY, free=("tail_length",), start={"tail_length": 130e-6},
+                              bounds={"tail_length": (100e-6, 1000e-6)}, steps=8,
+                              learning_rate=1.0)
+    status = [h.status for h in res.history]
+    assert "large_slope" in status and status[0] == "ok"
+    last_ok = None
+    for h, nxt in zip(res.history, res.history[1:]):
+        if h.status == "ok":
+            last_ok = h
+            continue
+        assert np.isnan(h.objective)
+        np.testing.assert_allclose(_u(nxt), 0.5 * (_u(last_ok) + _u(h)), rtol=1e-9)
+    assert res.objective == max(h.objective for h in res.history if h.status == "ok")
+    assert res.stopped == ""
+
+
+def test_a_start_outside_the_model_is_refused():
+    with pytest.raises(ValueError, match="large_slope"):
+        rsj.optimize_design(rsj.Robot(youngs_modulus=1e8), rsj.Fluid(), rsj.PlanarField(),
+                            TINY, free=("tail_length",), start={"tail_length": 400e-6},
+                            steps=2)
+
+
+def test_an_interrupted_design_run_resumes_to_the_same_history(tmp_path):
+    kwargs = dict(free=("frequency",), bounds={"frequency": (0.2, 3.0)},
+                  start={"frequency": 0.3}, steps=7, learning_rate=0.3)
+    args = (rsj.Robot(), rsj.Fluid(), rsj.PlanarField(), TINY)
+    reference = rsj.optimize_design(*args, **kwargs)
+    path = tmp_path / "design.ckpt"
+
+    def interrupt(h):
+        if h.step == 5:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        rsj.optimize_design(*args, **kwargs, checkpoint=path, save_every=2, callback=interrupt)
+    assert path.exists()
+    seen = []
+    resumed = rsj.optimize_design(*args, **kwargs, checkpoint=path, save_every=2,
+                                  callback=lambda h: seen.append(h.step))
+    assert seen[0] == 4  # from the state saved after step 3, not from the start
+    assert resumed.history == reference.history  # every value and objective, exactly
+    # Finished: a further call only reads the checkpoint.
+    again = []
+    rsj.optimize_design(*args, **kwargs, checkpoint=path, callback=again.append)
+    assert again == []

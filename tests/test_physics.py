@@ -20,7 +20,9 @@ def test_force_torque_and_lateral_balance_at_every_step():
     field = rsj.HelicalField(frequency=2.0)
     cfg = rsj.SimConfig(n_nodes=16, steps_per_cycle=64, shapes_per_cycle=64, n_cycles=1,
                         n_transient=1)
-    res = rsj.simulate(robot, fluid, field, cfg)
+    # One transient cycle: the start-up bends the tail past slope 1 (status large_slope);
+    # the balance must hold at every state all the same.
+    res = rsj.simulate(robot, fluid, field, cfg, throw=False)
     s = _model.scale(robot, fluid, field)
     grid = _model.Grid.make(16, jnp.float64)
     elastic = _model.elastic_operator(s, grid)
@@ -85,9 +87,9 @@ def _box_speeds(mu, f, m, b):
         robot = rsj.Robot(magnetic_moment=m)
         fluid = rsj.Fluid(viscosity=mu)
         planar = _run(robot, fluid, rsj.PlanarField(frequency=f, strength=b), BOX_CONFIG, 1,
-                      full=False)
+                      full=False).speed
         hel = _run(robot, fluid, rsj.HelicalField(frequency=f, strength=b), BOX_CONFIG, 1,
-                   full=False)
+                   full=False).speed
         return jnp.stack([planar, hel])
 
     return jax.vmap(run)(*map(jnp.asarray, (mu, f, m, b)))
@@ -113,7 +115,7 @@ def test_float32_agrees_with_float64():
     u32 = speed(robot, fluid, field)
     u64 = speed(rsj.Robot(), GRAVITY_OFF, rsj.PlanarField())
     from robosperm_jax._simulate import _run
-    assert _run(robot, fluid, field, COARSE, 1, full=False).dtype == f32
+    assert _run(robot, fluid, field, COARSE, 1, full=False).speed.dtype == f32
     np.testing.assert_allclose(u32, u64, rtol=1e-4)
 
 

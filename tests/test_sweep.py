@@ -48,13 +48,34 @@ def test_sweep_values_dims_and_metadata(reference):
     assert list(ds.mode.values) == ["planar", "helical"]
     assert ds.mean_speed.attrs["units"] == "m/s" and ds.viscosity.attrs["units"] == "Pa s"
     assert "config" in ds.attrs and int(ds.done.min()) == 1
+    assert ds.status.attrs["flag_meanings"].split() == [s.name for s in rsj.Status]
+    # This deliberately short transient leaves some points outside the model (the start-up's
+    # tail slope): both kinds of point are checked against their own single run.
+    assert {0, int(rsj.Status.large_slope)} <= set(np.unique(ds.status.values).tolist())
     for mode, field in ns["FIELDS"].items():
         for mu in (1.0, 5.0):
-            point = ds.sel(mode=mode, viscosity=mu, frequency=2.0)
-            f = type(field)(frequency=2.0)
-            single = _run(rsj.Robot(), rsj.Fluid(viscosity=mu), f, ns["CFG"],
-                          int(point.n_transient), full=False)
-            np.testing.assert_allclose(float(point.mean_speed), float(single), rtol=1e-10)
+            for freq in (1.0, 2.0):
+                point = ds.sel(mode=mode, viscosity=mu, frequency=freq)
+                single = _run(rsj.Robot(), rsj.Fluid(viscosity=mu), type(field)(frequency=freq),
+                              ns["CFG"], int(point.n_transient), full=False)
+                assert int(point.status) == int(single.status)
+                if int(single.status) == rsj.Status.ok:
+                    np.testing.assert_allclose(float(point.mean_speed), float(single.speed),
+                                               rtol=1e-10)
+                    assert np.isnan(float(point.failure_time))
+                else:  # masked: NaN, with the time of the failure kept
+                    assert np.isnan(float(point.mean_speed))
+                    assert np.isnan(float(point.wave_amplitude))
+                    assert float(point.failure_time) == float(single.failure_time)
+
+
+def test_sweep_keeps_outside_model_values_when_asked():
+    kept = rsj.sweep(rsj.Robot(), rsj.Fluid(viscosity=5.0), rsj.PlanarField(), ns["CFG"],
+                     grid={"frequency": [1.0]}, mask_failures=False)
+    assert int(kept.status[0]) == rsj.Status.large_slope
+    single = _run(rsj.Robot(), rsj.Fluid(viscosity=5.0), rsj.PlanarField(frequency=1.0),
+                  ns["CFG"], int(kept.n_transient[0]), full=False)
+    np.testing.assert_allclose(float(kept.mean_speed[0]), float(single.speed), rtol=1e-10)
 
 
 def test_sweep_killed_midway_resumes_to_the_same_numbers_bit_for_bit(reference, tmp_path):
@@ -76,10 +97,11 @@ run(path={str(path)!r}, callback=die)
     seen = []
     resumed = ns["run"](path=path, callback=lambda d, t: seen.append(d))
     assert seen[0] == n_done  # the saved points were not recomputed
-    for name in ("mean_speed", "wave_amplitude", "n_transient"):
-        assert np.array_equal(resumed[name].values, reference[name].values), name
+    for name in ("mean_speed", "wave_amplitude", "n_transient", "status", "failure_time"):
+        assert np.array_equal(resumed[name].values, reference[name].values,
+                              equal_nan=name not in ("n_transient", "status")), name
     on_disk = xr.open_dataset(path, engine="scipy")
-    assert np.array_equal(on_disk.mean_speed.values, reference.mean_speed.values)
+    assert np.array_equal(on_disk.mean_speed.values, reference.mean_speed.values, equal_nan=True)
     on_disk.close()
 
 
@@ -94,6 +116,7 @@ run(path={str(out)!r})
     assert int(sharded.attrs["jax_devices"]) == 4
     np.testing.assert_allclose(sharded.mean_speed.values, reference.mean_speed.values,
                                rtol=1e-12, atol=0)
+    assert np.array_equal(sharded.status.values, reference.status.values)
     sharded.close()
 
 
@@ -106,7 +129,7 @@ def test_sweep_groups_points_by_the_transient_each_needs():
     assert n[0] < n[1]
     for f, ni, v in zip([0.5, 4.0], n, ds.mean_speed.values):
         single = _run(rsj.Robot(), rsj.Fluid(), rsj.PlanarField(frequency=f), cfg, int(ni),
-                      full=False)
+                      full=False).speed
         np.testing.assert_allclose(v, float(single), rtol=1e-10)
 
 

@@ -1,0 +1,96 @@
+"""Failure status of a simulation (issue 6), in the manner of diffrax's RESULTS.
+
+Every simulation ends with one `Status` code, an integer array so that it survives jit and
+vmap. The checks, in order of precedence (the first that fails is reported):
+
+- `diverged`: a non-finite state, or a tail deflection beyond `RUNAWAY_DEFLECTION` tail
+  lengths (a runaway: no elastic tail of length L can be deflected by more than L).
+- `large_slope` (outside the model): the body-frame tail slope |dphi/dq| exceeds
+  `SLOPE_LIMIT` = 1 (45 degrees) in the averaged cycles. The small-deflection graph
+  p = [-q, phi_y, phi_z] (Eq 3, SPEC 1.3-1.4) takes ds/dq = 1 and the curvature as phi_qq;
+  at slope 1 the arclength of a segment is sqrt(2) = 1.41 times its q-length and the true
+  curvature phi_qq / (1 + phi_q^2)^(3/2) is 2.8 times smaller than the model's, so the drag
+  and the bending load are both wrong by tens of percent. The paper's robot at its own
+  actuation reaches 0.86-0.91 (1 Hz, 1 Pa s): inside, but near the edge.
+- `step_out` (outside the model's regime of use): the head axis (its magnetisation) is more
+  than `STEP_OUT_ANGLE` = 90 degrees from the field at some averaged instant. Beyond 90 degrees
+  the magnetic torque no longer pulls the head towards the field's direction of motion: the
+  head slips behind the field and the swimming it drives is no longer the synchronous one
+  the model's averaging assumes. (The default robot stays below 42 degrees for 0.1-50 Hz.)
+- `not_periodic`: the averaged cycles' speeds differ from their mean by more than
+  `SimConfig.periodic_tol` (default 1 %) of max(|U|, 1e-3 L f): the transient was too short,
+  or the motion is not periodic. Not checked for a `SwitchingField`, whose two halves differ
+  by design, nor when `periodic_tol` is None.
+"""
+
+import enum
+
+import jax.numpy as jnp
+
+RUNAWAY_DEFLECTION = 10.0  # tail lengths
+SLOPE_LIMIT = 1.0  # |dphi/dq|, -
+STEP_OUT_ANGLE = 0.5 * jnp.pi  # rad
+SPEED_FLOOR = 1e-3  # body lengths per cycle: the scale below which speeds count as zero
+
+
+class Status(enum.IntEnum):
+    """Outcome of a simulation. `Status(int(result.status))` names a concrete code."""
+
+    ok = 0
+    diverged = 1
+    large_slope = 2
+    step_out = 3
+    not_periodic = 4
+
+    @property
+    def category(self) -> str:
+        """'ok', 'diverged' or 'outside_model'."""
+        if self is Status.ok:
+            return "ok"
+        return "diverged" if self is Status.diverged else "outside_model"
+
+    @property
+    def message(self) -> str:
+        return _MESSAGES[self]
+
+
+_MESSAGES = {
+    Status.ok: "ok",
+    Status.diverged: "diverged: the state became non-finite or the tail deflection ran away "
+                     f"(> {RUNAWAY_DEFLECTION:g} tail lengths)",
+    Status.large_slope: f"outside_model: tail slope |dphi/dq| > {SLOPE_LIMIT:g} (45 degrees), "
+                        "beyond the small-deflection model (Eq 3)",
+    Status.step_out: "outside_model: step-out, the head is more than 90 degrees behind the "
+                     "field",
+    Status.not_periodic: "outside_model: no periodic state, the averaged cycles' speeds differ "
+                         "by more than SimConfig.periodic_tol",
+}
+MESSAGES = tuple(_MESSAGES[s] for s in Status)
+
+
+class SimulationError(RuntimeError):
+    """A simulation did not end `ok` and `throw=True`: `.status` holds the `Status`."""
+
+    def __init__(self, status, failure_time=None):
+        self.status = Status(int(status))
+        self.failure_time = failure_time
+        when = ("" if failure_time is None or not jnp.isfinite(failure_time)
+                else f" (at t = {float(failure_time):.4g} s)")
+        super().__init__(f"simulation {self.status.message}{when}; pass throw=False to get "
+                         "NaN and the status instead")
+
+
+def first_failure(checks, dtype):
+    """(status code, time of the first offending instant) from `checks`, a sequence of
+    (Status, bad, times) in order of precedence, `bad` a bool array over the instants `times`
+    (s); (ok, NaN) when none fails."""
+    status = jnp.asarray(Status.ok, jnp.int32)
+    when = jnp.asarray(jnp.nan, dtype)
+    for code, bad, times in reversed(checks):  # the first in precedence is applied last
+        bad, times = jnp.ravel(bad), jnp.ravel(jnp.asarray(times, dtype))
+        if bad.size == 0:  # no instants (no transient): nothing to check
+            continue
+        hit = jnp.any(bad)
+        status = jnp.where(hit, jnp.int32(code), status)
+        when = jnp.where(hit, times[jnp.argmax(bad)], when)
+    return status, when
