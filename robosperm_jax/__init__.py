@@ -35,6 +35,10 @@ from ._simulate import Result as Result
 from ._status import SimulationError as SimulationError
 from ._status import Status as Status
 from ._sweep import DIAGNOSTICS as DIAGNOSTICS
+from ._tethered import PrescribedAngle as PrescribedAngle
+from ._tethered import TetheredResult as TetheredResult
+from ._tethered import tethered as tethered
+from ._tethered import tethered_transient as tethered_transient
 from ._sweep import sweep as sweep
 from ._simulate import mean_speed as mean_speed
 from ._simulate import simulate as simulate

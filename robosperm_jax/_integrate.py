@@ -46,6 +46,8 @@ class State(eqx.Module):
     phi_acc: Array  # (n, 2) (phi - 2 phi_prev + phi_prev_prev) / dt^2 (Eq 3's inertia terms)
     velocity: Array  # (3,) V at this time, body frame (from the step's implicit balance)
     angular_velocity: Array  # (3,) Omega at this time, body frame
+    holder: Array  # (6,) force and torque a tether supplies, body frame (zero when free)
+    tail_force: Array  # (3,) the tail's drag on the robot, body frame (tethered runs only)
 
 
 def initial_state(field, n, dtype):
@@ -59,7 +61,8 @@ def initial_state(field, n, dtype):
     return State(x=jnp.zeros(3, dtype), rot=rotation_from_x(heading), phi=zero,
                  dx_prev=jnp.zeros(3, dtype), theta_prev=jnp.zeros(3, dtype), phi_prev=zero,
                  phi_acc=zero, velocity=jnp.zeros(3, dtype),
-                 angular_velocity=jnp.zeros(3, dtype))
+                 angular_velocity=jnp.zeros(3, dtype), holder=jnp.zeros(6, dtype),
+                 tail_force=jnp.zeros(3, dtype))
 
 
 # A rotation extrapolated by more than ~0.3 rad per step (a field that jumps, as at a switch)
@@ -73,8 +76,12 @@ def _limited(theta):
     return theta / (1.0 + r * r) ** 0.25
 
 
-def make_step(s, field, grid, elastic, dt, inertia=False):
+def make_step(s, field, grid, elastic, dt, inertia=False, hold=False, angle=None):
     """One BDF2 step, `step(state, k) -> state` from t_k = k dt to t_{k+1} (t in periods).
+
+    Tethered runs: `hold` pins the junction (V = 0); `angle(t)` (t in periods) prescribes
+    the head's rotation about the lab z axis, applied exactly: Omega is the BDF2 rate that
+    lands on angle(t_{n+1}), so the step's deformation rates see the same difference formula.
 
     The first step is backward Euler (no history yet): a one-off O(dt^2) error, where BDF2 from
     a state "at rest before t = 0" would leave an O(dt) one in the slow modes. With `inertia`,
@@ -94,8 +101,16 @@ def make_step(s, field, grid, elastic, dt, inertia=False):
         th_ex = jnp.where(first, zero3, _limited(-state.theta_prev))
         phi_ex = jnp.where(first, state.phi, 2.0 * state.phi - state.phi_prev)
         acc = state.phi_acc if inertia else None
-        phi, v, om, theta = implicit_solve(s, field, grid, elastic2, beta, (k + 1) * dt,
-                                          state.rot, hist_phi, hist_th, th_ex, x_ex, phi_ex, acc)
+        omega = None
+        if angle is not None:
+            # Planar rotation about z (body z = lab z): local increments are exact angles.
+            step_angle = angle((k + 1) * dt) - angle(k * dt)
+            target = jnp.stack([zero3[0], zero3[0], step_angle])
+            th_ex = target
+            omega = (target - hist_th) / beta
+        phi, v, om, theta, holder, tail_force = implicit_solve(
+            s, field, grid, elastic2, beta, (k + 1) * dt, state.rot, hist_phi, hist_th, th_ex,
+            x_ex, phi_ex, acc, hold=hold, omega=omega)
         rot = orthonormalize(state.rot @ expm_so3(theta))
         # BDF2: x_{n+1} - x_n = (x_n - x_{n-1}) / 3 + beta R V (backward Euler at the first step).
         dx = jnp.where(first, 0.0, state.dx_prev / 3.0) + beta * (rot @ v)
@@ -103,7 +118,7 @@ def make_step(s, field, grid, elastic, dt, inertia=False):
         rate, rate_prev = (phi - state.phi) / dt, (state.phi - state.phi_prev) / dt
         return State(x=x, rot=rot, phi=phi, dx_prev=dx, theta_prev=-theta,
                      phi_prev=state.phi, phi_acc=(rate - rate_prev) / dt,
-                     velocity=v, angular_velocity=om)
+                     velocity=v, angular_velocity=om, holder=holder, tail_force=tail_force)
 
     return step
 

@@ -330,7 +330,7 @@ def spd_solve(a, b):
 
 
 def implicit_solve(s: Scaled, field, grid: Grid, elastic2, beta, t, rot_n, hist_phi, hist_theta,
-                   theta_ex, x_ex, phi_ex, phi_acc=None):
+                   theta_ex, x_ex, phi_ex, phi_acc=None, hold=False, omega=None):
     """The linearised BDF2 system of one step (see `_integrate`).
 
     BDF2 reads phi_{n+1} = hist_phi + beta dphi/dt and theta_{n+1} = hist_theta +
@@ -344,7 +344,13 @@ def implicit_solve(s: Scaled, field, grid: Grid, elastic2, beta, t, rot_n, hist_
     `elastic2` is the (2n, 2n) block-diagonal elastic operator diag(E, E) (see
     `elastic_operator`).
 
-    Returns phi_{n+1} (n, 2), V_{n+1} and Omega_{n+1} (body), theta_{n+1} (local at `rot_n`).
+    Tethered (issue 5): with `hold` the junction is pinned, V = 0 replaces the force balance;
+    with `omega` (3,) the angular velocity is prescribed and replaces the torque balance. A
+    replaced balance's residual is the load the holder supplies.
+
+    Returns phi_{n+1} (n, 2), V_{n+1} and Omega_{n+1} (body), theta_{n+1} (local at `rot_n`),
+    and the holder's load (6,) with the tail's drag force (3,), both body frame: zeros when
+    free and not `hold`.
     """
     n = grid.bending.shape[0]
     dtype = hist_phi.dtype
@@ -395,12 +401,37 @@ def implicit_solve(s: Scaled, field, grid: Grid, elastic2, beta, t, rot_n, hist_
                            jnp.concatenate([r_xp, r_xx], axis=1)], axis=0)
     g = -beta * m_theta @ dexp
     e_om = jnp.zeros((2 * n + 6, 3), dtype).at[2 * n + 3:].set(eye3)
-    sol = spd_solve(sym, jnp.concatenate(
-        [jnp.concatenate([rhs_l / beta, rhs_r])[:, None], e_om], axis=1))
+    rhs = jnp.concatenate([rhs_l / beta, rhs_r])
+    full, rhs_full = sym, rhs
+    if hold or omega is not None:
+        # Constrained unknowns: their rows and columns become the identity (the matrix stays
+        # symmetric positive definite), a known value's column moves to the right-hand side.
+        known = jnp.zeros(2 * n + 6, dtype)
+        mask = np.zeros(2 * n + 6, bool)
+        if hold:
+            mask[2 * n:2 * n + 3] = True
+        if omega is not None:
+            mask[2 * n + 3:] = True
+            known = known.at[2 * n + 3:].set(omega)
+            g = jnp.zeros_like(g)  # the torque balance, with its magnetic stiffness, is gone
+        keep = jnp.asarray(~mask, dtype)
+        rhs = (rhs - sym @ known) * keep + known
+        sym = sym * keep[:, None] * keep[None, :] + jnp.diag(1.0 - keep)
+    sol = spd_solve(sym, jnp.concatenate([rhs[:, None], e_om], axis=1))
     zb, ze = sol[:, 0], sol[:, 1:]
     corr = solve3(eye3 + g @ ze[2 * n + 3:], g @ zb[2 * n + 3:])
     z = zb - ze @ corr
     phi = z[:2 * n].reshape(2, n).T
     v, om = z[2 * n:2 * n + 3], z[2 * n + 3:]
     theta = hist_theta + beta * dexp @ om
-    return phi, v, om, theta
+    if not (hold or omega is not None):
+        return phi, v, om, theta, jnp.zeros(6, dtype), jnp.zeros(3, dtype)
+    # Residual of the rigid rows of the unconstrained system, magnetic stiffness included:
+    # the holder's load (zero where a balance was kept).
+    g_full = -beta * m_theta @ dexp
+    holder = full[2 * n:] @ z - rhs_full[2 * n:]
+    holder = holder.at[3:].add(g_full @ om)
+    # The tail's drag force on the robot: -(deformation-rate drag + rigid-motion drag).
+    r_tail = jnp.einsum("j,jab->ab", weight, pkp)[:3]
+    tail_force = -(r_xp[:3] @ (z[:2 * n] - hist_c) + r_tail @ z[2 * n:])
+    return phi, v, om, theta, holder, tail_force

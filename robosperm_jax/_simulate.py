@@ -150,6 +150,20 @@ def _guarded(robot, fluid, field):
     return mods["Robot"], mods["Fluid"], mods["field"]
 
 
+def scan_run(step, state, config, n_transient):
+    """The transient (not saved: a per-block deflection monitor instead), then the averaged
+    cycles, saved `shapes_per_cycle` times per period together with their starting state."""
+    inner = config.steps_per_cycle // config.shapes_per_cycle
+    monitor = jnp.zeros(0, state.x.dtype)
+    if n_transient > 0:
+        state, monitor = scan_steps(step, state, 0, n_transient * config.shapes_per_cycle,
+                                    inner, save=False)
+    _, saved = scan_steps(step, state, n_transient * config.steps_per_cycle,
+                          config.n_cycles * config.shapes_per_cycle, inner, save=True)
+    saved = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[None], b]), state, saved)
+    return monitor, saved
+
+
 @functools.partial(jax.jit, static_argnames=("config", "n_transient", "full"))
 def _run(robot, fluid, field, config, n_transient, full=True):
     robot, fluid, field = _guarded(robot, fluid, field)
@@ -160,17 +174,9 @@ def _run(robot, fluid, field, config, n_transient, full=True):
     n = config.n_nodes - 1
     dt = 1.0 / config.steps_per_cycle
     step = make_step(s, field, grid, elastic, dt, inertia=config.timoshenko)
-    state = initial_state(field, n, dtype)
-    inner = config.steps_per_cycle // config.shapes_per_cycle
+    monitor, saved = scan_run(step, initial_state(field, n, dtype), config, n_transient)
     first_avg = n_transient * config.steps_per_cycle
-    monitor = jnp.zeros(0, dtype)
-    if n_transient > 0:
-        state, monitor = scan_steps(step, state, 0, n_transient * config.shapes_per_cycle,
-                                    inner, save=False)
-    start = state
     n_save = config.n_cycles * config.shapes_per_cycle
-    end, saved = scan_steps(step, state, first_avg, n_save, inner, save=True)
-    saved = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[None], b]), start, saved)
     heading = jnp.asarray(field.heading_vector(), dtype)
     length = s.length
     c_h = s.head_centre
@@ -182,7 +188,8 @@ def _run(robot, fluid, field, config, n_transient, full=True):
     per_cycle = head[k::k] - head[:-k:k]
     cycle_speeds = per_cycle @ heading / s.period
     times = first_avg * dt * s.period + jnp.arange(n_save + 1) * s.period / k
-    checks = _status_checks(s, field, grid, config, saved, monitor, times, speed, cycle_speeds)
+    checks = _status_checks(s, field, grid, config, saved, monitor, times, speed, cycle_speeds,
+                            SPEED_FLOOR * s.length / s.period)
     status, failure_time = first_failure(checks["checks"], dtype)
     if not full:
         return Outcome(speed=speed, status=status, failure_time=failure_time)
@@ -220,11 +227,13 @@ def _run(robot, fluid, field, config, n_transient, full=True):
     )
 
 
-def _status_checks(s, field, grid, config, saved, monitor, times, speed, cycle_speeds):
+def _status_checks(s, field, grid, config, saved, monitor, times, value, cycle_values, floor):
     """The failure checks of `_status` on a run: the per-block deflection monitor of the
-    transient, and the states saved over the averaged cycles (`times`, s)."""
+    transient, and the states saved over the averaged cycles (`times`, s). Periodicity is
+    judged on `value` (the mean speed, or a tethered run's thrust) against its per-cycle
+    values, relative to max(|value|, floor)."""
     stop = jax.lax.stop_gradient
-    saved, speed, cycle_speeds = stop(saved), stop(speed), stop(cycle_speeds)
+    saved, value, cycle_values = stop(saved), stop(value), stop(cycle_values)
     k = config.shapes_per_cycle
     t_transient = (jnp.arange(monitor.shape[0]) + 1) * s.period / k
     phi_max = jnp.max(jnp.abs(saved.phi), axis=(1, 2)) + 0.0 * jnp.sum(saved.x, axis=1)
@@ -239,8 +248,7 @@ def _status_checks(s, field, grid, config, saved, monitor, times, speed, cycle_s
     has_b = b_norm > 0
     cos = jnp.sum(axis * b, axis=-1) / jnp.where(has_b, b_norm, 1.0)
     angle = jnp.where(has_b, jnp.arccos(jnp.clip(cos, -1.0, 1.0)), 0.0)
-    floor = SPEED_FLOOR * s.length / s.period
-    spread = jnp.max(jnp.abs(cycle_speeds - speed)) / jnp.maximum(jnp.abs(speed), floor)
+    spread = jnp.max(jnp.abs(cycle_values - value)) / jnp.maximum(jnp.abs(value), floor)
     periodic = config.periodic_tol is None or isinstance(field, SwitchingField)
     not_periodic = jnp.asarray(False) if periodic else ~(spread <= config.periodic_tol)
     checks = [

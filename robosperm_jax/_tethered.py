@@ -1,0 +1,189 @@
+"""Tethered robots (issue 5): the head-tail junction held fixed, the thrust on the holder.
+
+The holder pins the junction, the head's rear pole where the tail is clamped (V = 0 in Eq 7):
+its force balance is replaced by that constraint, and the force the holder must supply is
+the rows' residual. The head's angle is either
+- free about the pin and driven by the field's magnetic torque (any `AbstractField`), the
+  torque balance of Eq 7 unchanged, so the holder exerts no torque; or
+- prescribed, `PrescribedAngle`: the clamp angle theta(t) = amplitude sin(2 pi f t) about the
+  lab z axis, the heading along x. The holder then also supplies the torque. With the pin at
+  the clamp this is the classic clamped-filament problem (Wiggins & Goldstein 1998, PRL 80,
+  3879), whose thrust is the tail's share `tail_thrust`.
+
+Signs: `mean_thrust` is the net force of fluid, field and gravity on the robot along the
+heading (minus the holder's force): positive when the robot pushes head first, as a free
+swimmer with positive `mean_speed` does. `mean_torque` is the torque of the same loads about
+the junction (lab frame), which the holder balances.
+"""
+
+import functools
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array
+
+from ._diagnostics import wave_fit
+from ._fields import AbstractField, _arr
+from ._hydro import rft_coefficients
+from ._integrate import initial_state, make_step
+from ._model import Grid, elastic_operator, scale
+from ._params import SimConfig
+from ._simulate import _guarded, _lab_points, _status_checks, scan_run, transient_cycles
+from ._status import SimulationError, Status, first_failure
+from ._validate import check_range
+
+
+class PrescribedAngle(eqx.Module):
+    """A clamp angle prescribed in time: theta(t) = amplitude sin(2 pi frequency t), a rotation
+    about the lab z axis of the head (heading along x at theta = 0).
+
+    **Arguments:**
+    - `frequency`: Hz. Default 1.0.
+    - `amplitude`: theta0, rad, in (0, pi/2). Default 0.1.
+    """
+
+    frequency: Array = eqx.field(default=1.0, converter=_arr)
+    amplitude: Array = eqx.field(default=0.1, converter=_arr)
+
+    def __check_init__(self):
+        check_range("PrescribedAngle", "frequency", self.frequency, "Hz", 0.0)
+        check_range("PrescribedAngle", "amplitude", self.amplitude, "rad", 0.0, jnp.pi / 2,
+                    hi_open=True)
+
+    def angle(self, t):
+        """theta at time t (s), rad."""
+        return self.amplitude * jnp.sin(2 * jnp.pi * self.frequency * t)
+
+
+class _NoField(AbstractField):
+    """B = 0 (a prescribed drive has no field; gravity still acts)."""
+
+    frequency: Array
+    gradient: Array = eqx.field(default_factory=lambda: jnp.zeros((3, 3)))
+
+    def __call__(self, t):
+        return jnp.zeros(3, jnp.result_type(self.frequency, float))
+
+    def heading_vector(self):
+        return jnp.array([1.0, 0.0, 0.0], jnp.result_type(self.frequency, float))
+
+    def reference_strength(self):
+        return jnp.zeros((), jnp.result_type(self.frequency, float))
+
+
+class TetheredResult(eqx.Module):
+    """Output of `tethered` (SI units, lab frame unless said otherwise). Samples cover the
+    averaged cycles: S = n_cycles * shapes_per_cycle + 1 instants."""
+
+    time: Array  # (S,) s
+    orientation: Array  # (S, 3, 3) lab <- body rotation of the head
+    tail_shape: Array  # (S, N, 3) body frame, m
+    tail_position: Array  # (S, N, 3) lab, m (junction at the origin)
+    thrust: Array  # (S,) N, net load on the robot along the heading
+    tail_thrust_series: Array  # (S,) N, the tail's drag alone along the heading
+    torque: Array  # (S, 3) N m about the junction
+    mean_thrust: Array  # N, averaged over the cycles (trapezoid in time)
+    tail_thrust: Array  # N, the tail's share of mean_thrust
+    mean_torque: Array  # (3,) N m
+    tip_amplitude: Array  # m, first harmonic of the tip's motion across the heading
+    heading: Array  # (3,) unit
+    status: Array  # int32 `Status` code
+    failure_time: Array  # s (NaN when ok)
+    max_slope: Array  # largest body-frame tail slope, -
+    n_transient: int = eqx.field(static=True)
+
+
+def tethered_transient(robot, fluid, drive, decay=10.0, max_cycles=400):
+    """Transient periods for a tethered run: `transient_cycles` for a field drive (the pinned
+    head's magnetic alignment and the tail's relaxation); for a prescribed angle only the
+    first clamped-free mode's relaxation, tau_e = C_n L^4 / (1.875^4 E I)."""
+    if isinstance(drive, AbstractField):
+        return transient_cycles(robot, fluid, drive, decay, max_cycles)
+    _, c_n = rft_coefficients(robot, fluid)
+    tau_e = float(c_n) * float(robot.tail_length) ** 4 / (1.875**4 * float(
+        robot.bending_stiffness))
+    n = int(np.ceil(decay * tau_e * float(drive.frequency)))
+    return int(min(max(n, 2), max_cycles))
+
+
+@functools.partial(jax.jit, static_argnames=("config", "n_transient"))
+def _run_tethered(robot, fluid, drive, config, n_transient):
+    prescribed = isinstance(drive, PrescribedAngle)
+    field = _NoField(frequency=drive.frequency) if prescribed else drive
+    robot, fluid, field = _guarded(robot, fluid, field)
+    dtype = jnp.result_type(robot.tail_length, fluid.viscosity, field.frequency, float)
+    s = scale(robot, fluid, field, timoshenko=config.timoshenko)
+    grid = Grid.make(config.n_nodes, dtype)
+    elastic = elastic_operator(s, grid, timoshenko=config.timoshenko)
+    dt = 1.0 / config.steps_per_cycle
+    # The prescribed angle in the integrator's time unit (periods).
+    angle = (lambda t: drive.angle(t * s.period)) if prescribed else None
+    step = make_step(s, field, grid, elastic, dt, inertia=config.timoshenko, hold=True,
+                     angle=angle)
+    monitor, saved = scan_run(step, initial_state(field, config.n_nodes - 1, dtype), config,
+                              n_transient)
+    n_save = config.n_cycles * config.shapes_per_cycle
+    k = config.shapes_per_cycle
+    times = n_transient * s.period + jnp.arange(n_save + 1) * s.period / k
+    heading = jnp.asarray(field.heading_vector(), dtype)
+    force_unit = fluid.viscosity * s.length**2 / s.period
+    torque_unit = force_unit * s.length
+    # Loads on the robot (minus the holder's), body frame -> lab.
+    net_f = jnp.einsum("sab,sb->sa", saved.rot, -saved.holder[:, :3]) * force_unit
+    net_t = jnp.einsum("sab,sb->sa", saved.rot, -saved.holder[:, 3:]) * torque_unit
+    tail_f = jnp.einsum("sab,sb->sa", saved.rot, saved.tail_force) * force_unit
+    thrust, tail_series = net_f @ heading, tail_f @ heading
+    # Trapezoid mean over the averaged cycles (the samples span them end to end).
+    def mean(a):
+        return (jnp.sum(a[1:-1], axis=0) + 0.5 * (a[0] + a[-1])) / (a.shape[0] - 1)
+
+    q = grid.q
+    lateral = jnp.concatenate([jnp.zeros((saved.phi.shape[0], 1, 2), dtype), saved.phi], 1)
+    shape_body = jnp.concatenate(
+        [jnp.broadcast_to(-q[None, :, None], lateral.shape[:2] + (1,)), lateral], axis=2)
+    origin = jnp.zeros((n_save + 1, 3), dtype)
+    tail_lab = _lab_points(origin, saved.rot, shape_body * s.length)
+    side = jnp.cross(jnp.array([0.0, 0.0, 1.0], dtype), heading)
+    side = side / jnp.linalg.norm(side)
+    across = jnp.stack([tail_lab @ side, tail_lab @ jnp.cross(heading, side)], axis=-1)[:-1]
+    amp, _ = wave_fit(across, q * s.length, k)
+    mean_thrust = mean(thrust)
+    cycle = jax.vmap(mean)(thrust.reshape(-1)[jnp.arange(config.n_cycles)[:, None] * k
+                                              + jnp.arange(k + 1)[None, :]])
+    floor = 1e-3 * s.c_n * force_unit  # C_n L (1e-3 L f): the drag of a slow tail
+    checks = _status_checks(s, field, grid, config, saved, monitor, times, mean_thrust, cycle,
+                            floor)
+    status, failure_time = first_failure(checks["checks"], dtype)
+    return TetheredResult(
+        time=times, orientation=saved.rot, tail_shape=shape_body * s.length,
+        tail_position=tail_lab, thrust=thrust, tail_thrust_series=tail_series, torque=net_t,
+        mean_thrust=mean_thrust, tail_thrust=mean(tail_series), mean_torque=mean(net_t),
+        tip_amplitude=amp, heading=heading, status=status, failure_time=failure_time,
+        max_slope=checks["max_slope"], n_transient=n_transient)
+
+
+def tethered(robot, fluid, drive, config=None, *, throw=True) -> TetheredResult:
+    """Simulate the robot held at its head-tail junction (see the module docstring).
+
+    **Arguments:**
+    - `robot`, `fluid`: as for `simulate`.
+    - `drive`: a field (`PlanarField`, `HelicalField`, any `AbstractField`: the magnetic torque
+      turns the head about the pin) or a `PrescribedAngle`.
+    - `config`: `SimConfig`; `n_transient=None` uses `tethered_transient`.
+    - `throw`: raise `SimulationError` unless the run is `Status.ok`.
+
+    **Returns:** a `TetheredResult` with `mean_thrust`, `tail_thrust` (N), `mean_torque`
+    (N m) and `tip_amplitude` (m), their time series and the tail's shapes.
+    """
+    config = SimConfig() if config is None else config
+    if not isinstance(drive, (AbstractField, PrescribedAngle)):
+        raise ValueError(f"drive must be a field or a PrescribedAngle, got {type(drive).__name__}")
+    n_tr = (config.n_transient if config.n_transient is not None
+            else tethered_transient(robot, fluid, drive))
+    res = _run_tethered(robot, fluid, drive, config, n_tr)
+    if throw and not isinstance(res.status, jax.core.Tracer):
+        if int(res.status) != Status.ok:
+            raise SimulationError(res.status, res.failure_time)
+    return res

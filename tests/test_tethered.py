@@ -1,0 +1,78 @@
+"""Tethered mode (issue 5): the junction held, thrust on the holder, the clamped filament."""
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import robosperm_jax as rsj
+
+NO_GRAVITY = rsj.Fluid(viscosity=1.0, gravity=0.0)
+FINE = rsj.SimConfig(n_nodes=48, steps_per_cycle=256, n_cycles=2)
+
+
+def linear_filament(robot, fluid, frequency, amplitude):
+    """Small-amplitude theory of the filament clamped at an angle theta0 sin(w t) (Wiggins &
+    Goldstein 1998): C_n h_t = -E I h_qqqq, h(0) = 0, h_q(0) = theta, h_qq(L) = h_qqq(L) = 0.
+    h = Re(H(q) e^{i w t}) with H = sum_j a_j exp(k_j q), k^4 = -i w C_n / (E I). Returns the
+    tip amplitude |H(L)| and the mean force of the fluid on the filament towards the clamp:
+    with the tail along -x, p = (-q, h), the RFT drag's x-component at second order is
+    (C_t - C_n) h_q h_t per unit length."""
+    c_t, c_n = (float(c) for c in rsj.rft_coefficients(robot, fluid))
+    ei, length = float(robot.bending_stiffness), float(robot.tail_length)
+    w = 2 * np.pi * frequency
+    k = (-1j * w * c_n / ei) ** 0.25 * np.exp(0.5j * np.pi * np.arange(4))
+    e = np.exp(k * length)
+    a = np.linalg.solve(np.array([np.ones(4), k, k**2 * e, k**3 * e]),
+                        np.array([0.0, -1j * amplitude, 0.0, 0.0]))
+    q = np.linspace(0.0, length, 4001)
+    h = np.exp(np.outer(q, k)) @ a
+    h_q = np.exp(np.outer(q, k)) @ (k * a)
+    mean_hq_ht = 0.5 * np.real(h_q * np.conj(1j * w * h))
+    # Trapezoid on a fine grid: exact to ~1e-7 here.
+    force = (c_t - c_n) * np.sum(0.5 * (mean_hq_ht[1:] + mean_hq_ht[:-1]) * np.diff(q))
+    return abs(h[-1]), force
+
+
+def test_clamped_filament_matches_small_amplitude_theory():
+    robot, drive = rsj.Robot(), rsj.PrescribedAngle(frequency=1.0, amplitude=0.01)
+    res = rsj.tethered(robot, NO_GRAVITY, drive, FINE)
+    tip, force = linear_filament(robot, NO_GRAVITY, 1.0, 0.01)
+    assert res.status == rsj.Status.ok and force > 0
+    print(f"thrust {float(res.tail_thrust):.6e} N (theory {force:.6e}), tip amplitude "
+          f"{float(res.tip_amplitude):.6e} m (theory {tip:.6e})")
+    np.testing.assert_allclose(float(res.tip_amplitude), tip, rtol=5e-3)
+    np.testing.assert_allclose(float(res.tail_thrust), force, rtol=1e-2)
+
+
+def test_thrust_is_quadratic_in_the_amplitude_and_even_in_its_sign():
+    robot, cfg = rsj.Robot(), rsj.SimConfig(n_nodes=16, steps_per_cycle=64, n_cycles=2)
+    t1, t2 = (float(rsj.tethered(robot, NO_GRAVITY, rsj.PrescribedAngle(amplitude=a),
+                                 cfg).tail_thrust) for a in (0.01, 0.02))
+    np.testing.assert_allclose(t2 / t1, 4.0, rtol=2e-3)
+
+
+def test_a_field_driven_tethered_robot_pushes_the_way_it_swims():
+    cfg = rsj.SimConfig(n_nodes=16, steps_per_cycle=128)
+    for field in (rsj.PlanarField(), rsj.HelicalField()):
+        res = rsj.tethered(rsj.Robot(), NO_GRAVITY, field, cfg)
+        speed = rsj.mean_speed(rsj.Robot(), NO_GRAVITY, field, cfg)
+        assert float(res.mean_thrust) > 0 and float(speed) > 0
+        # The head is free to turn about the pin: the holder supplies a force, no torque.
+        scale = float(jnp.max(jnp.abs(res.thrust))) * float(rsj.Robot().tail_length)
+        assert float(jnp.max(jnp.abs(res.torque))) < 1e-9 * scale
+        # Held at the junction: the tail's shape in the lab turns with the head only.
+        np.testing.assert_allclose(np.asarray(res.tail_position[:, 0]), 0.0, atol=1e-18)
+
+
+def test_tethered_inputs_and_status():
+    with pytest.raises(ValueError, match="PrescribedAngle.amplitude"):
+        rsj.PrescribedAngle(amplitude=2.0)
+    with pytest.raises(ValueError, match="drive"):
+        rsj.tethered(rsj.Robot(), NO_GRAVITY, "sine")
+    # A very soft tail swung by 1 rad leaves the small-deflection range.
+    cfg = rsj.SimConfig(n_nodes=16, steps_per_cycle=64, n_cycles=2)
+    soft = rsj.Robot(youngs_modulus=1e7)
+    res = rsj.tethered(soft, NO_GRAVITY, rsj.PrescribedAngle(amplitude=1.0), cfg, throw=False)
+    assert int(res.status) == rsj.Status.large_slope
+    with pytest.raises(rsj.SimulationError):
+        rsj.tethered(soft, NO_GRAVITY, rsj.PrescribedAngle(amplitude=1.0), cfg)
