@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test bench bench-grad convergence calibrate design beyond map reproduce clean
+.PHONY: run test bench bench-grad bench-baselines bench-pyelastica convergence calibrate design beyond map reproduce clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -23,6 +23,14 @@ bench: $(STAMP)
 
 bench-grad: $(STAMP)
 	$(BIN)/python benchmarks/bench_gradient.py
+
+bench-baselines: $(STAMP)
+	$(BIN)/python benchmarks/bench_baselines.py
+	$(BIN)/python benchmarks/bench_profile.py
+
+bench-pyelastica: $(STAMP)
+	$(BIN)/python -m pip install --quiet -e ".[bench]"
+	$(BIN)/python benchmarks/bench_pyelastica.py
 
 convergence: $(STAMP)
 	$(BIN)/python experiments/convergence.py

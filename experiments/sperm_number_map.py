@@ -64,28 +64,35 @@ def collapse(ds, mode):
 
     - spread: the largest |U_i(Sp) - U_ref(Sp)| / U_ref(Sp) over the Sp the series i shares with
       the reference series (1 Pa s, 0.58 GPa), interpolated in log Sp;
-    - the Sp of each series' maximum, None where it lies at an end of the frequency range (no
-      maximum resolved), refined by a parabola in log Sp through the best point and its
-      neighbours.
+    - the Sp of each series' maximum, None where it lies at an end of the frequency range or
+      beside a point that was not simulated ok (no maximum resolved inside the model), refined
+      by a parabola in log Sp through the best point and its neighbours.
     """
     sub = ds.sel(mode=mode)
-    ref = sub.sel(viscosity=1.0, youngs_modulus=0.58e9)
-    ref_sp, ref_u = np.log(ref.sperm_number.values), ref.u_over_lf.values
+
+    def series(s):
+        """log Sp and U/(L f); U/(L f) is NaN where the run was not ok (rsj.Status)."""
+        return np.log(s.sperm_number.values), s.u_over_lf.values
+
+    ref_sp, ref_u = series(sub.sel(viscosity=1.0, youngs_modulus=0.58e9))
+    ref_ok = np.isfinite(ref_u)
+    ref_sp, ref_u = ref_sp[ref_ok], ref_u[ref_ok]
     spread, maxima = 0.0, {}
     for mu in sub.viscosity.values:
         for e in sub.youngs_modulus.values:
-            s = sub.sel(viscosity=mu, youngs_modulus=e)
-            x, u = np.log(s.sperm_number.values), s.u_over_lf.values
-            inside = (x >= ref_sp.min()) & (x <= ref_sp.max())
+            x, u = series(sub.sel(viscosity=mu, youngs_modulus=e))
+            ok = np.isfinite(u)
+            inside = ok & (x >= ref_sp.min()) & (x <= ref_sp.max())
             if inside.any():
                 r = np.interp(x[inside], ref_sp, ref_u)
                 spread = max(spread, float(np.max(np.abs(u[inside] - r) / np.abs(r))))
-            i = int(np.argmax(u))
-            if 0 < i < len(u) - 1:
+            i = int(np.nanargmax(u)) if ok.any() else 0
+            name = f"{mu:g} Pa s, {e / 1e9:g} GPa"
+            if 0 < i < len(u) - 1 and ok[i - 1] and ok[i + 1]:
                 a, b, _ = np.polyfit(x[i - 1:i + 2], u[i - 1:i + 2], 2)
-                maxima[f"{mu:g} Pa s, {e / 1e9:g} GPa"] = float(np.exp(-b / (2 * a)))
+                maxima[name] = float(np.exp(-b / (2 * a)))
             else:
-                maxima[f"{mu:g} Pa s, {e / 1e9:g} GPa"] = None
+                maxima[name] = None
     return {"spread": spread, "maxima": maxima}
 
 
@@ -161,15 +168,19 @@ def main():
     plot_map(ds, stats, out / "sperm_number_map.png")
     rows = fig7(out)
     df = ds[["mean_speed", "sperm_number", "u_over_lf", "body_lengths_per_cycle",
-             "n_transient"]].to_dataframe()
+             "n_transient", "status"]].to_dataframe()
+    codes, counts = np.unique(ds.status.values, return_counts=True)
+    statuses = ", ".join(f"{rsj.Status(int(c)).name} {n}" for c, n in zip(codes, counts))
     atomic_write(out / "sperm_number_map.csv", df.to_csv())
     md = ["# Sperm-number map", "",
           f"Command: `.venv/bin/python experiments/sperm_number_map.py{' --quick' if args.quick else ''}`"
           f" (SimConfig(n_nodes={config.n_nodes}, steps_per_cycle={config.steps_per_cycle}))", "",
           "Maximum of U/(L f) along each series (frequency varied at one viscosity and "
-          "modulus): its Sp, or 'edge' where it lies at an end of the frequency range. "
+          "modulus): its Sp, or 'edge' where it lies at an end of the frequency range or "
+          "beside a point outside the model. "
           "Spread: the largest relative distance of a series from the reference (1 Pa s, "
-          "0.58 GPa) at equal Sp.", "",
+          "0.58 GPa) at equal Sp. Points not simulated ok are left out (NaN in the .csv): "
+          f"statuses {statuses}.", "",
           "| mode | " + " | ".join(stats[MODES[0]]["maxima"]) + " | spread at equal Sp |",
           "|---" * (len(stats[MODES[0]]["maxima"]) + 2) + "|"]
     for m in MODES:

@@ -7,7 +7,9 @@
     sum_k a_k cos(2 pi k f t) + b_k sin(2 pi k f t) (`rsj.FourierPlanarField`), rescaled so its
     RMS over a period equals beta0 / sqrt(2). (Without that constraint the optimum is simply a
     larger sweep.)
-Both for the paper's robot in planar mode at 1 Hz in 1 Pa s, at the default resolution.
+Both for the paper's robot in planar mode at 1 Hz in 1 Pa s, at the default resolution,
+within the small-deflection model: designs whose tail slope exceeds 1 (rsj.Status) are
+stepped back from, so the optimum is one the model can vouch for.
 
 Writes <out>/beyond.json and beyond.png (atomically).
 Run: `.venv/bin/python optimize/beyond.py` (a few minutes; `--quick` for a coarse smoke test).
@@ -51,23 +53,34 @@ def waveform_field(coeffs, strength):
 
 
 def profile_speed_at(c, fluid, field, config):
-    return rsj.mean_speed(rsj.Robot(stiffness_profile=c), fluid, field, config)
+    """(speed, status): NaN speed where the run leaves the model (rsj.Status)."""
+    return rsj.mean_speed(rsj.Robot(stiffness_profile=c), fluid, field, config, throw=False)
 
 
 def ascend(name, speed_fn, x0, steps, lr):
-    """Adam on -speed (in um/s); returns the best x, its speed and the history of speeds."""
-    value_and_grad = jax.jit(jax.value_and_grad(lambda x: -speed_fn(x) * 1e6))
+    """Adam on -speed (in um/s) within the model: an iterate that is not simulated ok
+    (speed_fn gives NaN) is replaced by the point half-way back to the last ok one, without an
+    optimiser update. Returns the best x, its speed, the history of speeds (NaN where not ok)
+    and the number of such step-backs."""
+    value_and_grad = jax.jit(jax.value_and_grad(lambda x: -speed_fn(x)[0] * 1e6))
     opt = optax.adam(optax.cosine_decay_schedule(lr, steps, alpha=0.05))
-    x, state = x0, opt.init(x0)
-    history, best = [], (None, -np.inf)
+    x, state, last_ok = x0, opt.init(x0), None
+    history, best, backtracks = [], (None, -np.inf), 0
     for _ in tqdm(range(steps + 1), desc=name, unit="step"):
         val, g = value_and_grad(x)
         history.append(-float(val))
+        if not (np.isfinite(float(val)) and bool(jnp.all(jnp.isfinite(g)))):
+            if last_ok is None:
+                raise RuntimeError(f"{name}: the starting design is outside the model")
+            backtracks += 1
+            x = last_ok + 0.5 * (x - last_ok)
+            continue
         if -float(val) > best[1]:
             best = (x, -float(val))
+        last_ok = x
         updates, state = opt.update(g, state, x)
         x = optax.apply_updates(x, updates)
-    return best[0], best[1] * 1e-6, history
+    return best[0], best[1] * 1e-6, history, backtracks
 
 
 def main():
@@ -91,21 +104,22 @@ def main():
     def profile_speed(c):
         return profile_speed_at(c, fluid, planar, config)
 
-    c_best, u_profile, h_profile = ascend("stiffness profile", profile_speed,
+    c_best, u_profile, h_profile, back_profile = ascend("stiffness profile", profile_speed,
                                           jnp.zeros(N_PROFILE), steps, 0.15)
 
     def wave_speed(c):
-        return rsj.mean_speed(robot, fluid, waveform_field(c, planar.strength), config)
+        return rsj.mean_speed(robot, fluid, waveform_field(c, planar.strength), config,
+                              throw=False)
 
     w0 = jnp.zeros(2 * N_HARMONICS).at[0].set(BETA0).at[1].set(0.05).at[N_HARMONICS].set(0.05)
-    w_best, u_wave, h_wave = ascend("sweep waveform", wave_speed, w0, steps, 0.05)
+    w_best, u_wave, h_wave, back_wave = ascend("sweep waveform", wave_speed, w0, steps, 0.05)
     field = waveform_field(w_best, planar.strength)
     # The gains checked at twice the resolution in space and time and twice the transient.
     fine = rsj.SimConfig(n_nodes=2 * config.n_nodes - 1, steps_per_cycle=2 * config.steps_per_cycle,
                          n_transient=2 * n_tr)
     check = {
         "uniform": float(rsj.mean_speed(robot, fluid, planar, fine)),
-        "profile": float(profile_speed_at(c_best, fluid, planar, fine)),
+        "profile": float(profile_speed_at(c_best, fluid, planar, fine)[0]),
         "waveform": float(rsj.mean_speed(robot, fluid, field, fine)),
     }
     record = {
@@ -114,7 +128,8 @@ def main():
                    "n_transient": n_tr},
         "uniform_sinusoid_speed_um_s": uniform * 1e6,
         "profile": {"coefficients": np.asarray(c_best).tolist(), "speed_um_s": u_profile * 1e6,
-                    "gain": u_profile / uniform - 1, "history_um_s": h_profile},
+                    "gain": u_profile / uniform - 1, "history_um_s": h_profile,
+                    "steps_back_from_outside_the_model": back_profile},
         "refined_check": {"config": {"n_nodes": fine.n_nodes,
                                      "steps_per_cycle": fine.steps_per_cycle,
                                      "n_transient": fine.n_transient},
@@ -123,16 +138,18 @@ def main():
                           "waveform_gain": check["waveform"] / check["uniform"] - 1},
         "waveform": {"cosine": np.asarray(field.cosine).tolist(),
                      "sine": np.asarray(field.sine).tolist(), "speed_um_s": u_wave * 1e6,
-                     "gain": u_wave / uniform - 1, "history_um_s": h_wave},
+                     "gain": u_wave / uniform - 1, "history_um_s": h_wave,
+                     "steps_back_from_outside_the_model": back_wave},
     }
     atomic_write(out / "beyond.json", json.dumps(record, indent=2))
     plot(c_best, field, record, out / "beyond.png")
     print(f"uniform tail, sinusoidal sweep: {uniform * 1e6:.3f} um/s")
     print(f"(a) stiffness profile c = {np.round(np.asarray(c_best), 3).tolist()}: "
-          f"{u_profile * 1e6:.3f} um/s, gain {100 * (u_profile / uniform - 1):+.1f} %")
+          f"{u_profile * 1e6:.3f} um/s, gain {100 * (u_profile / uniform - 1):+.1f} % "
+          f"({back_profile} steps back from outside the model)")
     print(f"(b) waveform a = {np.round(np.asarray(field.cosine), 3).tolist()}, "
           f"b = {np.round(np.asarray(field.sine), 3).tolist()} rad: {u_wave * 1e6:.3f} um/s, "
-          f"gain {100 * (u_wave / uniform - 1):+.1f} %")
+          f"gain {100 * (u_wave / uniform - 1):+.1f} % ({back_wave} steps back)")
     print(f"refined check ({fine.n_nodes} nodes, {fine.steps_per_cycle} steps, "
           f"{fine.n_transient} transient cycles): gains "
           f"{100 * record['refined_check']['profile_gain']:+.1f} % (profile), "

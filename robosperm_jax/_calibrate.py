@@ -16,6 +16,8 @@ simulation; the covariance is the Gauss-Newton one, (J^T J)^-1 in the physical p
 """
 
 import dataclasses
+import os
+import pickle
 from collections.abc import Callable, Sequence
 
 import jax
@@ -23,7 +25,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._batch import transient_for
-from ._design import apply_design
+from ._design import _fingerprint, apply_design
+from ._io import atomic_write
 from ._fields import HelicalField, PlanarField
 from ._params import COIL_MAX_FIELD, MAGNETIC_MOMENT_BOUND, Fluid, Robot, SimConfig
 from ._simulate import _run
@@ -125,6 +128,7 @@ def calibrate(
     max_steps: int = 40,
     tol: float = 1e-5,
     callback: Callable[[int, float, dict], None] | None = None,
+    checkpoint: str | os.PathLike | None = None,
 ) -> CalibrationResult:
     """Fit the `free` parameters (names of `CALIBRATION_PARAMETERS`) to `measurements`.
 
@@ -141,6 +145,9 @@ def calibrate(
     - `max_steps`, `tol`: Levenberg-Marquardt iterations, and the relative decrease of chi^2
       below which it stops.
     - `callback(step, chi2, values)` after each accepted step.
+    - `checkpoint`: a file the fit's state is written to (atomically) after every accepted
+      step; a fit started again with the same arguments resumes from it and ends where an
+      uninterrupted one ends.
     """
     robot = Robot() if robot is None else robot
     planar = PlanarField() if planar is None else planar
@@ -192,21 +199,44 @@ def calibrate(
     fun = jax.jit(residual_fn, static_argnums=1)
     status_fn = jax.jit(lambda uv, n_tr: residual_and_status(uv, n_tr)[1], static_argnums=1)
     jac = jax.jit(jax.jacfwd(residual_fn), static_argnums=1)
-    history = []
-    n_tr = transients(u)
-    start = np.asarray(status_fn(jnp.asarray(u), n_tr))
-    if np.any(start != Status.ok):
-        bad = {f"{m.mode} {m.viscosity:g} Pa s {m.frequency:g} Hz": Status(int(c)).name
-               for m, c in zip(meas, start) if c != Status.ok}
-        raise ValueError(f"calibration cannot start: the starting values are not simulated "
-                         f"ok at {bad}")
-    while True:
-        u, chi2 = _levenberg_marquardt(fun, jac, u, n_tr, max_steps, tol, history, build,
-                                       callback)
-        longer = tuple(max(a, b) for a, b in zip(n_tr, transients(u)))
-        if longer == n_tr:
-            break
-        n_tr = longer
+    key = _fingerprint(robot, planar, helical, config, meas, free, priors, bounds, max_steps,
+                       tol)
+    fit = _Fit(u=u, n_tr=None, lam=1e-2, steps=0, history=[], finished=False)
+    if checkpoint is not None and os.path.exists(checkpoint):
+        with open(checkpoint, "rb") as fh:
+            saved = pickle.load(fh)
+        if saved["fingerprint"] == key:
+            fit = saved["fit"]
+    history = fit.history
+    if fit.n_tr is None:
+        fit.n_tr = transients(u)
+        start = np.asarray(status_fn(jnp.asarray(u), fit.n_tr))
+        if np.any(start != Status.ok):
+            bad = {f"{m.mode} {m.viscosity:g} Pa s {m.frequency:g} Hz": Status(int(c)).name
+                   for m, c in zip(meas, start) if c != Status.ok}
+            raise ValueError(f"calibration cannot start: the starting values are not "
+                             f"simulated ok at {bad}")
+
+    def save(f):
+        if checkpoint is None:
+            return
+        payload = pickle.dumps({"fingerprint": key, "fit": f})
+
+        def write(tmp):
+            with open(tmp, "wb") as fh:
+                fh.write(payload)
+
+        atomic_write(checkpoint, write)
+
+    while not fit.finished:
+        _levenberg_marquardt(fun, jac, fit, max_steps, tol, build, callback, save)
+        longer = tuple(max(a, b) for a, b in zip(fit.n_tr, transients(fit.u)))
+        if longer == fit.n_tr:
+            fit.finished = True
+        else:  # a new round at the longer transients
+            fit.n_tr, fit.lam, fit.steps = longer, 1e-2, 0
+        save(fit)
+    u, n_tr = fit.u, fit.n_tr
     u_j = jnp.asarray(u)
     res = np.asarray(fun(u_j, n_tr))
     # Gauss-Newton covariance in u, (J_u^T J_u)^-1, mapped to x by the diagonal dx/du;
@@ -235,17 +265,33 @@ def calibrate(
         status=tuple(Status(int(c)).name for c in np.asarray(status_fn(u_j, n_tr))))
 
 
-def _levenberg_marquardt(fun, jac, u, n_tr, max_steps, tol, history, build, callback):
-    r = np.asarray(fun(jnp.asarray(u), n_tr))
+@dataclasses.dataclass
+class _Fit:
+    """The resumable state of a calibration: the iterate, its round's transients, the damping,
+    the accepted steps of this round, the history, and whether it has converged."""
+
+    u: np.ndarray
+    n_tr: tuple | None
+    lam: float
+    steps: int
+    history: list
+    finished: bool
+
+
+def _levenberg_marquardt(fun, jac, fit, max_steps, tol, build, callback, save):
+    """Levenberg-Marquardt steps from `fit` (updated in place; `save(fit)` after each accepted
+    step) until chi^2 falls by less than `tol` relatively or `max_steps` steps this round."""
+    n_tr, history = fit.n_tr, fit.history
+    r = np.asarray(fun(jnp.asarray(fit.u), n_tr))
     chi2 = float(r @ r)
-    lam = 1e-2
-    for _ in range(max_steps):
-        j = np.asarray(jac(jnp.asarray(u), n_tr))
+    while fit.steps < max_steps:
+        j = np.asarray(jac(jnp.asarray(fit.u), n_tr))
         jtj, g = j.T @ j, j.T @ r
         improved = False
+        lam = fit.lam
         for _ in range(12):
             step = -np.linalg.solve(jtj + lam * np.diag(np.diag(jtj) + 1e-12), g)
-            u_new = u + step
+            u_new = fit.u + step
             r_new = np.asarray(fun(jnp.asarray(u_new), n_tr))
             chi2_new = float(r_new @ r_new)
             if np.isfinite(chi2_new) and chi2_new < chi2:
@@ -253,14 +299,14 @@ def _levenberg_marquardt(fun, jac, u, n_tr, max_steps, tol, history, build, call
                 break
             lam *= 4.0
         if not improved:
-            break
+            return
         done = chi2 - chi2_new <= tol * chi2
-        u, r, chi2 = u_new, r_new, chi2_new
-        lam = max(lam / 4.0, 1e-6)
-        values = {n: float(v) for n, v in build(jnp.asarray(u))[0].items()}
+        fit.u, r, chi2 = u_new, r_new, chi2_new
+        fit.lam, fit.steps = max(lam / 4.0, 1e-6), fit.steps + 1
+        values = {n: float(v) for n, v in build(jnp.asarray(fit.u))[0].items()}
         history.append((len(history) + 1, chi2, values))
+        save(fit)
         if callback is not None:
             callback(len(history), chi2, values)
         if done:
-            break
-    return u, chi2
+            return

@@ -148,17 +148,20 @@ def sweep(
     status = np.zeros(shape, dtype=np.int8)
     fail_t = np.full(shape, np.nan)
     done = np.zeros(shape, dtype=bool)
-    if path is not None and os.path.exists(path):
-        with xr.open_dataset(path, engine="scipy") as old:
-            if old.attrs.get("fingerprint") == key:
-                for d in want:
-                    values[d] = old[d].values.reshape(shape).copy()
-                n_tr = old["n_transient"].values.reshape(shape).astype(np.int64)
-                status = old["status"].values.reshape(shape).astype(np.int8)
-                fail_t = old["failure_time"].values.reshape(shape).copy()
-                done = old["done"].values.reshape(shape).astype(bool)
+    # Several processes (`jax.distributed`): chunks are dealt round-robin, each process
+    # saves its own part file and the results are gathered to all at the end.
+    nproc, pid = jax.process_count(), jax.process_index()
+    own = None if path is None else (os.fspath(path) if nproc == 1
+                                     else f"{os.fspath(path)}.part{pid}")
+    arrays = {**{d: values[d] for d in want}, "n_transient": n_tr, "status": status,
+              "failure_time": fail_t, "done": done}
+    for saved_path in {p for p in (path, own) if p is not None}:
+        _resume(arrays, saved_path, key, shape)
+    values = {d: arrays[d] for d in want}
+    n_tr, status, fail_t, done = (arrays[k] for k in ("n_transient", "status",
+                                                       "failure_time", "done"))
     points = list(itertools.product(*[range(s) for s in shape]))
-    ndev = jax.device_count()
+    ndev = jax.local_device_count()
     chunk = -(-chunk // ndev) * ndev
     mode_names = list(fields)
 
@@ -178,9 +181,9 @@ def sweep(
         callback(finished, total)
     compiled = {}
     by_device = lambda k: min(chunk, -(-k // ndev) * ndev)  # noqa: E731
-    for (m, n), part, padded in chunks(keys, chunk, by_device):
+    for index, ((m, n), part, padded) in enumerate(chunks(keys, chunk, by_device)):
         part, padded = [points[i] for i in part], [points[i] for i in padded]
-        if all(done[p] for p in part):
+        if index % nproc != pid or all(done[p] for p in part):
             continue
         if (m, n) not in compiled:
             def one(vals, field=fields[mode_names[m]], n=n):
@@ -203,25 +206,66 @@ def sweep(
             n_tr[p] = n
             done[p] = True
         finished += len(part)
-        if path is not None:
+        if own is not None:
             _write(_dataset(values, n_tr, status, fail_t, done, axes, mode_names, has_mode,
-                            robot, fluid, fields, config, key, diagnostics), path)
+                            robot, fluid, fields, config, key, diagnostics), own)
         if callback is not None:
             callback(finished, total)
+    if nproc > 1:
+        values, n_tr, status, fail_t, done = _gather(values, n_tr, status, fail_t, done)
     ds = _dataset(values, n_tr, status, fail_t, done, axes, mode_names, has_mode, robot, fluid,
                   fields, config, key, diagnostics)
     if "sperm_number" in diagnostics:
         ds["sperm_number"] = _sperm_numbers(ds, robot, fluid, fields, axes, mode_names, has_mode)
-    if path is not None:
+    if path is not None and pid == 0:
         _write(ds, path)
+    if path is not None and nproc > 1:
+        from jax.experimental import multihost_utils
+
+        multihost_utils.sync_global_devices("robosperm_jax sweep written")
+        os.unlink(own)  # the merged file holds it now
     return ds
+
+
+def _resume(arrays, path, key, shape):
+    """Fill `arrays` from the points a saved file of the same sweep (fingerprint) has done."""
+    import xarray as xr
+
+    if not os.path.exists(path):
+        return
+    with xr.open_dataset(path, engine="scipy") as old:
+        if old.attrs.get("fingerprint") != key:
+            return
+        got = old["done"].values.reshape(shape).astype(bool) & ~arrays["done"]
+        for name, arr in arrays.items():
+            arr[got] = old[name].values.reshape(shape)[got].astype(arr.dtype)
+
+
+def _gather(values, n_tr, status, fail_t, done):
+    """Every process's points, on every process. Floats travel as their bytes (uint32 pairs),
+    so the merge is exact whatever the JAX precision setting."""
+    from jax.experimental import multihost_utils
+
+    floats = {d: np.ascontiguousarray(v[..., None]).view(np.uint32)  # (..., 2)
+              for d, v in {**values, "failure_time": fail_t}.items()}
+    got = multihost_utils.process_allgather({
+        "floats": floats, "n_transient": n_tr.astype(np.int32), "status": status.astype(np.int32),
+        "done": done.astype(np.int32)})
+    got = jax.tree_util.tree_map(np.asarray, got)
+    owner = np.argmax(got["done"], axis=0)  # the process that computed each point
+    pick = lambda a: np.take_along_axis(a, owner[None], axis=0)[0]  # noqa: E731
+    merged = {d: np.ascontiguousarray(np.take_along_axis(v, owner[None, ..., None], axis=0)[0])
+              .view(np.float64)[..., 0] for d, v in got["floats"].items()}
+    fail_t = merged.pop("failure_time")
+    return (merged, pick(got["n_transient"]).astype(np.int64),
+            pick(got["status"]).astype(np.int8), fail_t, pick(got["done"]).astype(bool))
 
 
 def _shard(batch, ndev):
     """Place the batch on all devices along its leading axis (one device: unchanged)."""
     if ndev == 1:
         return {k: jnp.asarray(v) for k, v in batch.items()}
-    mesh = jax.sharding.Mesh(np.array(jax.devices()), ("batch",))
+    mesh = jax.sharding.Mesh(np.array(jax.local_devices()), ("batch",))
     spec = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch"))
     return {k: jax.device_put(jnp.asarray(v), spec) for k, v in batch.items()}
 

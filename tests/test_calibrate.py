@@ -53,3 +53,24 @@ def test_a_moment_beyond_its_bound_is_reported_at_the_bound():
 def test_unknown_calibration_parameter_raises():
     with pytest.raises(ValueError, match="cannot calibrate"):
         rsj.calibrate([], config=TINY, free=("head_colour",))
+
+
+def test_an_interrupted_calibration_resumes_to_the_same_fit(tmp_path):
+    meas = synthetic(rsj.Robot(magnetic_moment=0.7e-9), rsj.PlanarField(), rsj.HelicalField())
+    kwargs = dict(config=TINY, free=("magnetic_moment",))
+    reference = rsj.calibrate(meas, **kwargs)
+    assert len(reference.history) >= 3
+    path = tmp_path / "fit.ckpt"
+
+    def interrupt(step, chi2, values):
+        if step == 2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        rsj.calibrate(meas, **kwargs, checkpoint=path, callback=interrupt)
+    seen = []
+    resumed = rsj.calibrate(meas, **kwargs, checkpoint=path,
+                            callback=lambda step, chi2, values: seen.append(step))
+    assert seen[0] == 3  # continued after the two saved steps
+    assert resumed.history == reference.history
+    assert resumed.values == reference.values and resumed.chi2 == reference.chi2

@@ -56,3 +56,13 @@ def test_sweep_writes_netcdf(tmp_path):
     assert r.returncode == 0, r.stderr
     with xr.open_dataset(out, engine="scipy") as ds:
         assert ds.mean_speed.shape == (1, 1, 2)
+
+
+def test_a_failed_simulation_exits_1_with_one_line_and_keeps_its_record(tmp_path):
+    # A 20 MPa tail bends past the small-deflection range: status large_slope.
+    r = robosperm("simulate", "--modulus", "0.02", *TINY, "--out", str(tmp_path))
+    assert r.returncode == 1, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "outside_model" in lines[0] and "slope" in lines[0]
+    assert "Traceback" not in r.stderr
+    assert json.loads((tmp_path / "result.json").read_text())["status"] == "large_slope"

@@ -139,3 +139,42 @@ def test_bad_sweep_requests_raise():
     with pytest.raises(ValueError, match="unknown diagnostic"):
         rsj.sweep(rsj.Robot(), rsj.Fluid(), rsj.PlanarField(), grid={"frequency": [1.0]},
                   diagnostics=("speediness",))
+
+
+def test_sweep_over_two_processes_under_jax_distributed_matches_one(reference, tmp_path):
+    """Two processes on localhost (`jax.distributed`, CPU): chunks dealt between them, the
+    results gathered to both and written once; the numbers equal the one-process sweep."""
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    out = tmp_path / "multi.nc"
+    start = f"""
+import sys
+import jax
+pid = int(sys.argv[1])
+jax.distributed.initialize(coordinator_address="127.0.0.1:{port}", num_processes=2,
+                           process_id=pid)
+"""
+    code = f"""
+ds = run(path={str(out)!r})
+import numpy as np
+np.save({str(tmp_path)!r} + f"/speeds{{pid}}.npy", ds.mean_speed.values)
+jax.distributed.shutdown()
+"""
+    script = tmp_path / "multi.py"
+    script.write_text(textwrap.dedent(start) + SETUP + textwrap.dedent(code))
+    procs = [subprocess.Popen([sys.executable, str(script), str(i)], stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True) for i in range(2)]
+    for p in procs:
+        _, err = p.communicate(timeout=600)
+        assert p.returncode == 0, err[-3000:]
+    merged = xr.open_dataset(out, engine="scipy")
+    for name in ("mean_speed", "wave_amplitude", "status", "n_transient"):
+        assert np.array_equal(merged[name].values, reference[name].values, equal_nan=True), name
+    merged.close()
+    for i in range(2):  # each process returned the whole grid
+        assert np.array_equal(np.load(tmp_path / f"speeds{i}.npy"), reference.mean_speed.values,
+                              equal_nan=True)
+    assert not list(tmp_path.glob("multi.nc.part*"))  # the part files were merged away
