@@ -145,8 +145,11 @@ def _run_tethered(robot, fluid, drive, config, n_transient):
         [jnp.broadcast_to(-q[None, :, None], lateral.shape[:2] + (1,)), lateral], axis=2)
     origin = jnp.zeros((n_save + 1, 3), dtype)
     tail_lab = _lab_points(origin, saved.rot, shape_body * s.length)
+    # Across the heading: horizontal (y for heading x); the lab y axis for a vertical heading.
     side = jnp.cross(jnp.array([0.0, 0.0, 1.0], dtype), heading)
-    side = side / jnp.linalg.norm(side)
+    norm = jnp.linalg.norm(side)
+    side = jnp.where(norm > 1e-12, side / jnp.where(norm > 1e-12, norm, 1.0),
+                     jnp.array([0.0, 1.0, 0.0], dtype))
     across = jnp.stack([tail_lab @ side, tail_lab @ jnp.cross(heading, side)], axis=-1)[:-1]
     amp, _ = wave_fit(across, q * s.length, k)
     mean_thrust = mean(thrust)
