@@ -2,7 +2,7 @@
 
 At the default resolution (SimConfig(): 24 nodes, 256 steps per cycle, 5 averaged cycles) with
 a fixed transient (`--transient`, default 8 cycles: under vmap the scan length is static), in
-float64. Measured in one run:
+float64 (`--float32`: in float32). Measured in one run:
 - batched: one jitted `jax.vmap` of `rsj.mean_speed` per mode over its 256 points (compiled
   first, then timed), total for the 512;
 - single: the same jitted function of one point, called `--singles` times per mode;
@@ -14,11 +14,13 @@ Run: `.venv/bin/python benchmarks/bench_throughput.py`.
 
 import argparse
 import platform
+import sys
 import time
 
 import jax
 
-jax.config.update("jax_enable_x64", True)
+FLOAT32 = "--float32" in sys.argv  # decided before any array exists
+jax.config.update("jax_enable_x64", not FLOAT32)
 
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
@@ -34,7 +36,7 @@ FIELDS = {"planar": rsj.PlanarField, "helical": rsj.HelicalField}
 def speed_fn(mode, config):
     def speed(mu, f):
         return rsj.mean_speed(rsj.Robot(), rsj.Fluid(viscosity=mu), FIELDS[mode](frequency=f),
-                              config)
+                              config, throw=False)
     return speed
 
 
@@ -44,6 +46,8 @@ def main():
     ap.add_argument("--singles", type=int, default=8, help="single calls timed per mode")
     ap.add_argument("--physics", action="store_true",
                     help="also time rsj.sweep with physics-chosen transients")
+    ap.add_argument("--float32", action="store_true",
+                    help="run in float32 (JAX's default precision) instead of float64")
     args = ap.parse_args()
     config = rsj.SimConfig(n_transient=args.transient)
     mu, f = (a.ravel() for a in np.meshgrid(VISCOSITIES, FREQUENCIES, indexing="ij"))
@@ -52,11 +56,12 @@ def main():
     steps = (args.transient + config.n_cycles) * config.steps_per_cycle
     print(f"robosperm_jax {rsj.__version__}, jax {jax.__version__}, {dev.platform} "
           f"({dev.device_kind}), {jax.device_count()} device(s), python "
-          f"{platform.python_version()}, float64")
+          f"{platform.python_version()}, {'float32' if FLOAT32 else 'float64'}")
     print(f"grid: 2 modes x {len(VISCOSITIES)} viscosities x {len(FREQUENCIES)} frequencies = "
           f"{2 * mu.size} simulations of {steps} steps (N={config.n_nodes}, "
           f"{config.steps_per_cycle} steps/cycle, {args.transient}+{config.n_cycles} cycles)")
     batched_s, single_s, compile_s = 0.0, 0.0, 0.0
+    statuses = []
     for mode in FIELDS:
         fn = speed_fn(mode, config)
         t0 = time.perf_counter()
@@ -64,9 +69,9 @@ def main():
         single = jax.jit(fn).lower(mu[0], f[0]).compile()
         compile_s += time.perf_counter() - t0
         t0 = time.perf_counter()
-        out = jax.block_until_ready(batched(mu, f))
+        out, status = jax.block_until_ready(batched(mu, f))
         batched_s += time.perf_counter() - t0
-        assert np.all(np.isfinite(np.asarray(out))), f"non-finite speeds in {mode}"
+        statuses.append(np.asarray(status))
         idx = np.linspace(0, mu.size - 1, args.singles).astype(int)
         jax.block_until_ready(single(mu[idx[0]], f[idx[0]]))
         t0 = time.perf_counter()
@@ -82,6 +87,9 @@ def main():
     print(f"| batched, per simulation | {batched_s / n * 1e3:.1f} ms |")
     print(f"| single jitted calls, per simulation | {single_s / n * 1e3:.1f} ms |")
     print(f"| batched / single cost per simulation | {batched_s / single_s:.2f} |")
+    codes, counts = np.unique(np.concatenate(statuses), return_counts=True)
+    print("| statuses | " + ", ".join(f"{rsj.Status(int(c)).name} {k}"
+                                      for c, k in zip(codes, counts)) + " |")
     if args.physics:
         t0 = time.perf_counter()
         ds = rsj.sweep(rsj.Robot(), rsj.Fluid(), {m: c() for m, c in FIELDS.items()},
