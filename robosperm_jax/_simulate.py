@@ -291,8 +291,9 @@ def simulate(robot, fluid, field, config=None, *, throw=True) -> Result:
     config = SimConfig() if config is None else config
     n_tr = _resolve_transient(robot, fluid, field, config)
     result = _run(robot, fluid, field, config, n_tr, full=True)
-    if throw:
-        _raise_or_flag(result.mean_speed, result.status, result.failure_time)
+    if throw:  # attached to the speed, so that under jit the check is part of the output
+        checked = _raise_or_flag(result.mean_speed, result.status, result.failure_time)
+        result = eqx.tree_at(lambda r: r.mean_speed, result, checked)
     return result
 
 

@@ -30,8 +30,9 @@ from ._hydro import rft_coefficients
 from ._integrate import initial_state, make_step
 from ._model import Grid, elastic_operator, scale
 from ._params import SimConfig
-from ._simulate import _guarded, _lab_points, _status_checks, scan_run, transient_cycles
-from ._status import SimulationError, Status, first_failure
+from ._simulate import (_guarded, _lab_points, _raise_or_flag, _status_checks, scan_run,
+                        transient_cycles)
+from ._status import first_failure
 from ._validate import check_range
 
 
@@ -186,7 +187,7 @@ def tethered(robot, fluid, drive, config=None, *, throw=True) -> TetheredResult:
     n_tr = (config.n_transient if config.n_transient is not None
             else tethered_transient(robot, fluid, drive))
     res = _run_tethered(robot, fluid, drive, config, n_tr)
-    if throw and not isinstance(res.status, jax.core.Tracer):
-        if int(res.status) != Status.ok:
-            raise SimulationError(res.status, res.failure_time)
+    if throw:  # attached to the thrust, so that under jit the check is part of the output
+        checked = _raise_or_flag(res.mean_thrust, res.status, res.failure_time)
+        res = eqx.tree_at(lambda r: r.mean_thrust, res, checked)
     return res

@@ -67,6 +67,11 @@ def test_traced_failures_raise_inside_jit_and_vmap_naming_the_status():
     assert np.isfinite(float(speed(0.58e9)))
     with pytest.raises(Exception, match="tail slope"):
         jax.block_until_ready(speed(2e7))
+    # simulate under jit: the check travels with the result.
+    result = jax.jit(lambda e: rsj.simulate(rsj.Robot(youngs_modulus=e), rsj.Fluid(),
+                                            rsj.PlanarField(), cfg).mean_speed)
+    with pytest.raises(Exception, match="tail slope"):
+        jax.block_until_ready(result(2e7))
     # throw=False under vmap: one bad point is NaN, the others are computed.
     batched = jax.jit(jax.vmap(lambda e: rsj.mean_speed(
         rsj.Robot(youngs_modulus=e), rsj.Fluid(), rsj.PlanarField(), cfg, throw=False)))
