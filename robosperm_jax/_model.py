@@ -402,7 +402,7 @@ def implicit_solve(s: Scaled, field, grid: Grid, elastic2, beta, t, rot_n, hist_
     g = -beta * m_theta @ dexp
     e_om = jnp.zeros((2 * n + 6, 3), dtype).at[2 * n + 3:].set(eye3)
     rhs = jnp.concatenate([rhs_l / beta, rhs_r])
-    full, rhs_full = sym, rhs
+    full, rhs_full, g_full = sym, rhs, g
     if hold or omega is not None:
         # Constrained unknowns: their rows and columns become the identity (the matrix stays
         # symmetric positive definite), a known value's column moves to the right-hand side.
@@ -428,7 +428,6 @@ def implicit_solve(s: Scaled, field, grid: Grid, elastic2, beta, t, rot_n, hist_
         return phi, v, om, theta, jnp.zeros(6, dtype), jnp.zeros(3, dtype)
     # Residual of the rigid rows of the unconstrained system, magnetic stiffness included:
     # the holder's load (zero where a balance was kept).
-    g_full = -beta * m_theta @ dexp
     holder = full[2 * n:] @ z - rhs_full[2 * n:]
     holder = holder.at[3:].add(g_full @ om)
     # The tail's drag force on the robot: -(deformation-rate drag + rigid-motion drag).

@@ -64,6 +64,25 @@ class Result(eqx.Module):
         return _lab_points(self.junction_position, self.orientation, self.tail_shape)
 
 
+def across_heading(heading):
+    """(e1, e2, horizontal): unit vectors across `heading`, e1 horizontal (y for heading x) and
+    e2 = heading x e1; for a vertical heading (horizontal False) e1 is the lab y axis."""
+    side = jnp.cross(jnp.array([0.0, 0.0, 1.0], heading.dtype), heading)
+    side_norm = jnp.linalg.norm(side)
+    horizontal = side_norm > 1e-12
+    e1 = jnp.where(horizontal, side / jnp.where(horizontal, side_norm, 1.0),
+                   jnp.array([0.0, 1.0, 0.0], heading.dtype))
+    return e1, jnp.cross(heading, e1), horizontal
+
+
+def body_shapes(grid, phi):
+    """(S, N, 3) tail nodes [-q, phi_y, phi_z] in the body frame (tail lengths) from the
+    deflections `phi` (S, n, 2) at nodes 1..N-1 (node 0 clamped at the junction)."""
+    lateral = jnp.concatenate([jnp.zeros((phi.shape[0], 1, 2), phi.dtype), phi], axis=1)
+    axial = jnp.broadcast_to(-grid.q[None, :, None], lateral.shape[:2] + (1,))
+    return jnp.concatenate([axial, lateral], axis=2)
+
+
 def _lab_points(junction, rot, body_points):
     """Body-frame points (S, N, 3) of a robot at `junction` (S, 3) turned by `rot` (S, 3, 3)."""
     return junction[:, None, :] + jnp.einsum("sab,snb->sna", rot, body_points)
@@ -193,22 +212,13 @@ def _run(robot, fluid, field, config, n_transient, full=True):
     status, failure_time = first_failure(checks["checks"], dtype)
     if not full:
         return Outcome(speed=speed, status=status, failure_time=failure_time)
-    # The horizontal direction across the heading (y for heading x); none for a vertical heading.
-    side = jnp.cross(jnp.array([0.0, 0.0, 1.0], dtype), heading)
-    side_norm = jnp.linalg.norm(side)
-    horizontal = side_norm > 1e-12
-    e1 = jnp.where(horizontal, side / jnp.where(horizontal, side_norm, 1.0),
-                   jnp.array([0.0, 1.0, 0.0], dtype))
-    e2 = jnp.cross(heading, e1)
+    e1, e2, horizontal = across_heading(heading)
     lateral = jnp.where(horizontal, mean_vel @ e1, 0.0)
     sinking = -mean_vel[2]
     axis = saved.rot[:, :, 0]
     wobble = jnp.max(jnp.arccos(jnp.clip(axis @ heading, -1.0, 1.0)))
     q = grid.q
-    zeros = jnp.zeros((saved.phi.shape[0], 1, 2), dtype)
-    lat_body = jnp.concatenate([zeros, saved.phi], axis=1)
-    shape_body = jnp.concatenate(
-        [jnp.broadcast_to(-q[None, :, None], lat_body.shape[:2] + (1,)), lat_body], axis=2)
+    shape_body = body_shapes(grid, saved.phi)
     junction = saved.x * length
     tail_lab = _lab_points(junction, saved.rot, shape_body * length)
     # Lateral displacement observed in the lab about the mean swimming line (SPEC 1.9).

@@ -30,8 +30,8 @@ from ._hydro import rft_coefficients
 from ._integrate import initial_state, make_step
 from ._model import Grid, elastic_operator, scale
 from ._params import SimConfig
-from ._simulate import (_guarded, _lab_points, _raise_or_flag, _status_checks, scan_run,
-                        transient_cycles)
+from ._simulate import (_guarded, _lab_points, _raise_or_flag, _status_checks, across_heading,
+                        body_shapes, scan_run, transient_cycles)
 from ._status import first_failure
 from ._validate import check_range
 
@@ -140,19 +140,12 @@ def _run_tethered(robot, fluid, drive, config, n_transient):
     def mean(a):
         return (jnp.sum(a[1:-1], axis=0) + 0.5 * (a[0] + a[-1])) / (a.shape[0] - 1)
 
-    q = grid.q
-    lateral = jnp.concatenate([jnp.zeros((saved.phi.shape[0], 1, 2), dtype), saved.phi], 1)
-    shape_body = jnp.concatenate(
-        [jnp.broadcast_to(-q[None, :, None], lateral.shape[:2] + (1,)), lateral], axis=2)
+    shape_body = body_shapes(grid, saved.phi)
     origin = jnp.zeros((n_save + 1, 3), dtype)
     tail_lab = _lab_points(origin, saved.rot, shape_body * s.length)
-    # Across the heading: horizontal (y for heading x); the lab y axis for a vertical heading.
-    side = jnp.cross(jnp.array([0.0, 0.0, 1.0], dtype), heading)
-    norm = jnp.linalg.norm(side)
-    side = jnp.where(norm > 1e-12, side / jnp.where(norm > 1e-12, norm, 1.0),
-                     jnp.array([0.0, 1.0, 0.0], dtype))
-    across = jnp.stack([tail_lab @ side, tail_lab @ jnp.cross(heading, side)], axis=-1)[:-1]
-    amp, _ = wave_fit(across, q * s.length, k)
+    e1, e2, _ = across_heading(heading)
+    across = jnp.stack([tail_lab @ e1, tail_lab @ e2], axis=-1)[:-1]
+    amp, _ = wave_fit(across, grid.q * s.length, k)
     mean_thrust = mean(thrust)
     cycle = jax.vmap(mean)(thrust.reshape(-1)[jnp.arange(config.n_cycles)[:, None] * k
                                               + jnp.arange(k + 1)[None, :]])
