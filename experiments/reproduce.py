@@ -10,7 +10,9 @@
 Every figure's numbers go into one CSV and the markdown summary, beside the paper's.
 
 Run: `robosperm reproduce` or `.venv/bin/python experiments/reproduce.py`; `--quick` (what
-`make run` does: 16 nodes, 128 steps per cycle, five frequencies) takes a few minutes.
+`make run` does: 16 nodes, 128 steps per cycle, five frequencies) takes a few minutes. The
+tail is the large-deflection rod (`--tail-model small_deflection` for the paper's beam): the
+paper's +/-45 degree fields are beyond the beam's 5 % range (experiments/large_deflection.py).
 """
 
 import argparse
@@ -97,7 +99,8 @@ def switch(config, mu, out, rows, figures, before=5, settle=6, after=5):
     n_tr = max(rsj.transient_cycles(robot, fluid, planar),
                rsj.transient_cycles(robot, fluid, helical))
     cfg = rsj.SimConfig(n_nodes=config.n_nodes, steps_per_cycle=config.steps_per_cycle,
-                        n_cycles=before + settle + after, n_transient=n_tr)
+                        n_cycles=before + settle + after, n_transient=n_tr,
+                        tail_model=config.tail_model)
     field = rsj.SwitchingField(planar, helical, switch_time=(n_tr + before) / 2.0)
     res = rsj.simulate(robot, fluid, field, cfg)
     cyc = np.asarray(res.cycle_speeds) * 1e6
@@ -143,10 +146,14 @@ def main():
     ap.add_argument("--quick", action="store_true",
                     help="16 nodes, 128 steps per cycle, five frequencies (a few minutes)")
     ap.add_argument("--out", default=str(ROOT / "results"), help="output folder")
+    ap.add_argument("--tail-model", choices=("rod", "small_deflection"), default="rod",
+                    help="tail model (default rod: the paper's +/-45 degree fields are beyond "
+                         "the small-deflection model, experiments/large_deflection.py)")
     args = ap.parse_args()
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    config = rsj.SimConfig(n_nodes=16, steps_per_cycle=128) if args.quick else rsj.SimConfig()
+    res = dict(n_nodes=16, steps_per_cycle=128) if args.quick else {}
+    config = rsj.SimConfig(tail_model=args.tail_model, **res)
     freqs = np.array([1.0, 2.0, 4.0, 6.0, 8.0]) if args.quick else np.arange(1.0, 9.0)
     rows, figures = [], []
     tail_cycles(config, out, rows, figures)
@@ -168,15 +175,16 @@ def main():
         return f"{v:.3g}" if isinstance(v, float) else str(v)
 
     md = ["# robosperm_jax: the paper's figures, simulated", "",
-          f"Command: `robosperm reproduce{' --quick' if args.quick else ''}` "
+          f"Command: `robosperm reproduce{' --quick' if args.quick else ''}"
+          f"{'' if args.tail_model == 'rod' else ' --tail-model small_deflection'}` "
           f"(SimConfig(n_nodes={config.n_nodes}, steps_per_cycle={config.steps_per_cycle}); "
           f"calibrated m B0 = {rsj.DEFAULT_MAGNETIC_MOMENT * rsj.DEFAULT_FIELD_STRENGTH:.3g} N m, "
-          "at its physical bound; small-deflection tail model).", "",
+          f"at its physical bound; {args.tail_model.replace('_', '-')} tail model).", "",
           "| figure | quantity | simulated | paper |", "|---|---|---|---|"]
     md += [f"| {a} | {b} | {fmt(c)} | {d} |" for a, b, c, d in rows]
     md += ["", "The paper's Fig 7 frequencies agree with the model only in their helical/planar "
-           "ratio (SPEC 1.9). The model swims at less than half the measured speeds even with the "
-           "largest physical m B0 (optimize/calibrate.py).", "", "Figures:", ""]
+           "ratio (SPEC 1.9). The model swims slower than measured even with the largest "
+           "physical m B0 (optimize/calibrate.py).", "", "Figures:", ""]
     md += [f"- ![{f}]({f})" for f in figures]
     atomic_write(out / "summary.md", "\n".join(md) + "\n")
     atomic_write(out / "paper_figures.md", "\n".join(md[:len(rows) + 6]) + "\n")

@@ -12,7 +12,8 @@ Then fit A's predictions that were not fitted, beside the paper: frequency respo
 at 1 and 5 Pa s, the frequency below which helical beats planar, the helical/planar speed ratio
 at 2 Hz, and the wave amplitude and wavelength at 2 Hz.
 
-Writes <out>/calibration.json, calibration.md and calibration.png (atomically).
+Writes <out>/calibration.json, calibration.md and calibration.png (atomically);
+`--tail-model rod` fits the large-deflection rod instead and writes calibration_rod.*.
 Run: `.venv/bin/python optimize/calibrate.py` (about 10 minutes at the default resolution on
 two cores; `--quick` uses a coarse grid for a smoke test).
 """
@@ -187,22 +188,29 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", default=str(ROOT / "results"), help="output folder")
     ap.add_argument("--quick", action="store_true", help="coarse grid (16 nodes, 128 steps)")
+    ap.add_argument("--tail-model", choices=("small_deflection", "rod"),
+                    default="small_deflection",
+                    help="tail model (SimConfig.tail_model); 'rod' writes calibration_rod.*")
     args = ap.parse_args()
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    config = rsj.SimConfig(n_nodes=16, steps_per_cycle=128) if args.quick else rsj.SimConfig()
+    res = dict(n_nodes=16, steps_per_cycle=128) if args.quick else {}
+    config = rsj.SimConfig(tail_model=args.tail_model, **res)
+    stem = "calibration" if args.tail_model == "small_deflection" else "calibration_rod"
     meas = measurements()
     fits = {name: run_fit(name, meas, config) for name in FITS}
     pred = predictions(fits["A"], config)
     md = ["# Calibration to the paper's 1-Hz speeds", "",
-          f"Command: `.venv/bin/python optimize/calibrate.py{' --quick' if args.quick else ''}`; "
+          f"Command: `.venv/bin/python optimize/calibrate.py{' --quick' if args.quick else ''}"
+          f"{' --tail-model rod' if args.tail_model == 'rod' else ''}`; "
           f"SimConfig(n_nodes={config.n_nodes}, steps_per_cycle={config.steps_per_cycle}), "
-          "small-deflection tail model, float64.", ""]
+          f"{args.tail_model.replace('_', '-')} tail model, float64.", ""]
     for name, res in fits.items():
         md += fit_table(name, res, meas) + [""]
     md += prediction_table(pred)
     record = {
-        "config": {"n_nodes": config.n_nodes, "steps_per_cycle": config.steps_per_cycle},
+        "config": {"n_nodes": config.n_nodes, "steps_per_cycle": config.steps_per_cycle,
+                   "tail_model": config.tail_model},
         "fits": {name: {"free": list(r.names), "values": r.values, "std": r.std,
                         "at_bound": list(r.at_bound), "chi2": r.chi2,
                         "residuals": r.residuals.tolist(), "prior_residuals": r.prior_residuals,
@@ -211,11 +219,11 @@ def main():
         "predictions_fit_A": pred,
         "frequencies_Hz": FREQUENCIES.tolist(),
     }
-    atomic_write(out / "calibration.json", json.dumps(record, indent=2))
-    atomic_write(out / "calibration.md", "\n".join(md) + "\n")
-    plot(pred, meas, out / "calibration.png")
+    atomic_write(out / f"{stem}.json", json.dumps(record, indent=2))
+    atomic_write(out / f"{stem}.md", "\n".join(md) + "\n")
+    plot(pred, meas, out / f"{stem}.png")
     print("\n".join(md))
-    print(f"wrote {out / 'calibration.json'}, {out / 'calibration.md'}, {out / 'calibration.png'}")
+    print(f"wrote {out / stem}.json, .md, .png")
 
 
 if __name__ == "__main__":

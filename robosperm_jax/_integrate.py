@@ -27,6 +27,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array
 
+from . import _rod
 from ._model import implicit_solve
 from ._rotation import expm_so3, orthonormalize, rotation_from_x
 
@@ -76,7 +77,7 @@ def _limited(theta):
     return theta / (1.0 + r * r) ** 0.25
 
 
-def make_step(s, field, grid, elastic, dt, inertia=False, hold=False, angle=None):
+def make_step(s, field, grid, elastic, dt, inertia=False, hold=False, angle=None, rod=False):
     """One BDF2 step, `step(state, k) -> state` from t_k = k dt to t_{k+1} (t in periods).
 
     Tethered runs: `hold` pins the junction (V = 0); `angle(t)` (t in periods) prescribes
@@ -87,9 +88,21 @@ def make_step(s, field, grid, elastic, dt, inertia=False, hold=False, angle=None
     a state "at rest before t = 0" would leave an O(dt) one in the slow modes. With `inertia`,
     Eq 3's inertial terms enter at first order in their tiny size (SPEC 1.4): phi_tt is the
     change of the step-mean rate over the last step.
+
+    With `rod` the tail is the Kirchhoff rod of `_rod` (its link angles psi in place of phi;
+    `elastic` is unused): the same BDF2 formulas advance it.
     """
-    zero = jnp.zeros_like(elastic)
-    elastic2 = jnp.block([[elastic, zero], [zero, elastic]])  # phi_y and phi_z, same beam
+    if rod:
+        def solve(beta, t, rot, hist_phi, hist_th, th_ex, x_ex, phi_ex, acc, hold, omega):
+            return _rod.implicit_solve(s, field, grid, beta, t, rot, hist_phi, hist_th, th_ex,
+                                       x_ex, phi_ex, hold=hold, omega=omega)
+    else:
+        zero = jnp.zeros_like(elastic)
+        elastic2 = jnp.block([[elastic, zero], [zero, elastic]])  # phi_y and phi_z, same beam
+
+        def solve(beta, t, rot, hist_phi, hist_th, th_ex, x_ex, phi_ex, acc, hold, omega):
+            return implicit_solve(s, field, grid, elastic2, beta, t, rot, hist_phi, hist_th,
+                                  th_ex, x_ex, phi_ex, acc, hold=hold, omega=omega)
 
     def step(state, k):
         first = k == 0
@@ -108,9 +121,9 @@ def make_step(s, field, grid, elastic, dt, inertia=False, hold=False, angle=None
             target = jnp.stack([zero3[0], zero3[0], step_angle])
             th_ex = target
             omega = (target - hist_th) / beta
-        phi, v, om, theta, holder, tail_force = implicit_solve(
-            s, field, grid, elastic2, beta, (k + 1) * dt, state.rot, hist_phi, hist_th, th_ex,
-            x_ex, phi_ex, acc, hold=hold, omega=omega)
+        phi, v, om, theta, holder, tail_force = solve(
+            beta, (k + 1) * dt, state.rot, hist_phi, hist_th, th_ex, x_ex, phi_ex, acc, hold,
+            omega)
         rot = orthonormalize(state.rot @ expm_so3(theta))
         # BDF2: x_{n+1} - x_n = (x_n - x_{n-1}) / 3 + beta R V (backward Euler at the first step).
         dx = jnp.where(first, 0.0, state.dx_prev / 3.0) + beta * (rot @ v)

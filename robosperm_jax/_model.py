@@ -53,6 +53,7 @@ class Scaled(eqx.Module):
     length: Array  # L, m
     period: Array  # tau, s
     profile: Array  # (K,) cosine coefficients of the relative bending stiffness (Robot)
+    spin: Array  # 4 pi r^2 / L^2: rotational drag about the tangent per unit length (issue 7)
 
     @property
     def head_centre(self):
@@ -102,6 +103,7 @@ def scale(robot, fluid, field, timoshenko=False) -> Scaled:
         length=length,
         period=period,
         profile=robot.stiffness_profile,
+        spin=4 * jnp.pi * (robot.tail_radius / length) ** 2,
     )
 
 
@@ -189,8 +191,11 @@ class Loads(eqx.Module):
     b_body: Array  # (3,) the field at the head centre, body frame, T
 
 
-def external_loads(s: Scaled, field, geom: Geometry, grid: Grid, rot, x_junction, t):
-    """Magnetic torque m x B and force (m . grad) B at the head, gravity and buoyancy (Eq 8)."""
+def external_loads(s: Scaled, field, points, weights, rot, x_junction, t):
+    """Magnetic torque m x B and force (m . grad) B at the head, gravity and buoyancy (Eq 8).
+
+    The tail's weight acts at `points` (K, 3) (body frame) with quadrature `weights` (K,) in
+    units of the tail length (its nodes, or a rod's link midpoints)."""
     c_h = s.head_centre
     x_head_si = (x_junction + rot @ c_h) * s.length
     b_lab = field.field_at(t * s.period, x_head_si)
@@ -202,10 +207,10 @@ def external_loads(s: Scaled, field, geom: Geometry, grid: Grid, rot, x_junction
     g_body = rot.T @ jnp.array([0.0, 0.0, -1.0], b_body.dtype)
     # Buoyant weight of the head at its centre (centre of mass = centre of volume there) and of
     # each tail element at its node: their offsets give the gravitational torque (Eq 8's S F_g).
-    tail_w = s.tail_weight * grid.w
+    tail_w = s.tail_weight * weights
     force_g = (s.head_weight + jnp.sum(tail_w)) * g_body
     torque_g = s.head_weight * jnp.cross(c_h, g_body) + jnp.cross(
-        jnp.sum(tail_w[:, None] * geom.p, axis=0), g_body)
+        jnp.sum(tail_w[:, None] * points, axis=0), g_body)
     force = force_m + force_g
     torque = torque_m + jnp.cross(c_h, force_m) + torque_g
     return Loads(force=force, torque=torque, b_body=b_body)
@@ -268,7 +273,7 @@ def solve_velocities(s: Scaled, field, grid: Grid, elastic, phi, rot, x_junction
     known_f = jnp.sum(wt[:, None] * f0, axis=0)
     known_t = jnp.sum(wt[:, None] * jnp.cross(p[1:], f0), axis=0)
     head = head_resistance_matrix(s)
-    ext = external_loads(s, field, geom, grid, rot, x_junction, t)
+    ext = external_loads(s, field, geom.p, grid.w, rot, x_junction, t)
     rhs = jnp.concatenate([known_f + ext.force, known_t + ext.torque])
     xi = jnp.linalg.solve(resist + head, rhs)  # Eq 7
     v, om = xi[:3], xi[3:]
@@ -298,7 +303,7 @@ def balance_residuals(s: Scaled, field, grid: Grid, elastic, phi, rot, x_junctio
     u_h = vel.velocity + jnp.cross(vel.angular_velocity, c_h)
     head_f = -jnp.stack([s.d_x, s.d_yz, s.d_yz]) * u_h
     head_t = jnp.cross(c_h, head_f) - jnp.stack([s.n_x, s.n_yz, s.n_yz]) * vel.angular_velocity
-    ext = external_loads(s, field, geom, grid, rot, x_junction, t)
+    ext = external_loads(s, field, geom.p, grid.w, rot, x_junction, t)
     res_f = tail_f + head_f + ext.force
     res_t = tail_t + head_t + ext.torque
     scale_f = jnp.max(jnp.abs(jnp.stack([tail_f, head_f, ext.force])))
@@ -327,6 +332,26 @@ def spd_solve(a, b):
     return jax.lax.custom_linear_solve(
         lambda x: a @ x, b, solve=lambda _, r: jax.scipy.linalg.cho_solve(factor, r),
         symmetric=True)
+
+
+def constrain(mat, rhs, hold=False, omega=None):
+    """Tethered constraints on a step's system over [shape (k), V, Omega]: with `hold` V = 0,
+    with `omega` (3,) Omega = omega. A constrained unknown's row and column become the
+    identity (a symmetric positive definite matrix stays so) and its known value's column moves
+    to the right-hand side."""
+    if not hold and omega is None:
+        return mat, rhs
+    size = rhs.shape[0]
+    known = jnp.zeros(size, rhs.dtype)
+    mask = np.zeros(size, bool)
+    if hold:
+        mask[size - 6:size - 3] = True
+    if omega is not None:
+        mask[size - 3:] = True
+        known = known.at[size - 3:].set(omega)
+    keep = jnp.asarray(~mask, rhs.dtype)
+    rhs = (rhs - mat @ known) * keep + known
+    return mat * keep[:, None] * keep[None, :] + jnp.diag(1.0 - keep), rhs
 
 
 def implicit_solve(s: Scaled, field, grid: Grid, elastic2, beta, t, rot_n, hist_phi, hist_theta,
@@ -384,7 +409,7 @@ def implicit_solve(s: Scaled, field, grid: Grid, elastic2, beta, t, rot_n, hist_
     r_xx = r_xx + head_resistance_matrix(s)
     # Columns 1, 2 (y, z) of P^T K P are P^T K_{., l}: the drag of the deformation rate.
     r_xp = (wb[:, None, None] * pkp[1:, :, 1:3]).transpose(1, 2, 0).reshape(6, 2 * n)
-    ext = external_loads(s, field, geom, grid, rot, x_ex, t)
+    ext = external_loads(s, field, geom.p, grid.w, rot, x_ex, t)
     # Magnetic torque m e_x x B_body at theta_{n+1} ~ theta_ex + delta: B_body -> B_body + B_body
     # x delta to first order, so d torque / d delta = m [e_x]x [B_body]x; the torque's stiffness
     # (the head's alignment) is thereby implicit. (delta = theta_{n+1} - theta_ex is O(dt^2);
@@ -403,20 +428,9 @@ def implicit_solve(s: Scaled, field, grid: Grid, elastic2, beta, t, rot_n, hist_
     e_om = jnp.zeros((2 * n + 6, 3), dtype).at[2 * n + 3:].set(eye3)
     rhs = jnp.concatenate([rhs_l / beta, rhs_r])
     full, rhs_full, g_full = sym, rhs, g
-    if hold or omega is not None:
-        # Constrained unknowns: their rows and columns become the identity (the matrix stays
-        # symmetric positive definite), a known value's column moves to the right-hand side.
-        known = jnp.zeros(2 * n + 6, dtype)
-        mask = np.zeros(2 * n + 6, bool)
-        if hold:
-            mask[2 * n:2 * n + 3] = True
-        if omega is not None:
-            mask[2 * n + 3:] = True
-            known = known.at[2 * n + 3:].set(omega)
-            g = jnp.zeros_like(g)  # the torque balance, with its magnetic stiffness, is gone
-        keep = jnp.asarray(~mask, dtype)
-        rhs = (rhs - sym @ known) * keep + known
-        sym = sym * keep[:, None] * keep[None, :] + jnp.diag(1.0 - keep)
+    if omega is not None:
+        g = jnp.zeros_like(g)  # the torque balance, with its magnetic stiffness, is gone
+    sym, rhs = constrain(sym, rhs, hold, omega)
     sol = spd_solve(sym, jnp.concatenate([rhs[:, None], e_om], axis=1))
     zb, ze = sol[:, 0], sol[:, 1:]
     corr = solve3(eye3 + g @ ze[2 * n + 3:], g @ zb[2 * n + 3:])

@@ -128,6 +128,9 @@ class Fluid(eqx.Module):
         check_range("Fluid", "gravity", self.gravity, "m/s^2", 0.0, lo_open=False)
 
 
+TAIL_MODELS = ("small_deflection", "rod")
+
+
 class SimConfig(eqx.Module):
     """Numerical configuration. All fields are static (they fix array shapes and loop lengths).
 
@@ -141,6 +144,9 @@ class SimConfig(eqx.Module):
       (`transient_cycles`: magnetic alignment and elastic relaxation times). Default None.
     - `shapes_per_cycle`: tail shapes saved per period, -. Default 32.
     - `timoshenko`: include the Timoshenko-Rayleigh terms of Eq 3, bool. Default False.
+    - `tail_model`: `"small_deflection"`, the paper's graph p = [-q, phi_y, phi_z] (Eqs 1-3),
+      or `"rod"`, the inextensible, geometrically exact Kirchhoff rod of issue 7 (valid at any
+      deflection; see the README for which to use when). Default "small_deflection".
     - `periodic_tol`: the averaged cycles' speeds may differ from their mean by this fraction
       of max(|U|, 1e-3 L f) before the status is `not_periodic`; None skips the check (a field
       that is not periodic). Default 0.01 (the default transient leaves < 2e-4 over
@@ -154,6 +160,7 @@ class SimConfig(eqx.Module):
     shapes_per_cycle: int = eqx.field(default=32, static=True)
     timoshenko: bool = eqx.field(default=False, static=True)
     periodic_tol: float | None = eqx.field(default=0.01, static=True)
+    tail_model: str = eqx.field(default="small_deflection", static=True)
 
     def __check_init__(self):
         c = "SimConfig"
@@ -175,6 +182,12 @@ class SimConfig(eqx.Module):
                              "range is (0, inf) (a fraction, -) or None")
         if not isinstance(self.timoshenko, bool):
             raise ValueError(f"SimConfig.timoshenko must be a bool, got {self.timoshenko!r}")
+        if self.tail_model not in TAIL_MODELS:
+            raise ValueError(f"SimConfig.tail_model = {self.tail_model!r} is invalid: valid "
+                             f"values are {', '.join(map(repr, TAIL_MODELS))}")
+        if self.timoshenko and self.tail_model != "small_deflection":
+            raise ValueError("SimConfig.timoshenko = True needs tail_model = 'small_deflection' "
+                             "(Eq 3's Timoshenko-Rayleigh terms belong to the beam model)")
 
     @classmethod
     def paper(cls, frequency: float = 1.0, **kwargs) -> "SimConfig":

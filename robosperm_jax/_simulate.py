@@ -8,6 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array
 
+from . import _rod
 from ._diagnostics import wave_fit
 from ._hydro import head_resistance, rft_coefficients
 from ._integrate import initial_state, make_step, scan_steps
@@ -75,9 +76,12 @@ def across_heading(heading):
     return e1, jnp.cross(heading, e1), horizontal
 
 
-def body_shapes(grid, phi):
-    """(S, N, 3) tail nodes [-q, phi_y, phi_z] in the body frame (tail lengths) from the
-    deflections `phi` (S, n, 2) at nodes 1..N-1 (node 0 clamped at the junction)."""
+def body_shapes(grid, phi, config=None):
+    """(S, N, 3) tail nodes in the body frame (tail lengths) from the saved states' `phi`
+    (S, n, 2): [-q, phi_y, phi_z] from the deflections at nodes 1..N-1 (node 0 clamped at the
+    junction), or, for `config.tail_model == "rod"`, the rod's nodes from its link angles."""
+    if config is not None and config.tail_model == "rod":
+        return _rod.nodes(phi)
     lateral = jnp.concatenate([jnp.zeros((phi.shape[0], 1, 2), phi.dtype), phi], axis=1)
     axial = jnp.broadcast_to(-grid.q[None, :, None], lateral.shape[:2] + (1,))
     return jnp.concatenate([axial, lateral], axis=2)
@@ -169,6 +173,16 @@ def _guarded(robot, fluid, field):
     return mods["Robot"], mods["Fluid"], mods["field"]
 
 
+def tail_setup(robot, fluid, field, config, dtype):
+    """The scaled coefficients, the tail grid and the elastic operator (None for the rod,
+    whose elasticity `_rod` evaluates at every step) of one run."""
+    s = scale(robot, fluid, field, timoshenko=config.timoshenko)
+    grid = Grid.make(config.n_nodes, dtype)
+    if config.tail_model == "rod":
+        return s, grid, None
+    return s, grid, elastic_operator(s, grid, timoshenko=config.timoshenko)
+
+
 def scan_run(step, state, config, n_transient):
     """The transient (not saved: a per-block deflection monitor instead), then the averaged
     cycles, saved `shapes_per_cycle` times per period together with their starting state."""
@@ -187,12 +201,11 @@ def scan_run(step, state, config, n_transient):
 def _run(robot, fluid, field, config, n_transient, full=True):
     robot, fluid, field = _guarded(robot, fluid, field)
     dtype = jnp.result_type(robot.tail_length, fluid.viscosity, field.frequency, float)
-    s = scale(robot, fluid, field, timoshenko=config.timoshenko)
-    grid = Grid.make(config.n_nodes, dtype)
-    elastic = elastic_operator(s, grid, timoshenko=config.timoshenko)
+    s, grid, elastic = tail_setup(robot, fluid, field, config, dtype)
     n = config.n_nodes - 1
     dt = 1.0 / config.steps_per_cycle
-    step = make_step(s, field, grid, elastic, dt, inertia=config.timoshenko)
+    step = make_step(s, field, grid, elastic, dt, inertia=config.timoshenko,
+                     rod=config.tail_model == "rod")
     monitor, saved = scan_run(step, initial_state(field, n, dtype), config, n_transient)
     first_avg = n_transient * config.steps_per_cycle
     n_save = config.n_cycles * config.shapes_per_cycle
@@ -218,7 +231,7 @@ def _run(robot, fluid, field, config, n_transient, full=True):
     axis = saved.rot[:, :, 0]
     wobble = jnp.max(jnp.arccos(jnp.clip(axis @ heading, -1.0, 1.0)))
     q = grid.q
-    shape_body = body_shapes(grid, saved.phi)
+    shape_body = body_shapes(grid, saved.phi, config)
     junction = saved.x * length
     tail_lab = _lab_points(junction, saved.rot, shape_body * length)
     # Lateral displacement observed in the lab about the mean swimming line (SPEC 1.9).
@@ -248,8 +261,14 @@ def _status_checks(s, field, grid, config, saved, monitor, times, value, cycle_v
     t_transient = (jnp.arange(monitor.shape[0]) + 1) * s.period / k
     phi_max = jnp.max(jnp.abs(saved.phi), axis=(1, 2)) + 0.0 * jnp.sum(saved.x, axis=1)
     runaway = lambda m: ~(m <= RUNAWAY_DEFLECTION)  # noqa: E731  (NaN counts as runaway)
-    # Body-frame slope at the nodes, the model's own dphi/dq (Grid.slope; 0 at the clamp).
-    slope = jnp.linalg.norm(jnp.einsum("jn,snc->sjc", grid.slope, saved.phi), axis=-1)
+    rod = config.tail_model == "rod"
+    if rod:  # the graph slope |t_lateral| / (-t_x) of the links (infinite past 90 degrees)
+        t = _rod.tangents(saved.phi)
+        across = jnp.linalg.norm(t[..., 1:], axis=-1)
+        slope = jnp.where(-t[..., 0] > 0, across / jnp.where(-t[..., 0] > 0, -t[..., 0], 1.0),
+                          jnp.inf)
+    else:  # body-frame slope at the nodes, the model's own dphi/dq (Grid.slope; 0 at clamp)
+        slope = jnp.linalg.norm(jnp.einsum("jn,snc->sjc", grid.slope, saved.phi), axis=-1)
     max_slope = jnp.max(slope, axis=1)
     # Angle between the head's magnetisation (body x) and the uniform field at each instant.
     b = jax.vmap(field)(times)
@@ -264,7 +283,8 @@ def _status_checks(s, field, grid, config, saved, monitor, times, value, cycle_v
     checks = [
         (Status.diverged, runaway(monitor), t_transient),
         (Status.diverged, runaway(phi_max), times),
-        (Status.large_slope, max_slope > SLOPE_LIMIT, times),
+        # The rod is geometrically exact: a large slope is no reason to distrust it.
+        (Status.large_slope, (max_slope > SLOPE_LIMIT) & (not rod), times),
         (Status.step_out, angle > STEP_OUT_ANGLE, times),
         (Status.not_periodic, not_periodic, times[-1]),
     ]

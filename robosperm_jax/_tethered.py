@@ -28,10 +28,9 @@ from ._diagnostics import wave_fit
 from ._fields import AbstractField, _arr
 from ._hydro import rft_coefficients
 from ._integrate import initial_state, make_step
-from ._model import Grid, elastic_operator, scale
 from ._params import SimConfig
 from ._simulate import (_guarded, _lab_points, _raise_or_flag, _status_checks, across_heading,
-                        body_shapes, scan_run, transient_cycles)
+                        body_shapes, scan_run, tail_setup, transient_cycles)
 from ._status import first_failure
 from ._validate import check_range
 
@@ -115,14 +114,12 @@ def _run_tethered(robot, fluid, drive, config, n_transient):
     field = _NoField(frequency=drive.frequency) if prescribed else drive
     robot, fluid, field = _guarded(robot, fluid, field)
     dtype = jnp.result_type(robot.tail_length, fluid.viscosity, field.frequency, float)
-    s = scale(robot, fluid, field, timoshenko=config.timoshenko)
-    grid = Grid.make(config.n_nodes, dtype)
-    elastic = elastic_operator(s, grid, timoshenko=config.timoshenko)
+    s, grid, elastic = tail_setup(robot, fluid, field, config, dtype)
     dt = 1.0 / config.steps_per_cycle
     # The prescribed angle in the integrator's time unit (periods).
     angle = (lambda t: drive.angle(t * s.period)) if prescribed else None
     step = make_step(s, field, grid, elastic, dt, inertia=config.timoshenko, hold=True,
-                     angle=angle)
+                     angle=angle, rod=config.tail_model == "rod")
     monitor, saved = scan_run(step, initial_state(field, config.n_nodes - 1, dtype), config,
                               n_transient)
     n_save = config.n_cycles * config.shapes_per_cycle
@@ -140,7 +137,7 @@ def _run_tethered(robot, fluid, drive, config, n_transient):
     def mean(a):
         return (jnp.sum(a[1:-1], axis=0) + 0.5 * (a[0] + a[-1])) / (a.shape[0] - 1)
 
-    shape_body = body_shapes(grid, saved.phi)
+    shape_body = body_shapes(grid, saved.phi, config)
     origin = jnp.zeros((n_save + 1, 3), dtype)
     tail_lab = _lab_points(origin, saved.rot, shape_body * s.length)
     e1, e2, _ = across_heading(heading)

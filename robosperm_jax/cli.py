@@ -67,6 +67,10 @@ def _add_model_flags(p, many=False):
     p.add_argument("--cycles", type=int, default=5, help="averaged periods (default 5)")
     p.add_argument("--transient", type=int, default=None,
                    help="periods simulated before averaging (default: from the physics)")
+    p.add_argument("--tail-model", choices=("small_deflection", "rod"),
+                   default="small_deflection",
+                   help="tail model: the paper's small-deflection beam, or the geometrically "
+                        "exact rod (default small_deflection)")
     p.add_argument("--float32", action="store_true", help="single precision (default float64)")
 
 
@@ -116,7 +120,8 @@ def _model(args, mode, viscosity, frequency):
     else:
         raise ValueError(f"mode must be planar or helical, got {mode!r}")
     config = rsj.SimConfig(n_nodes=args.nodes, steps_per_cycle=args.steps_per_cycle,
-                           n_cycles=args.cycles, n_transient=args.transient)
+                           n_cycles=args.cycles, n_transient=args.transient,
+                           tail_model=args.tail_model)
     return rsj.Robot(**robot_kw), rsj.Fluid(viscosity=viscosity), field, config
 
 
