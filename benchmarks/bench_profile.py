@@ -10,6 +10,10 @@ Measured in one run, per time step, at the default resolution (float64, 24 nodes
 - `assembly`: the same scan with the step's assembly (drag tensors, geometry, loads) but the
   solve replaced by a diagonal scaling (what the step costs without its linear algebra).
 Prints each, and simulation / floor (the issue's target: at most 5).
+Then one step solved densely (the dense Cholesky, forced) and by the O(n) block tridiagonal
+solve that `make_step` uses from `_banded.BANDED_FROM` nodes, at 24, 48, 96 and 250 nodes
+(the paper's resolution, dt = 5e-5 s at 1 Hz, with the implied wall time of its preset,
+7 + 5 cycles of 20 000 steps) and at 24 nodes vmapped over 512 robots, with their ratios.
 Run: `.venv/bin/python benchmarks/bench_profile.py`.
 """
 
@@ -22,7 +26,7 @@ jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp  # noqa: E402
 
 import robosperm_jax as rsj  # noqa: E402
-from robosperm_jax import _integrate, _model  # noqa: E402
+from robosperm_jax import _banded, _integrate, _model  # noqa: E402
 
 REPEATS = 5
 
@@ -88,7 +92,51 @@ def main():
     print(f"  floor: Cholesky + 4 solves + 3x3 {t_floor * 1e6:7.2f} us")
     print(f"  assembly without the solve {t_asm * 1e6:7.2f} us")
     print(f"simulation / floor = {t_sim / t_floor:.2f} (target <= 5)")
+    paper_resolution(robot, fluid, field)
 
+
+def paper_resolution(robot, fluid, field, sizes=(24, 48, 96, 250), steps=400, batch=512):
+    """One step solved densely (the dense Cholesky, forced) and by the block tridiagonal solve
+    (forced), per step, at each of `sizes` nodes; at the first size also vmapped over
+    `batch` robots (100 steps)."""
+    print("per step, dense Cholesky vs block tridiagonal (`_banded`), same run:")
+    print("| nodes | unknowns | dense (us) | banded (us) | dense / banded |")
+    print("|---|---|---|---|---|")
+    for n_nodes in sizes:
+        s = _model.scale(robot, fluid, field)
+        grid = _model.Grid.make(n_nodes, jnp.float64)
+        elastic = _model.elastic_operator(s, grid)
+        state = _integrate.initial_state(field, n_nodes - 1, jnp.float64)
+        dt = 1.0 / 20000 if n_nodes == 250 else 1.0 / 256
+        per_step, per_batch = {}, {}
+        for name, threshold in (("dense", 10**6), ("banded", 2)):
+            _integrate.BANDED_FROM = threshold  # which solve make_step builds
+            try:
+                step = _integrate.make_step(s, field, grid, elastic, dt)
+            finally:
+                _integrate.BANDED_FROM = _banded.BANDED_FROM
+
+            def run(state, step=step, length=steps):
+                return jax.lax.scan(lambda c, k: (step(c, k), None), state,
+                                    jnp.arange(length))[0].phi
+
+            per_step[name] = best_of(jax.jit(run), state) / steps
+            if n_nodes == sizes[0]:
+                many = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (batch,) + a.shape),
+                                              state)
+                vmapped = jax.jit(jax.vmap(lambda st, run=run: run(st, length=100)))
+                per_batch[name] = best_of(vmapped, many) / 100
+        d, b = per_step["dense"], per_step["banded"]
+        print(f"| {n_nodes} | {2 * n_nodes + 4} | {d * 1e6:.1f} | {b * 1e6:.1f} | {d / b:.2f} |")
+        if per_batch:
+            d, b = per_batch["dense"], per_batch["banded"]
+            print(f"| {n_nodes}, {batch} vmapped (ms per batched step) | {2 * n_nodes + 4} | "
+                  f"{d * 1e3:.2f} ms | {b * 1e3:.2f} ms | {d / b:.2f} |")
+        if n_nodes == 250:
+            total = 12 * 20000
+            print(f"  paper preset, {total} steps: dense {per_step['dense'] * total:.0f} s, "
+                  f"banded {per_step['banded'] * total:.0f} s")
+    print(f"make_step uses the block tridiagonal solve from {_banded.BANDED_FROM} nodes")
 
 if __name__ == "__main__":
     main()

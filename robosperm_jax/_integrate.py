@@ -28,6 +28,7 @@ import jax.numpy as jnp
 from jaxtyping import Array
 
 from . import _rod
+from ._banded import BANDED_FROM, BandedElastic
 from ._model import implicit_solve
 from ._rotation import expm_so3, orthonormalize, rotation_from_x
 
@@ -97,8 +98,11 @@ def make_step(s, field, grid, elastic, dt, inertia=False, hold=False, angle=None
             return _rod.implicit_solve(s, field, grid, beta, t, rot, hist_phi, hist_th, th_ex,
                                        x_ex, phi_ex, hold=hold, omega=omega)
     else:
-        zero = jnp.zeros_like(elastic)
-        elastic2 = jnp.block([[elastic, zero], [zero, elastic]])  # phi_y and phi_z, same beam
+        if grid.q.shape[0] >= BANDED_FROM and not inertia:  # O(n) at high resolution
+            elastic2 = BandedElastic.from_dense(elastic)
+        else:
+            zero = jnp.zeros_like(elastic)
+            elastic2 = jnp.block([[elastic, zero], [zero, elastic]])  # phi_y, phi_z: one beam
 
         def solve(beta, t, rot, hist_phi, hist_th, th_ex, x_ex, phi_ex, acc, hold, omega):
             return implicit_solve(s, field, grid, elastic2, beta, t, rot, hist_phi, hist_th,

@@ -27,6 +27,7 @@ import numpy as np
 from jaxtyping import Array
 
 from . import _elastic
+from ._banded import BandedElastic, block_tridiagonal_solve
 from ._hydro import head_resistance, rft_coefficients
 from ._rotation import dexp_inv_matrix, expm_so3, hat
 
@@ -354,6 +355,36 @@ def constrain(mat, rhs, hold=False, omega=None):
     return mat * keep[:, None] * keep[None, :] + jnp.diag(1.0 - keep), rhs
 
 
+def _woodbury_solve(sym, rhs, g):
+    """z with (sym + E G E^T) z = rhs: `sym` symmetric positive definite, G (3, 3) acting on
+    the last three unknowns (Omega), by Cholesky and a rank-3 Woodbury correction."""
+    size = rhs.shape[0]
+    e_om = jnp.zeros((size, 3), rhs.dtype).at[size - 3:].set(jnp.eye(3, dtype=rhs.dtype))
+    sol = spd_solve(sym, jnp.concatenate([rhs[:, None], e_om], axis=1))
+    zb, ze = sol[:, 0], sol[:, 1:]
+    corr = solve3(jnp.eye(3, dtype=rhs.dtype) + g @ ze[size - 3:], g @ zb[size - 3:])
+    return zb - ze @ corr
+
+
+def _banded_solve(band, k_ll, beta, rhs_l, r_xp, r_xx, rhs_r, g, hold, omega):
+    """The step's system of `implicit_solve` in O(n): the lateral rows ((E + W K_ll / beta) /
+    beta, node-major 4x4 blocks, `_banded`) eliminated by a block tridiagonal solve for the
+    right-hand side and the six coupling columns, then the 6x6 Schur complement on [V, Omega]
+    (constraints and the magnetic Woodbury correction as in the dense path). Returns z in the
+    dense path's order (lateral component-major, then V, Omega)."""
+    n = band.n
+    t_diag = (band.diag + band.drag_blocks(k_ll)) / beta
+    coupling = r_xp.reshape(6, 2, n).transpose(2, 1, 0)  # (n, 2, 6): B^T, node-major
+    cols = jnp.concatenate([(rhs_l / beta).reshape(2, n).T[:, :, None], coupling], axis=2)
+    x = band.from_blocks(block_tridiagonal_solve(t_diag, band.sub / beta, band.to_blocks(cols)))
+    x_r, x_b = x[..., 0].reshape(-1), x[..., 1:].reshape(2 * n, 6)
+    b_rows = coupling.reshape(2 * n, 6)
+    schur, rhs_s = constrain(r_xx - b_rows.T @ x_b, rhs_r - b_rows.T @ x_r, hold, omega)
+    z_r = _woodbury_solve(schur, rhs_s, g)
+    phi = (x_r - x_b @ z_r).reshape(n, 2)
+    return jnp.concatenate([phi.T.reshape(-1), z_r])
+
+
 def implicit_solve(s: Scaled, field, grid: Grid, elastic2, beta, t, rot_n, hist_phi, hist_theta,
                    theta_ex, x_ex, phi_ex, phi_acc=None, hold=False, omega=None):
     """The linearised BDF2 system of one step (see `_integrate`).
@@ -367,7 +398,8 @@ def implicit_solve(s: Scaled, field, grid: Grid, elastic2, beta, t, rot_n, hist_
       f_j = -K_j (P_j [V; Omega] + [0, dphi_j/dt]), P_j = [I, -[p_j]x], W_j = w_j |dp/dq|_j,
       the magnetic torque linearised in the rotation about the extrapolated orientation.
     `elastic2` is the (2n, 2n) block-diagonal elastic operator diag(E, E) (see
-    `elastic_operator`).
+    `elastic_operator`), solved densely, or the same in `_banded.BandedElastic` form, solved
+    in O(n) (`_banded_solve`).
 
     Tethered (issue 5): with `hold` the junction is pinned, V = 0 replaces the force balance;
     with `omega` (3,) the angular velocity is prescribed and replaces the torque balance. A
@@ -395,12 +427,8 @@ def implicit_solve(s: Scaled, field, grid: Grid, elastic2, beta, t, rot_n, hist_
     wb = w1 / beta
     # Lateral rows (nodes 1..N-1), component-major: elastic diag(E, E) + W K_ll / beta.
     k_ll = k[1:, 1:, 1:] * wb[:, None, None]  # (n, 2, 2): the drag's four diagonals
-    drag = jnp.concatenate([
-        jnp.concatenate([jnp.diag(k_ll[:, 0, 0]), jnp.diag(k_ll[:, 0, 1])], axis=1),
-        jnp.concatenate([jnp.diag(k_ll[:, 1, 0]), jnp.diag(k_ll[:, 1, 1])], axis=1)], axis=0)
-    l_pp = elastic2 + drag
     hist_c = hist_phi.T.reshape(-1)  # component-major
-    rhs_l = jnp.einsum("jab,jb->aj", k_ll, hist_phi).reshape(-1)  # = drag @ hist_c
+    rhs_l = jnp.einsum("jab,jb->aj", k_ll, hist_phi).reshape(-1)  # the drag of hist
     if phi_acc is not None:  # Eq 3's inertia at first order (SPEC 1.4): an explicit load
         load = grid.w[1:, None] * (s.inertia * phi_acc - s.rotary * (grid.second @ phi_acc))
         rhs_l = rhs_l - load.T.reshape(-1)
@@ -422,19 +450,20 @@ def implicit_solve(s: Scaled, field, grid: Grid, elastic2, beta, t, rot_n, hist_
     # dissipation form of [dphi/dt, V, Omega] (drag + elastic / beta + head), except for the
     # magnetic stiffness G = -beta m_theta dexp^-1 in the Omega block (non-symmetric when the
     # head is off the field). Cholesky of the symmetric part and a rank-3 Woodbury update for G.
-    sym = jnp.concatenate([jnp.concatenate([l_pp / beta, r_xp.T], axis=1),
-                           jnp.concatenate([r_xp, r_xx], axis=1)], axis=0)
-    g = -beta * m_theta @ dexp
-    e_om = jnp.zeros((2 * n + 6, 3), dtype).at[2 * n + 3:].set(eye3)
-    rhs = jnp.concatenate([rhs_l / beta, rhs_r])
-    full, rhs_full, g_full = sym, rhs, g
-    if omega is not None:
-        g = jnp.zeros_like(g)  # the torque balance, with its magnetic stiffness, is gone
-    sym, rhs = constrain(sym, rhs, hold, omega)
-    sol = spd_solve(sym, jnp.concatenate([rhs[:, None], e_om], axis=1))
-    zb, ze = sol[:, 0], sol[:, 1:]
-    corr = solve3(eye3 + g @ ze[2 * n + 3:], g @ zb[2 * n + 3:])
-    z = zb - ze @ corr
+    g_full = -beta * m_theta @ dexp
+    g = jnp.zeros_like(g_full) if omega is not None else g_full  # no torque balance, no G
+    if isinstance(elastic2, BandedElastic):
+        z = _banded_solve(elastic2, k_ll, beta, rhs_l, r_xp, r_xx, rhs_r, g, hold, omega)
+    else:
+        drag = jnp.concatenate([
+            jnp.concatenate([jnp.diag(k_ll[:, 0, 0]), jnp.diag(k_ll[:, 0, 1])], axis=1),
+            jnp.concatenate([jnp.diag(k_ll[:, 1, 0]), jnp.diag(k_ll[:, 1, 1])], axis=1)], axis=0)
+        l_pp = elastic2 + drag
+        sym = jnp.concatenate([jnp.concatenate([l_pp / beta, r_xp.T], axis=1),
+                               jnp.concatenate([r_xp, r_xx], axis=1)], axis=0)
+        rhs = jnp.concatenate([rhs_l / beta, rhs_r])
+        sym, rhs = constrain(sym, rhs, hold, omega)
+        z = _woodbury_solve(sym, rhs, g)
     phi = z[:2 * n].reshape(2, n).T
     v, om = z[2 * n:2 * n + 3], z[2 * n + 3:]
     theta = hist_theta + beta * dexp @ om
@@ -442,7 +471,7 @@ def implicit_solve(s: Scaled, field, grid: Grid, elastic2, beta, t, rot_n, hist_
         return phi, v, om, theta, jnp.zeros(6, dtype), jnp.zeros(3, dtype)
     # Residual of the rigid rows of the unconstrained system, magnetic stiffness included:
     # the holder's load (zero where a balance was kept).
-    holder = full[2 * n:] @ z - rhs_full[2 * n:]
+    holder = r_xp @ z[:2 * n] + r_xx @ z[2 * n:] - rhs_r
     holder = holder.at[3:].add(g_full @ om)
     # The tail's drag force on the robot: -(deformation-rate drag + rigid-motion drag).
     r_tail = jnp.einsum("j,jab->ab", weight, pkp)[:3]

@@ -14,9 +14,9 @@ CONDITIONS = [("planar", 1.0, 1.0), ("helical", 1.0, 1.0), ("planar", 5.0, 1.0),
               ("helical", 5.0, 2.0)]
 
 
-def synthetic(robot, planar, helical, rel_sigma=0.02):
+def synthetic(robot, planar, helical, rel_sigma=0.02, conditions=CONDITIONS):
     out = []
-    for mode, mu, f in CONDITIONS:
+    for mode, mu, f in conditions:
         m = rsj.SpeedMeasurement(mode=mode, viscosity=mu, frequency=f, speed=0.0, uncertainty=1.0)
         u, status = model_speed(robot, planar, helical, m, TINY, TINY.n_transient)
         assert int(status) == rsj.Status.ok, (mode, mu, f, rsj.Status(int(status)))
@@ -36,7 +36,10 @@ def test_fit_recovers_the_moment_and_cone_angle_and_scales_its_uncertainty():
     np.testing.assert_allclose(res.predictions, [m.speed for m in meas], rtol=1e-6)
     # Gauss-Newton: doubling every uncertainty doubles the parameters' standard deviations.
     wide = [dataclasses.replace(m, uncertainty=2 * m.uncertainty) for m in meas]
-    res2 = rsj.calibrate(wide, config=TINY, free=("magnetic_moment", "cone_angle"))
+    # Started at the solution (the standard deviations come from the Jacobian there).
+    res2 = rsj.calibrate(wide, rsj.Robot(magnetic_moment=res.values["magnetic_moment"]),
+                         helical=rsj.HelicalField(cone_angle=res.values["cone_angle"]),
+                         config=TINY, free=("magnetic_moment", "cone_angle"))
     for n in res.names:
         assert res2.std[n] == pytest.approx(2 * res.std[n], rel=1e-3)
 
@@ -56,7 +59,8 @@ def test_unknown_calibration_parameter_raises():
 
 
 def test_an_interrupted_calibration_resumes_to_the_same_fit(tmp_path):
-    meas = synthetic(rsj.Robot(magnetic_moment=0.7e-9), rsj.PlanarField(), rsj.HelicalField())
+    meas = synthetic(rsj.Robot(magnetic_moment=0.7e-9), rsj.PlanarField(), rsj.HelicalField(),
+                     conditions=CONDITIONS[:2])  # one parameter: two speeds suffice
     kwargs = dict(config=TINY, free=("magnetic_moment",))
     reference = rsj.calibrate(meas, **kwargs)
     assert len(reference.history) >= 3

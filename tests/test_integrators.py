@@ -45,7 +45,9 @@ def test_scan_agrees_with_diffrax_kvaerno5(field):
     sol = diffrax.diffeqsolve(
         diffrax.ODETerm(rhs), diffrax.Kvaerno5(), t0=0.0, t1=float(n_tr + n_cyc), dt0=1e-4, y0=y0,
         saveat=diffrax.SaveAt(ts=ts),
-        stepsize_controller=diffrax.PIDController(rtol=1e-9, atol=1e-11), max_steps=200_000)
+        # rtol 1e-8: the reference's own error (~1e-7 of the speed) stays far below the 5e-4
+        # asserted, at two thirds of the steps that 1e-9 takes.
+        stepsize_controller=diffrax.PIDController(rtol=1e-8, atol=1e-10), max_steps=200_000)
     c_h = jnp.array([float(s.head_a), 0.0, 0.0])
 
     def head(y):
