@@ -16,7 +16,7 @@ run: $(STAMP)
 	$(BIN)/robosperm reproduce --quick
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -q --durations=15
+	$(BIN)/python -m pytest -q -n 2 --durations=15
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_simulate.py

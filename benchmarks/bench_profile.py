@@ -109,12 +109,8 @@ def paper_resolution(robot, fluid, field, sizes=(24, 48, 96, 250), steps=400, ba
         state = _integrate.initial_state(field, n_nodes - 1, jnp.float64)
         dt = 1.0 / 20000 if n_nodes == 250 else 1.0 / 256
         per_step, per_batch = {}, {}
-        for name, threshold in (("dense", 10**6), ("banded", 2)):
-            _integrate.BANDED_FROM = threshold  # which solve make_step builds
-            try:
-                step = _integrate.make_step(s, field, grid, elastic, dt)
-            finally:
-                _integrate.BANDED_FROM = _banded.BANDED_FROM
+        for name in ("dense", "banded"):
+            step = _integrate.make_step(s, field, grid, elastic, dt, banded=name == "banded")
 
             def run(state, step=step, length=steps):
                 return jax.lax.scan(lambda c, k: (step(c, k), None), state,

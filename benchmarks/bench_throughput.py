@@ -48,8 +48,15 @@ def main():
                     help="also time rsj.sweep with physics-chosen transients")
     ap.add_argument("--float32", action="store_true",
                     help="run in float32 (JAX's default precision) instead of float64")
+    ap.add_argument("--solvers", default="dense,banded",
+                    help="SimConfig.solver values timed one after the other in this run "
+                         "(default dense,banded)")
     args = ap.parse_args()
-    config = rsj.SimConfig(n_transient=args.transient)
+    for solver in args.solvers.split(","):
+        run(args, rsj.SimConfig(n_transient=args.transient, solver=solver))
+
+
+def run(args, config):
     mu, f = (a.ravel() for a in np.meshgrid(VISCOSITIES, FREQUENCIES, indexing="ij"))
     mu, f = jnp.asarray(mu), jnp.asarray(f)
     dev = jax.devices()[0]
@@ -59,7 +66,8 @@ def main():
           f"{platform.python_version()}, {'float32' if FLOAT32 else 'float64'}")
     print(f"grid: 2 modes x {len(VISCOSITIES)} viscosities x {len(FREQUENCIES)} frequencies = "
           f"{2 * mu.size} simulations of {steps} steps (N={config.n_nodes}, "
-          f"{config.steps_per_cycle} steps/cycle, {args.transient}+{config.n_cycles} cycles)")
+          f"{config.steps_per_cycle} steps/cycle, {args.transient}+{config.n_cycles} cycles), "
+          f"solver {config.solver!r}")
     batched_s, single_s, compile_s = 0.0, 0.0, 0.0
     statuses = []
     for mode in FIELDS:

@@ -78,7 +78,8 @@ def _limited(theta):
     return theta / (1.0 + r * r) ** 0.25
 
 
-def make_step(s, field, grid, elastic, dt, inertia=False, hold=False, angle=None, rod=False):
+def make_step(s, field, grid, elastic, dt, inertia=False, hold=False, angle=None, rod=False,
+              banded=None):
     """One BDF2 step, `step(state, k) -> state` from t_k = k dt to t_{k+1} (t in periods).
 
     Tethered runs: `hold` pins the junction (V = 0); `angle(t)` (t in periods) prescribes
@@ -91,14 +92,18 @@ def make_step(s, field, grid, elastic, dt, inertia=False, hold=False, angle=None
     change of the step-mean rate over the last step.
 
     With `rod` the tail is the Kirchhoff rod of `_rod` (its link angles psi in place of phi;
-    `elastic` is unused): the same BDF2 formulas advance it.
+    `elastic` is unused): the same BDF2 formulas advance it. `banded` picks the beam's O(n)
+    step solve (`_banded`); None: from `BANDED_FROM` nodes unless `inertia` (whose elastic
+    operator is dense).
     """
     if rod:
         def solve(beta, t, rot, hist_phi, hist_th, th_ex, x_ex, phi_ex, acc, hold, omega):
             return _rod.implicit_solve(s, field, grid, beta, t, rot, hist_phi, hist_th, th_ex,
                                        x_ex, phi_ex, hold=hold, omega=omega)
     else:
-        if grid.q.shape[0] >= BANDED_FROM and not inertia:  # O(n) at high resolution
+        if banded is None:
+            banded = grid.q.shape[0] >= BANDED_FROM and not inertia  # O(n) at high resolution
+        if banded:
             elastic2 = BandedElastic.from_dense(elastic)
         else:
             zero = jnp.zeros_like(elastic)

@@ -129,6 +129,7 @@ class Fluid(eqx.Module):
 
 
 TAIL_MODELS = ("small_deflection", "rod")
+SOLVERS = ("auto", "dense", "banded")
 
 
 class SimConfig(eqx.Module):
@@ -147,6 +148,11 @@ class SimConfig(eqx.Module):
     - `tail_model`: `"small_deflection"`, the paper's graph p = [-q, phi_y, phi_z] (Eqs 1-3),
       or `"rod"`, the inextensible, geometrically exact Kirchhoff rod of issue 7 (valid at any
       deflection; see the README for which to use when). Default "small_deflection".
+    - `solver`: the beam's step solve: `"dense"` (a Cholesky of the whole (2n + 6) system),
+      `"banded"` (O(n): block tridiagonal with a Schur complement, equal to rounding) or
+      `"auto"`: banded from 48 nodes, where it is faster for one run. Under `vmap` the banded
+      solve is faster already at the default 24 nodes (`benchmarks/bench_profile.py`).
+      Default "auto".
     - `periodic_tol`: the averaged cycles' speeds may differ from their mean by this fraction
       of max(|U|, 1e-3 L f) before the status is `not_periodic`; None skips the check (a field
       that is not periodic). Default 0.01 (the default transient leaves < 2e-4 over
@@ -161,6 +167,7 @@ class SimConfig(eqx.Module):
     timoshenko: bool = eqx.field(default=False, static=True)
     periodic_tol: float | None = eqx.field(default=0.01, static=True)
     tail_model: str = eqx.field(default="small_deflection", static=True)
+    solver: str = eqx.field(default="auto", static=True)
 
     def __check_init__(self):
         c = "SimConfig"
@@ -185,6 +192,13 @@ class SimConfig(eqx.Module):
         if self.tail_model not in TAIL_MODELS:
             raise ValueError(f"SimConfig.tail_model = {self.tail_model!r} is invalid: valid "
                              f"values are {', '.join(map(repr, TAIL_MODELS))}")
+        if self.solver not in SOLVERS:
+            raise ValueError(f"SimConfig.solver = {self.solver!r} is invalid: valid values are "
+                             f"{', '.join(map(repr, SOLVERS))}")
+        if self.solver == "banded" and (self.timoshenko or self.tail_model != "small_deflection"):
+            raise ValueError("SimConfig.solver = 'banded' needs the small-deflection beam without "
+                             "Timoshenko terms (their elastic operator is dense; the rod's "
+                             "system is dense)")
         if self.timoshenko and self.tail_model != "small_deflection":
             raise ValueError("SimConfig.timoshenko = True needs tail_model = 'small_deflection' "
                              "(Eq 3's Timoshenko-Rayleigh terms belong to the beam model)")

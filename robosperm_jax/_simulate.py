@@ -173,6 +173,9 @@ def _guarded(robot, fluid, field):
     return mods["Robot"], mods["Fluid"], mods["field"]
 
 
+BANDED = {"auto": None, "dense": False, "banded": True}  # SimConfig.solver -> make_step
+
+
 def tail_setup(robot, fluid, field, config, dtype):
     """The scaled coefficients, the tail grid and the elastic operator (None for the rod,
     whose elasticity `_rod` evaluates at every step) of one run."""
@@ -205,7 +208,7 @@ def _run(robot, fluid, field, config, n_transient, full=True):
     n = config.n_nodes - 1
     dt = 1.0 / config.steps_per_cycle
     step = make_step(s, field, grid, elastic, dt, inertia=config.timoshenko,
-                     rod=config.tail_model == "rod")
+                     rod=config.tail_model == "rod", banded=BANDED[config.solver])
     monitor, saved = scan_run(step, initial_state(field, n, dtype), config, n_transient)
     first_avg = n_transient * config.steps_per_cycle
     n_save = config.n_cycles * config.shapes_per_cycle

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import robosperm_jax as rsj
-from robosperm_jax import _banded, _integrate, _model
+from robosperm_jax import _banded, _model
 from robosperm_jax._rotation import rotation_from_x
 
 
@@ -79,15 +79,24 @@ def test_banded_step_gradient_equals_the_dense_one():
     np.testing.assert_allclose(g_b, g_d, rtol=1e-9, atol=1e-9 * float(jnp.max(jnp.abs(g_d))))
 
 
-def test_simulations_from_banded_from_nodes_use_it_and_agree(monkeypatch):
+@pytest.mark.parametrize("n_nodes", [24, _banded.BANDED_FROM])
+def test_simulations_agree_across_solvers(n_nodes):
     robot, fluid, field = rsj.Robot(), rsj.Fluid(), rsj.PlanarField()
-    cfg = rsj.SimConfig(n_nodes=_banded.BANDED_FROM, steps_per_cycle=64, shapes_per_cycle=8,
-                        n_cycles=1, n_transient=1, periodic_tol=None)
-    banded = rsj.simulate(robot, fluid, field, cfg, throw=False)
-    monkeypatch.setattr(_integrate, "BANDED_FROM", 10**6)  # force the dense path
-    jax.clear_caches()  # the jitted run of this config was compiled with the banded step
-    dense = rsj.simulate(robot, fluid, field, cfg, throw=False)
-    jax.clear_caches()
-    np.testing.assert_allclose(banded.mean_speed, dense.mean_speed, rtol=1e-9)
-    np.testing.assert_allclose(banded.tail_shape, dense.tail_shape, rtol=0,
-                               atol=1e-9 * float(jnp.max(jnp.abs(dense.tail_shape))))
+    cfg = dict(n_nodes=n_nodes, steps_per_cycle=64, shapes_per_cycle=8, n_cycles=1,
+               n_transient=1, periodic_tol=None)
+    dense = rsj.simulate(robot, fluid, field, rsj.SimConfig(solver="dense", **cfg), throw=False)
+    for solver in ("banded", "auto"):
+        other = rsj.simulate(robot, fluid, field, rsj.SimConfig(solver=solver, **cfg),
+                             throw=False)
+        np.testing.assert_allclose(other.mean_speed, dense.mean_speed, rtol=1e-9)
+        np.testing.assert_allclose(other.tail_shape, dense.tail_shape, rtol=0,
+                                   atol=1e-9 * float(jnp.max(jnp.abs(dense.tail_shape))))
+
+
+def test_solver_validation():
+    with pytest.raises(ValueError, match="solver"):
+        rsj.SimConfig(solver="sparse")
+    with pytest.raises(ValueError, match="banded"):
+        rsj.SimConfig(solver="banded", tail_model="rod")
+    with pytest.raises(ValueError, match="banded"):
+        rsj.SimConfig(solver="banded", timoshenko=True)
