@@ -159,10 +159,14 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="coarse resolution and grid")
     ap.add_argument("--out", default=str(ROOT / "results"), help="output folder")
+    ap.add_argument("--tail-model", choices=("small_deflection", "rod"),
+                    default="small_deflection",
+                    help="tail model (SimConfig.tail_model; default small_deflection)")
     args = ap.parse_args()
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    config = rsj.SimConfig(n_nodes=16, steps_per_cycle=128) if args.quick else rsj.SimConfig()
+    res = dict(n_nodes=16, steps_per_cycle=128) if args.quick else {}
+    config = rsj.SimConfig(tail_model=args.tail_model, **res)
     ds = run_map(config, args.quick, out)
     stats = {m: collapse(ds, m) for m in MODES}
     plot_map(ds, stats, out / "sperm_number_map.png")
@@ -174,7 +178,9 @@ def main():
     atomic_write(out / "sperm_number_map.csv", df.to_csv())
     md = ["# Sperm-number map", "",
           f"Command: `.venv/bin/python experiments/sperm_number_map.py{' --quick' if args.quick else ''}`"
-          f" (SimConfig(n_nodes={config.n_nodes}, steps_per_cycle={config.steps_per_cycle}))", "",
+          f"{' --tail-model rod' if args.tail_model == 'rod' else ''}"
+          f" (SimConfig(n_nodes={config.n_nodes}, steps_per_cycle={config.steps_per_cycle}), "
+          f"{args.tail_model.replace('_', '-')} tail model)", "",
           "Maximum of U/(L f) along each series (frequency varied at one viscosity and "
           "modulus): its Sp, or 'edge' where it lies at an end of the frequency range or "
           "beside a point outside the model. "

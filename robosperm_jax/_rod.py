@@ -117,12 +117,9 @@ def bending_gradient_hessian(s, grid, psi):
     padded = jnp.concatenate([jnp.zeros((1, 2), psi.dtype), psi], axis=0)
     w = s.bending * joint_weights(s, grid)
 
-    def pair(a, b, wk):
-        return _joint_energy(a, b, wk)
-
-    ga, gb = jax.vmap(jax.grad(pair, argnums=(0, 1)))(padded[:-1], padded[1:], w)
+    ga, gb = jax.vmap(jax.grad(_joint_energy, argnums=(0, 1)))(padded[:-1], padded[1:], w)
     grad = jnp.zeros((m + 1, 2), psi.dtype).at[:-1].add(ga).at[1:].add(gb)[1:]
-    hess_fn = jax.hessian(pair, argnums=(0, 1))
+    hess_fn = jax.hessian(_joint_energy, argnums=(0, 1))
     (haa, hab), (hba, hbb) = jax.vmap(hess_fn)(padded[:-1], padded[1:], w)
     idx = jnp.arange(m)
     h = jnp.zeros((m + 1, 2, m + 1, 2), psi.dtype)
@@ -143,7 +140,7 @@ def _suffix(a):
 
 def resistance(s, psi):
     """The tail's (2M + 6) dissipation matrix on xi = [dpsi/dt, V, Omega] (module docstring),
-    with the link midpoints, tangents and tangent Jacobians it was built from.
+    with the link midpoints and tangent Jacobians it was built from.
 
     Link i's midpoint moves with U_i = V + Omega x m_i + sum_k c_ik h J_k dpsi_k/dt,
     c_ik = 1 (k < i), 1/2 (k = i), 0 (k > i); the sums over links become suffix sums, so the
@@ -184,7 +181,7 @@ def resistance(s, psi):
     r_rp = jnp.concatenate([r_vp, r_op], axis=0)
     full = jnp.concatenate([jnp.concatenate([r_pp, r_rp.T], axis=1),
                             jnp.concatenate([r_rp, rigid], axis=1)], axis=0)
-    return full, mid, t, jac
+    return full, mid, jac
 
 
 def gravity_on_shape(s, jac, g_body):
@@ -203,7 +200,7 @@ def _loads(s, field, grid, psi, rot, x, t):
     rigid rows; with the Hessian, the tail-only matrix and the field in the body frame."""
     m = psi.shape[0]
     dtype = psi.dtype
-    r_tail, mid, _, jac = resistance(s, psi)
+    r_tail, mid, jac = resistance(s, psi)
     full = r_tail.at[2 * m:, 2 * m:].add(head_resistance_matrix(s))
     grad_e, hess = bending_gradient_hessian(s, grid, psi)
     ext = external_loads(s, field, mid, jnp.full(m, 1.0 / m, dtype), rot, x, t)

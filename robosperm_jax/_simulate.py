@@ -37,7 +37,8 @@ class Result(eqx.Module):
     head_position: Array  # (S, 3) head centre, m (the trajectory)
     junction_position: Array  # (S, 3) head-tail junction, m
     orientation: Array  # (S, 3, 3) lab <- body rotation
-    tail_shape: Array  # (S, N, 3) tail nodes in the body frame, m: [-q, phi_y, phi_z]
+    tail_shape: Array  # (S, N, 3) tail nodes in the body frame, m ([-q, phi_y, phi_z] for the
+    #   small-deflection beam; the link chain's nodes for the rod)
     mean_speed: Array  # m/s, along the heading (positive: head first)
     mean_velocity: Array  # (3,) m/s, head centre, lab
     cycle_speeds: Array  # (n_cycles,) m/s, speed of each averaged cycle
@@ -50,7 +51,8 @@ class Result(eqx.Module):
     transient_time: Array  # s, simulated before averaging (n_transient periods)
     status: Array  # int32 `Status` code (0 = ok); see `robosperm_jax.Status`
     failure_time: Array  # s, first instant a check failed (NaN when ok)
-    max_slope: Array  # largest body-frame tail slope |dphi/dq| in the averaged cycles, -
+    max_slope: Array  # largest body-frame tail slope |dphi/dq| in the averaged cycles, - (the
+    #   rod: |t_lateral| / (-t_x) of its links)
     max_field_angle: Array  # rad, largest angle between the head axis and the field
     cycle_spread: Array  # max |cycle speed - mean| / max(|U|, 1e-3 L f), -
     n_transient: int = eqx.field(static=True)  # cycles simulated before averaging

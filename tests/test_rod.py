@@ -107,7 +107,7 @@ def test_dissipation_matrix_matches_brute_force_quadrature():
     s, _ = _scaled()
     m = 15
     psi = _random_bent(jax.random.PRNGKey(0), m)
-    r_tail, _, _, _ = _rod.resistance(s, psi)
+    r_tail, _, _ = _rod.resistance(s, psi)
     gauss, gw = np.polynomial.legendre.leggauss(3)
 
     def power(xi):  # the tail's dissipation integral of u . K u over every link, by Gauss
