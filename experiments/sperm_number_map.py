@@ -177,8 +177,8 @@ def main():
     statuses = ", ".join(f"{rsj.Status(int(c)).name} {n}" for c, n in zip(codes, counts))
     atomic_write(out / "sperm_number_map.csv", df.to_csv())
     md = ["# Sperm-number map", "",
-          f"Command: `.venv/bin/python experiments/sperm_number_map.py{' --quick' if args.quick else ''}`"
-          f"{' --tail-model rod' if args.tail_model == 'rod' else ''}"
+          f"Command: `.venv/bin/python experiments/sperm_number_map.py{' --quick' if args.quick else ''}"
+          f"{' --tail-model rod' if args.tail_model == 'rod' else ''}`"
           f" (SimConfig(n_nodes={config.n_nodes}, steps_per_cycle={config.steps_per_cycle}), "
           f"{args.tail_model.replace('_', '-')} tail model)", "",
           "Maximum of U/(L f) along each series (frequency varied at one viscosity and "

@@ -30,8 +30,7 @@ from ._hydro import rft_coefficients
 from ._integrate import initial_state, make_step
 from ._params import SimConfig
 from ._simulate import (BANDED, _guarded, _lab_points, _raise_or_flag, _status_checks,
-                        across_heading,
-                        body_shapes, scan_run, tail_setup, transient_cycles)
+                        across_heading, body_shapes, scan_run, tail_setup, transient_cycles)
 from ._status import first_failure
 from ._validate import check_range
 
