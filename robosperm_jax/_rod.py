@@ -167,7 +167,7 @@ def resistance(s, psi):
                            * jnp.eye(m, dtype=dtype)[:, None, :, None])
     r_pp = r_pp.reshape(2 * m, 2 * m)
     # Rigid-shape: h^2 (sum_{i > k} X_i + X_k / 2) J_k with X = K (force) and [m]x K (torque).
-    r_vp = h**2 * jnp.einsum("kab,kbj->akj", _suffix(k) + 0.5 * k, jac).reshape(3, 2 * m)
+    r_vp = h**2 * jnp.einsum("kab,kbj->akj", sk + 0.5 * k, jac).reshape(3, 2 * m)
     r_op = (h**2 * jnp.einsum("kab,kbj->akj", _suffix(mk) + 0.5 * mk, jac)
             + rot_c * jnp.einsum("kab,kbj->akj", jax.vmap(hat)(t), jac)).reshape(3, 2 * m)
     mx = jax.vmap(hat)(mid)

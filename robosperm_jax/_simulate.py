@@ -178,14 +178,21 @@ def _guarded(robot, fluid, field):
 BANDED = {"auto": None, "dense": False, "banded": True}  # SimConfig.solver -> make_step
 
 
-def tail_setup(robot, fluid, field, config, dtype):
-    """The scaled coefficients, the tail grid and the elastic operator (None for the rod,
-    whose elasticity `_rod` evaluates at every step) of one run."""
+def tail_setup(robot, fluid, field, config, dtype, hold=False, drive_angle=None):
+    """The scaled coefficients, the tail grid and the time step of one run, as `config` asks
+    (tail model, solver, Timoshenko terms). Tethered runs: `hold` pins the junction and
+    `drive_angle(t)` (t in s) prescribes the head's angle (see `make_step`)."""
     s = scale(robot, fluid, field, timoshenko=config.timoshenko)
     grid = Grid.make(config.n_nodes, dtype)
-    if config.tail_model == "rod":
-        return s, grid, None
-    return s, grid, elastic_operator(s, grid, timoshenko=config.timoshenko)
+    rod = config.tail_model == "rod"
+    # The rod evaluates its elasticity at every step; the beam's operator is built once.
+    elastic = None if rod else elastic_operator(s, grid, timoshenko=config.timoshenko)
+    # A prescribed angle in the integrator's time unit (periods).
+    angle = None if drive_angle is None else (lambda t: drive_angle(t * s.period))
+    step = make_step(s, field, grid, elastic, 1.0 / config.steps_per_cycle,
+                     inertia=config.timoshenko, hold=hold, angle=angle, rod=rod,
+                     banded=BANDED[config.solver])
+    return s, grid, step
 
 
 def scan_run(step, state, config, n_transient):
@@ -206,11 +213,9 @@ def scan_run(step, state, config, n_transient):
 def _run(robot, fluid, field, config, n_transient, full=True):
     robot, fluid, field = _guarded(robot, fluid, field)
     dtype = jnp.result_type(robot.tail_length, fluid.viscosity, field.frequency, float)
-    s, grid, elastic = tail_setup(robot, fluid, field, config, dtype)
+    s, grid, step = tail_setup(robot, fluid, field, config, dtype)
     n = config.n_nodes - 1
     dt = 1.0 / config.steps_per_cycle
-    step = make_step(s, field, grid, elastic, dt, inertia=config.timoshenko,
-                     rod=config.tail_model == "rod", banded=BANDED[config.solver])
     monitor, saved = scan_run(step, initial_state(field, n, dtype), config, n_transient)
     first_avg = n_transient * config.steps_per_cycle
     n_save = config.n_cycles * config.shapes_per_cycle

@@ -27,9 +27,9 @@ from jaxtyping import Array
 from ._diagnostics import wave_fit
 from ._fields import AbstractField, _arr
 from ._hydro import rft_coefficients
-from ._integrate import initial_state, make_step
+from ._integrate import initial_state
 from ._params import SimConfig
-from ._simulate import (BANDED, _guarded, _lab_points, _raise_or_flag, _status_checks,
+from ._simulate import (_guarded, _lab_points, _raise_or_flag, _status_checks,
                         across_heading, body_shapes, scan_run, tail_setup, transient_cycles)
 from ._status import first_failure
 from ._validate import check_range
@@ -114,13 +114,8 @@ def _run_tethered(robot, fluid, drive, config, n_transient):
     field = _NoField(frequency=drive.frequency) if prescribed else drive
     robot, fluid, field = _guarded(robot, fluid, field)
     dtype = jnp.result_type(robot.tail_length, fluid.viscosity, field.frequency, float)
-    s, grid, elastic = tail_setup(robot, fluid, field, config, dtype)
-    dt = 1.0 / config.steps_per_cycle
-    # The prescribed angle in the integrator's time unit (periods).
-    angle = (lambda t: drive.angle(t * s.period)) if prescribed else None
-    step = make_step(s, field, grid, elastic, dt, inertia=config.timoshenko, hold=True,
-                     angle=angle, rod=config.tail_model == "rod",
-                     banded=BANDED[config.solver])
+    s, grid, step = tail_setup(robot, fluid, field, config, dtype, hold=True,
+                               drive_angle=drive.angle if prescribed else None)
     monitor, saved = scan_run(step, initial_state(field, config.n_nodes - 1, dtype), config,
                               n_transient)
     n_save = config.n_cycles * config.shapes_per_cycle
