@@ -1,15 +1,17 @@
 """Where a time step's cost goes, and the floor set by its own linear algebra (issue 5).
 
-Measured in one run, per time step, at the default resolution (float64, 24 nodes: a dense
+Measured in one run, per time step, at the default resolution (float64, 24 nodes: a
 (2n + 6) = 52 unknown system per step):
 - `simulation`: one default `rsj.mean_speed` (planar, 1 Pa s, 1 Hz), its wall time divided by
   its steps;
-- `floor`: a `lax.scan` whose body is only the step's matrix work: the Cholesky factorisation
-  of a 52 x 52 SPD matrix (perturbed by the carry, so XLA cannot hoist it), the triangular
-  solves for the step's 4 right-hand sides and the 3 x 3 Woodbury correction;
-- `assembly`: the same scan with the step's assembly (drag tensors, geometry, loads) but the
-  solve replaced by a diagonal scaling (what the step costs without its linear algebra).
-Prints each, and simulation / floor (the issue's target: at most 5).
+- `floor, dense`: a `lax.scan` whose body is only the dense path's matrix work: the Cholesky
+  factorisation of a 52 x 52 SPD matrix (perturbed by the carry, so XLA cannot hoist it), the
+  triangular solves for the step's 4 right-hand sides and the 3 x 3 Woodbury correction;
+- `floor, block`: the same for the block path (the default from `_banded.BANDED_FROM` nodes):
+  the block tridiagonal solve of 12 4x4 blocks for 7 columns, the 6 x 6 Schur solve, 3 x 3;
+- `assembly`: the real step (drag tensors, geometry, loads) with its solves replaced by a
+  diagonal scaling (what the step costs without its linear algebra).
+Prints each, and simulation / the default path's floor (the issue's target: at most 5).
 Then one step solved densely (the dense Cholesky, forced) and by the O(n) block tridiagonal
 solve that `make_step` uses from `_banded.BANDED_FROM` nodes, at 24, 48, 96 and 250 nodes
 (the paper's resolution, dt = 5e-5 s at 1 Hz, with the implied wall time of its preset,
@@ -68,12 +70,34 @@ def main():
 
     t_floor = best_of(floor, spd, rhs) / steps
 
-    # The real step with `spd_solve` swapped for a diagonal scaling: assembly alone.
+    # The block path's own linear algebra: the block tridiagonal solve of the lateral rows for
+    # the right-hand side and six coupling columns, the 6 x 6 Schur solve (4 columns), 3 x 3.
+    nb = -(-n // _banded.NODES_PER_BLOCK)
+    blk = _banded.BLOCK
+    band = jax.random.normal(key, (nb, blk, blk))
+    diag = band @ jnp.swapaxes(band, 1, 2) + 3 * blk * jnp.eye(blk)
+    sub = 0.3 * jax.random.normal(key, (nb, blk, blk))
+    cols = jax.random.normal(key, (nb, blk, 7))
+    schur = spd[:6, :6]
+
+    @jax.jit
+    def floor_banded(diag, cols):
+        def body(c, _):
+            x = _banded.block_tridiagonal_solve(diag + c[0, 0, 0] * 1e-12, sub, cols + c * 1e-12)
+            z = _banded.small_spd_solve(schur + x[0, 0, 0] * 1e-12, x.reshape(-1, 7)[:6, :4])
+            corr = _model.solve3(jnp.eye(3) + z[-3:, 1:], z[-3:, 1:] @ z[-3:, :1])
+            return x + 0.0 * corr[0, 0], None
+        return jax.lax.scan(body, cols, None, length=steps)[0]
+
+    t_floor_b = best_of(floor_banded, diag, cols) / steps
+
+    # The real step with its solves swapped for a diagonal scaling: assembly alone.
     s = _model.scale(robot, fluid, field)
     grid = _model.Grid.make(cfg.n_nodes, jnp.float64)
     elastic = _model.elastic_operator(s, grid)
-    original = _model.spd_solve
-    _model.spd_solve = lambda m, b: b / jnp.diag(m)[:, None]
+    original = _model.spd_solve, _model.block_tridiagonal_solve, _model.small_spd_solve
+    _model.spd_solve = _model.small_spd_solve = lambda m, b: b / jnp.diag(m)[:, None]
+    _model.block_tridiagonal_solve = lambda d, s, r: r / d[..., :1, :1]
     try:
         step = _integrate.make_step(s, field, grid, elastic, 1.0 / cfg.steps_per_cycle)
         state = _integrate.initial_state(field, n, jnp.float64)
@@ -85,13 +109,16 @@ def main():
 
         t_asm = best_of(assembly, state) / steps
     finally:
-        _model.spd_solve = original
+        _model.spd_solve, _model.block_tridiagonal_solve, _model.small_spd_solve = original
+    solver = "block tridiagonal" if cfg.n_nodes >= _banded.BANDED_FROM else "dense Cholesky"
     print(f"per step at {cfg.n_nodes} nodes ({size} unknowns), {steps} steps, float64, "
-          f"{jax.devices()[0].platform}:")
+          f"{jax.devices()[0].platform}; the default solve there: {solver}")
     print(f"  simulation (rsj.mean_speed) {t_sim * 1e6:7.2f} us")
-    print(f"  floor: Cholesky + 4 solves + 3x3 {t_floor * 1e6:7.2f} us")
+    print(f"  floor, dense: Cholesky + 4 solves + 3x3 {t_floor * 1e6:7.2f} us")
+    print(f"  floor, block: {nb} blocks x 7 columns + 6x6 + 3x3 {t_floor_b * 1e6:7.2f} us")
     print(f"  assembly without the solve {t_asm * 1e6:7.2f} us")
-    print(f"simulation / floor = {t_sim / t_floor:.2f} (target <= 5)")
+    own = t_floor_b if solver == "block tridiagonal" else t_floor
+    print(f"simulation / its own solve's floor = {t_sim / own:.2f} (target <= 5)")
     paper_resolution(robot, fluid, field)
 
 

@@ -88,8 +88,10 @@ def main():
         steps = 1024
         scfg = rsj.SimConfig(n_nodes=pcfg.n_nodes, steps_per_cycle=steps, n_cycles=1,
                              n_transient=0)
-        timed(lambda: rsj.mean_speed(robot, fluid, field, scfg))
-        t_s, _ = timed(lambda: rsj.mean_speed(robot, fluid, field, scfg))
+        # throw=False: one cycle from rest may leave the small-deflection range (its cost is
+        # what is measured).
+        timed(lambda: rsj.mean_speed(robot, fluid, field, scfg, throw=False))
+        t_s, _ = timed(lambda: rsj.mean_speed(robot, fluid, field, scfg, throw=False))
         total = pcfg.steps_per_cycle * (n_tr + pcfg.n_cycles)
         rows.append(("run, SimConfig.paper(1.0): ESTIMATE", describe(pcfg, n_tr),
                      t_s / steps * total, TARGETS["paper"], peak_mib(),

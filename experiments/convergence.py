@@ -52,9 +52,9 @@ DEFAULTS = (_D.n_nodes, _D.steps_per_cycle)  # settings are (n_nodes, steps_per_
 
 # space_steps: steps_per_cycle of the space study; steps_ref: reference of the time study.
 FULL = dict(nodes=[12, 16, 24, 32, 48, 64], node_ref=128, space_steps=1024,
-            steps=[64, 128, 256, 512, 1024], time_nodes=32, steps_ref=2048)
+            steps=[64, 96, 128, 256, 512, 1024], time_nodes=32, steps_ref=2048)
 QUICK = dict(nodes=[16, 24, 32], node_ref=64, space_steps=512,
-             steps=[128, 256, 512], time_nodes=32, steps_ref=1024)
+             steps=[64, 128, 256], time_nodes=32, steps_ref=1024)
 # Put the default n_nodes / steps_per_cycle on the grids, so the defaults get an estimate too.
 for _p in (FULL, QUICK):
     if DEFAULTS[0] < _p["node_ref"]:

@@ -1,17 +1,16 @@
-"""O(n) solves of the beam's step system at high resolution (issue 5): block tridiagonal
-Cholesky of the lateral rows and a Schur complement on the six rigid unknowns.
+"""O(n) solves of the beam's step system (issue 5): block cyclic reduction of the lateral rows
+and a Schur complement on the six rigid unknowns.
 
 The lateral rows of `_model.implicit_solve` couple a node's (phi_y, phi_z) to the nodes at most
 two away (the bending stencil is pentadiagonal, the drag is 2x2 per node): ordered node by node
 and grouped two nodes at a time, they form a symmetric positive definite block tridiagonal
-matrix of 4x4 blocks. Its Cholesky factor is computed block by block (`lax.scan`, O(n)), with
-the 4x4 factorisations and inverses written out as elementwise formulas: they vectorise under
-`vmap` and need no LAPACK call per block, and the small products are written as broadcast
-sums so that each block's work fuses into a few kernels. Measured per step
-(`benchmarks/bench_profile.py`, 2-core CPU): 3.2 ms dense against 0.28 ms banded at the
-paper's 250 nodes (11.5x); at 48 nodes 69 against 51 us; at the default 24 nodes the dense
-LAPACK call is faster (24 against 37 us), so `_integrate.make_step` uses this path from
-`BANDED_FROM` nodes.
+matrix of 4x4 blocks. It is solved by block cyclic reduction (`block_tridiagonal_solve`):
+~log2(n) levels, each vectorised over the blocks, with the blocks' inverses by Gauss-Jordan
+sweeps over whole blocks and the small products as broadcast sums, so that each level is a
+few fused kernels and no LAPACK call. At these sizes a kernel's fixed cost, not its
+arithmetic, sets a step's time: a block-by-block Cholesky (`lax.scan`, an earlier version)
+was a chain of n/2 dependent small steps, ~1 us each. `benchmarks/bench_profile.py` measures
+both paths per step; `_integrate.make_step` uses this one from `BANDED_FROM` nodes.
 """
 
 import equinox as eqx
@@ -19,48 +18,15 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array
 
-BANDED_FROM = 48  # n_nodes from which the beam's step uses the block tridiagonal solve
+BANDED_FROM = 20  # n_nodes from which the beam's step uses the block tridiagonal solve
 NODES_PER_BLOCK = 2  # consecutive nodes per block (at least 2: the stencil reaches 2 nodes)
 BLOCK = 2 * NODES_PER_BLOCK  # x (phi_y, phi_z)
 
 
-def small_cholesky(a):
-    """Lower Cholesky factor of (..., k, k) symmetric positive definite matrices, k small and
-    static, as unrolled elementwise formulas."""
-    k = a.shape[-1]
-    low = [[None] * k for _ in range(k)]
-    for j in range(k):
-        d = a[..., j, j]
-        for m in range(j):
-            d = d - low[j][m] ** 2
-        low[j][j] = jnp.sqrt(d)
-        for i in range(j + 1, k):
-            t = a[..., i, j]
-            for m in range(j):
-                t = t - low[i][m] * low[j][m]
-            low[i][j] = t / low[j][j]
-    return _assemble_lower(low, a)
-
-
-def small_lower_inverse(low):
-    """Inverse of (..., k, k) lower triangular matrices by unrolled forward substitution."""
-    k = low.shape[-1]
-    inv = [[None] * k for _ in range(k)]
-    for j in range(k):
-        inv[j][j] = 1.0 / low[..., j, j]
-        for i in range(j + 1, k):
-            t = low[..., i, j] * inv[j][j]
-            for m in range(j + 1, i):
-                t = t + low[..., i, m] * inv[m][j]
-            inv[i][j] = -t / low[..., i, i]
-    return _assemble_lower(inv, low)
-
-
-def _assemble_lower(entries, like):
-    k = like.shape[-1]
-    zero = jnp.zeros_like(like[..., 0, 0])
-    return jnp.stack([jnp.stack([entries[i][j] if j <= i else zero for j in range(k)], axis=-1)
-                      for i in range(k)], axis=-2)
+def small_spd_solve(a, b):
+    """a^-1 b for a (k, k) symmetric positive definite `a`, k small (the step's 6 x 6 Schur
+    complement), by `spd_inverse`: no LAPACK call."""
+    return _mm(spd_inverse(a), b)
 
 
 def _mm(a, b):
@@ -69,35 +35,65 @@ def _mm(a, b):
     return jnp.sum(a[..., :, :, None] * b[..., None, :, :], axis=-2)
 
 
+def spd_inverse(a):
+    """(..., k, k) inverses of symmetric positive definite blocks by in-place Gauss-Jordan
+    elimination (no pivoting: an SPD matrix's pivots are its positive Schur complements).
+    Each of the k eliminations is one elementwise expression over the whole block, which XLA
+    fuses into one kernel (unrolled scalar formulas become one kernel per entry)."""
+    k = a.shape[-1]
+    eye = jnp.eye(k, dtype=bool)
+    for j in range(k):
+        p = a[..., j:j + 1, j:j + 1]
+        col, row = a[..., :, j:j + 1], a[..., j:j + 1, :]
+        is_row, is_col = eye[j][:, None], eye[j][None, :]
+        a = jnp.where(is_row & is_col, 1.0 / p,
+                      jnp.where(is_row, row / p,
+                                jnp.where(is_col, -col / p, a - col * row / p)))
+    return a
+
+
 def block_tridiagonal_solve(diag, sub, rhs):
     """x with T x = rhs for a symmetric positive definite block tridiagonal T.
 
     `diag` (nb, b, b) the diagonal blocks T_ii, `sub` (nb, b, b) the blocks below them,
-    sub[i] = T_{i, i-1} (sub[0] unused), `rhs` (nb, b, r). Block Cholesky T = L L^T with
-    L_ii L_ii^T = T_ii - C_i C_i^T, C_i = T_{i,i-1} L_{i-1,i-1}^-T, then the two triangular
-    sweeps."""
-    nb, b, r = rhs.shape
+    sub[i] = T_{i, i-1} (sub[0] unused), `rhs` (nb, b, r).
+
+    Block cyclic reduction: the odd-numbered blocks are eliminated all at once, which leaves a
+    block tridiagonal system on the even-numbered ones (their Schur complement: symmetric
+    positive definite again, so no pivoting is needed), and so on until two blocks remain;
+    back substitution then recovers the odd blocks of each level at once. That is
+    ~log2(nb) levels of work vectorised over the blocks (a few fused kernels each) where a
+    block-by-block Cholesky is a chain of nb dependent small steps: a kernel's fixed cost,
+    not its arithmetic, sets the step's time at these sizes (`benchmarks/bench_profile.py`).
+    """
+    nb, b, _ = rhs.shape
+    if nb <= 2:  # one or two blocks: one small dense solve
+        full = diag[0] if nb == 1 else jnp.block([[diag[0], sub[1].T], [sub[1], diag[1]]])
+        return small_spd_solve(full, rhs.reshape(nb * b, -1)).reshape(rhs.shape)
+    if nb % 2 == 0:  # an inert last block (identity, uncoupled) makes the count odd
+        diag = jnp.concatenate([diag, jnp.eye(b, dtype=diag.dtype)[None]])
+        sub = jnp.concatenate([sub, jnp.zeros((1, b, b), sub.dtype)])
+        rhs = jnp.concatenate([rhs, jnp.zeros((1,) + rhs.shape[1:], rhs.dtype)])
+        return block_tridiagonal_solve(diag, sub, rhs)[:nb]
     swap = lambda m: jnp.swapaxes(m, -1, -2)  # noqa: E731
-
-    def forward(carry, blocks):
-        inv_prev, y_prev = carry
-        t_ii, t_sub, r_i = blocks
-        c = _mm(t_sub, swap(inv_prev))
-        inv = small_lower_inverse(small_cholesky(t_ii - _mm(c, swap(c))))
-        y = _mm(inv, r_i - _mm(c, y_prev))
-        return (inv, y), (inv, c, y)
-
-    init = (jnp.zeros((b, b), rhs.dtype), jnp.zeros((b, r), rhs.dtype))
-    _, (inv, c, y) = jax.lax.scan(forward, init, (diag, sub, rhs))
-    c_next = jnp.concatenate([c[1:], jnp.zeros((1, b, b), c.dtype)])
-
-    def backward(x_next, blocks):
-        inv_i, c_i1, y_i = blocks
-        x = _mm(swap(inv_i), y_i - _mm(swap(c_i1), x_next))
-        return x, x
-
-    _, x = jax.lax.scan(backward, jnp.zeros((b, r), rhs.dtype), (inv, c_next, y), reverse=True)
-    return x
+    # Odd block k (global 2k + 1) couples to the even blocks 2k (by A_k = T_{2k+1, 2k}) and
+    # 2k + 2 (by B_k = T_{2k+1, 2k+2} = T_{2k+2, 2k+1}^T).
+    inv = spd_inverse(diag[1::2])
+    a_blk, b_blk = sub[1::2], swap(sub[2::2])
+    p, q, s = _mm(inv, a_blk), _mm(inv, b_blk), _mm(inv, rhs[1::2])  # inv_k [A_k, B_k, r_k]
+    # Even block k's Schur complement: -A_k^T inv_k A_k from its right odd neighbour and
+    # -B_{k-1}^T inv_{k-1} B_{k-1} from its left one, likewise for the right-hand side.
+    zero = jnp.zeros((1, b, b), diag.dtype)
+    zero_r = jnp.zeros((1,) + rhs.shape[1:], rhs.dtype)
+    at_p, bt_q, bt_p = _mm(swap(a_blk), p), _mm(swap(b_blk), q), _mm(swap(b_blk), p)
+    diag_e = diag[::2] - jnp.concatenate([at_p, zero]) - jnp.concatenate([zero, bt_q])
+    sub_e = -jnp.concatenate([zero, bt_p])  # T'_{k, k-1} = -B_{k-1}^T inv_{k-1} A_{k-1}
+    rhs_e = (rhs[::2] - jnp.concatenate([_mm(swap(a_blk), s), zero_r])
+             - jnp.concatenate([zero_r, _mm(swap(b_blk), s)]))
+    x_e = block_tridiagonal_solve(diag_e, sub_e, rhs_e)
+    x_o = s - _mm(p, x_e[:-1]) - _mm(q, x_e[1:])  # x_odd = inv (r - A x_left - B x_right)
+    x = jnp.stack([x_e[:-1], x_o], axis=1).reshape((nb - 1,) + rhs.shape[1:])
+    return jnp.concatenate([x, x_e[-1:]])
 
 
 class BandedElastic(eqx.Module):

@@ -1,25 +1,30 @@
-"""Time integration: linearly implicit BDF2, scanned with `lax.scan` (SPEC 2).
+"""Time integration: linearly implicit BDF3 (or BDF2), scanned with `lax.scan` (SPEC 2).
 
 The semi-discrete system (see `_model`) is stiff twice over: the bending term
 (C_n h^4 / E I ~ 1e-9 s at 250 nodes) and the magnetic alignment of the head (rotational drag
 / (m B0), down to 1e-5 s in the SPEC's parameter box). The tail's short modes are slaved to the
 slow motion, so the method must be *stiffly accurate*: a Rosenbrock method such as ROS2 is only
 first order in those components (Prothero-Robinson analysis), which an earlier version showed
-as a first-order error of the mean speed. BDF2 is L-stable and stiffly accurate.
+as a first-order error of the mean speed. BDF methods are: BDF2 is L-stable, BDF3 A(86 deg)-
+stable with R(inf) = 0, which suffices here, the stiff eigenvalues (bending, alignment) lying
+near the negative real axis.
 
-Each step solves BDF2, y_{n+1} - 4/3 y_n + 1/3 y_{n-1} = 2/3 dt F(y_{n+1}), linearised once
-(`_model.implicit_solve`):
-- the geometry (tangents, |dp/dq|, node positions, orientation) is the second-order
-  extrapolation 2 y_n - y_{n-1} to t_{n+1}: an O(dt^2) error, where lagging it would be O(dt);
+Each step solves BDF of order p, y_{n+1} = sum_j a_j y_{n-j} + beta dt F(y_{n+1}) (`BDF`),
+linearised once (`_model.implicit_solve`):
+- the geometry (tangents, |dp/dq|, node positions, orientation) is the extrapolation of the
+  same order p to t_{n+1} (3 y_n - 3 y_{n-1} + y_{n-2} for BDF3): an O(dt^p) error, where
+  lagging it would be O(dt);
 - what is stiff is exactly implicit: the elastic load at phi_{n+1}, the drag of the new
   deformation rate, the rigid-body velocities of the force/torque balance (Eq 7), and the
   magnetic torque, linearised in the head's rotation about the extrapolated orientation (the
-  rotation itself follows BDF2 with Omega_{n+1}).
-That is one dense (2n + 6) linear system per step, solved directly: no iteration to converge
-and no stability limit from either stiff part.
+  rotation itself follows the BDF formula with Omega_{n+1}).
+That is one (2n + 6) linear system per step, solved directly: no iteration to converge and no
+stability limit from either stiff part. BDF3 (the default, `SimConfig.time_order`) at 128
+steps per cycle is as accurate as BDF2 at ~300 (`experiments/convergence.py`).
 
-Orientation: R = R_n exp([theta]) with theta in local coordinates at R_n, so theta_n = 0 and
-theta_{n-1} = -(the last step's increment), exactly.
+Orientation: R = R_n exp([theta]) with theta in local coordinates at R_n, so theta_n = 0,
+theta_{n-1} = -(the last step's increment) exactly, and theta_{n-2} carried from the last
+step's coordinates by Baker-Campbell-Hausdorff to second order (O(dt^5) on smooth motion).
 """
 
 import equinox as eqx
@@ -32,9 +37,6 @@ from ._banded import BANDED_FROM, BandedElastic
 from ._model import implicit_solve
 from ._rotation import expm_so3, orthonormalize, rotation_from_x
 
-BDF2_BETA = 2.0 / 3.0  # y_{n+1} - 4/3 y_n + 1/3 y_{n-1} = 2/3 dt F(y_{n+1})
-
-
 class State(eqx.Module):
     """Integrator state (lab frame; lengths in tail lengths)."""
 
@@ -43,8 +45,11 @@ class State(eqx.Module):
     phi: Array  # (n, 2) tail deflections at nodes 1..N-1
     dx_prev: Array  # (3,) the last step's displacement x_n - x_{n-1} (increments keep float32
     #   positions accurate: x is only ever updated by one rounding per step)
+    dx_prev2: Array  # (3,) the step before: x_{n-1} - x_{n-2}
     theta_prev: Array  # (3,) previous orientation in local coordinates at rot (-last increment)
+    theta_prev2: Array  # (3,) the orientation two steps back, local coordinates at rot
     phi_prev: Array  # (n, 2) tail deflections one step earlier
+    phi_prev2: Array  # (n, 2) tail deflections two steps earlier
     phi_acc: Array  # (n, 2) (phi - 2 phi_prev + phi_prev_prev) / dt^2 (Eq 3's inertia terms)
     velocity: Array  # (3,) V at this time, body frame (from the step's implicit balance)
     angular_velocity: Array  # (3,) Omega at this time, body frame
@@ -59,12 +64,31 @@ def initial_state(field, n, dtype):
     norm = jnp.linalg.norm(b0)
     heading = jnp.where(norm > 0, b0 / jnp.where(norm > 0, norm, 1.0),
                         jnp.asarray(field.heading_vector(), dtype))
-    zero = jnp.zeros((n, 2), dtype)
-    return State(x=jnp.zeros(3, dtype), rot=rotation_from_x(heading), phi=zero,
-                 dx_prev=jnp.zeros(3, dtype), theta_prev=jnp.zeros(3, dtype), phi_prev=zero,
-                 phi_acc=zero, velocity=jnp.zeros(3, dtype),
-                 angular_velocity=jnp.zeros(3, dtype), holder=jnp.zeros(6, dtype),
-                 tail_force=jnp.zeros(3, dtype))
+    zero, zero3 = jnp.zeros((n, 2), dtype), jnp.zeros(3, dtype)
+    return State(x=zero3, rot=rotation_from_x(heading), phi=zero, dx_prev=zero3,
+                 dx_prev2=zero3, theta_prev=zero3, theta_prev2=zero3, phi_prev=zero,
+                 phi_prev2=zero, phi_acc=zero, velocity=zero3, angular_velocity=zero3,
+                 holder=jnp.zeros(6, dtype), tail_force=zero3)
+
+
+# BDF of order p in increments d1 = y_n - y_{n-1}, d2 = y_{n-1} - y_{n-2}:
+#   y_{n+1} = y_n + h1 d1 + h2 d2 + beta dt F(y_{n+1}),
+# with the extrapolation to t_{n+1} of the same order, y_ex = y_n + x1 d1 + x2 d2 (increments
+# keep constants exact in float32, where the textbook weights 18/11, -9/11, 2/11 round to a sum
+# != 1). The first step is backward Euler, the second BDF2, then BDF`order`.
+BDF = {  # order: ((h1, h2), beta, (x1, x2))
+    1: ((0.0, 0.0), 1.0, (0.0, 0.0)),
+    2: ((1.0 / 3.0, 0.0), 2.0 / 3.0, (1.0, 0.0)),
+    3: ((7.0 / 11.0, -2.0 / 11.0), 6.0 / 11.0, (2.0, -1.0)),
+}
+
+
+def _coefficients(k, order, dtype):
+    """(h, beta, x) of the step from t_k: BDF min(k + 1, order)."""
+    rows = [BDF[min(j, order)] for j in (1, 2, 3)]
+    table = jnp.asarray([list(h) + [b] + list(x) for h, b, x in rows], dtype)
+    row = table[jnp.minimum(k, 2)]
+    return row[:2], row[2], row[3:]
 
 
 # A rotation extrapolated by more than ~0.3 rad per step (a field that jumps, as at a switch)
@@ -79,20 +103,21 @@ def _limited(theta):
 
 
 def make_step(s, field, grid, elastic, dt, inertia=False, hold=False, angle=None, rod=False,
-              banded=None):
-    """One BDF2 step, `step(state, k) -> state` from t_k = k dt to t_{k+1} (t in periods).
+              banded=None, order=3):
+    """One BDF step of `order` (2 or 3), `step(state, k) -> state` from t_k = k dt to t_{k+1}
+    (t in periods).
 
     Tethered runs: `hold` pins the junction (V = 0); `angle(t)` (t in periods) prescribes
-    the head's rotation about the lab z axis, applied exactly: Omega is the BDF2 rate that
+    the head's rotation about the lab z axis, applied exactly: Omega is the BDF rate that
     lands on angle(t_{n+1}), so the step's deformation rates see the same difference formula.
 
-    The first step is backward Euler (no history yet): a one-off O(dt^2) error, where BDF2 from
-    a state "at rest before t = 0" would leave an O(dt) one in the slow modes. With `inertia`,
+    The first step is backward Euler and the second BDF2 (no history yet): one-off errors of
+    the start, which the transient's relaxation forgets (`transient_cycles`). With `inertia`,
     Eq 3's inertial terms enter at first order in their tiny size (SPEC 1.4): phi_tt is the
     change of the step-mean rate over the last step.
 
     With `rod` the tail is the Kirchhoff rod of `_rod` (its link angles psi in place of phi;
-    `elastic` is unused): the same BDF2 formulas advance it. `banded` picks the beam's O(n)
+    `elastic` is unused): the same BDF formulas advance it. `banded` picks the beam's O(n)
     step solve (`_banded`); None: from `BANDED_FROM` nodes unless `inertia` (whose elastic
     operator is dense).
     """
@@ -114,32 +139,39 @@ def make_step(s, field, grid, elastic, dt, inertia=False, hold=False, angle=None
                                   th_ex, x_ex, phi_ex, acc, hold=hold, omega=omega)
 
     def step(state, k):
-        first = k == 0
-        beta = jnp.where(first, 1.0, BDF2_BETA) * dt
-        zero3 = jnp.zeros(3, state.x.dtype)
-        hist_th = jnp.where(first, zero3, -state.theta_prev / 3.0)
-        hist_phi = jnp.where(first, state.phi, (4.0 * state.phi - state.phi_prev) / 3.0)
-        x_ex = state.x + jnp.where(first, 0.0, state.dx_prev)
-        th_ex = jnp.where(first, zero3, _limited(-state.theta_prev))
-        phi_ex = jnp.where(first, state.phi, 2.0 * state.phi - state.phi_prev)
+        (h1, h2), b, (x1, x2) = _coefficients(k, order, state.x.dtype)
+        beta = b * dt
+        # History and extrapolation from the increments (orientation in local coordinates at
+        # R_n: theta_n = 0, theta_{n-1} = theta_prev, theta_{n-2} = theta_prev2).
+        d1, d2 = state.phi - state.phi_prev, state.phi_prev - state.phi_prev2
+        hist_phi = state.phi + h1 * d1 + h2 * d2
+        phi_ex = state.phi + x1 * d1 + x2 * d2
+        t1, t2 = -state.theta_prev, state.theta_prev - state.theta_prev2
+        hist_th = h1 * t1 + h2 * t2
+        th_ex = _limited(x1 * t1 + x2 * t2)
+        x_ex = state.x + x1 * state.dx_prev + x2 * state.dx_prev2
         acc = state.phi_acc if inertia else None
         omega = None
         if angle is not None:
             # Planar rotation about z (body z = lab z): local increments are exact angles.
             step_angle = angle((k + 1) * dt) - angle(k * dt)
-            target = jnp.stack([zero3[0], zero3[0], step_angle])
+            target = jnp.stack([0.0 * step_angle, 0.0 * step_angle, step_angle])
             th_ex = target
             omega = (target - hist_th) / beta
         phi, v, om, theta, holder, tail_force = solve(
             beta, (k + 1) * dt, state.rot, hist_phi, hist_th, th_ex, x_ex, phi_ex, acc, hold,
             omega)
         rot = orthonormalize(state.rot @ expm_so3(theta))
-        # BDF2: x_{n+1} - x_n = (x_n - x_{n-1}) / 3 + beta R V (backward Euler at the first step).
-        dx = jnp.where(first, 0.0, state.dx_prev / 3.0) + beta * (rot @ v)
+        dx = h1 * state.dx_prev + h2 * state.dx_prev2 + beta * (rot @ v)
         x = state.x + dx
+        # The history moved to local coordinates at R_{n+1} = R_n exp(theta): exactly -theta
+        # for R_n, and log(exp(-theta) exp(theta_{n-1})) by Baker-Campbell-Hausdorff to
+        # second order for R_{n-1} (the next term is O(dt^5) on smooth motion).
+        theta_prev2 = state.theta_prev - theta - 0.5 * jnp.cross(theta, state.theta_prev)
         rate, rate_prev = (phi - state.phi) / dt, (state.phi - state.phi_prev) / dt
-        return State(x=x, rot=rot, phi=phi, dx_prev=dx, theta_prev=-theta,
-                     phi_prev=state.phi, phi_acc=(rate - rate_prev) / dt,
+        return State(x=x, rot=rot, phi=phi, dx_prev=dx, dx_prev2=state.dx_prev,
+                     theta_prev=-theta, theta_prev2=theta_prev2, phi_prev=state.phi,
+                     phi_prev2=state.phi_prev, phi_acc=(rate - rate_prev) / dt,
                      velocity=v, angular_velocity=om, holder=holder, tail_force=tail_force)
 
     return step

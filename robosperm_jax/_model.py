@@ -17,7 +17,7 @@ Two forms of the same balance live here:
   right-hand side): the lateral balance gives dphi/dt node by node in closed form (2x2
   Sherman-Morrison) and a 6x6 symmetric positive definite resistance problem gives (V, Omega).
   The tests use it (residuals, the diffrax reference);
-- `implicit_solve`, the time step's linearly implicit BDF2 system (see `_integrate`).
+- `implicit_solve`, the time step's linearly implicit BDF system (see `_integrate`).
 """
 
 import equinox as eqx
@@ -27,9 +27,9 @@ import numpy as np
 from jaxtyping import Array
 
 from . import _elastic
-from ._banded import BandedElastic, block_tridiagonal_solve
+from ._banded import BandedElastic, block_tridiagonal_solve, small_spd_solve
 from ._hydro import head_resistance, rft_coefficients
-from ._rotation import dexp_inv_matrix, expm_so3, hat
+from ._rotation import dexp_inv_matrix, expm_so3, hat, right_jacobian
 
 E_X = np.array([1.0, 0.0, 0.0])
 
@@ -217,6 +217,23 @@ def external_loads(s: Scaled, field, points, weights, rot, x_junction, t):
     return Loads(force=force, torque=torque, b_body=b_body)
 
 
+def magnetic_linearisation(s: Scaled, b_body, theta_ex, beta):
+    """The magnetic torque m e_x x B_body of a step, linearised in the rotation about the
+    extrapolated orientation theta_ex (local coordinates at R_n, see `_integrate`).
+
+    A body-frame rotation delta turns B_body into B_body + B_body x delta to first order, so
+    d torque / d delta = m [e_x]x [B_body]x; and theta_ex + d is the body rotation
+    delta = J_r(theta_ex) d. Hence d torque / d theta = m [e_x]x [B_body]x J_r (returned as
+    `m_theta`), and with theta_{n+1} = hist + beta J_r^-1 Omega the Omega block gains
+    G = -beta m [e_x]x [B_body]x (returned). The right Jacobian is not optional: without it
+    the torque's null direction (the roll about the field) is off by O(|theta_ex|), and at a
+    stiff alignment (m B0 dt / rotational drag ~ 1e4 in the SPEC box) the stiff torque then
+    drives the roll explicitly: BDF3 diverged at 64-96 steps per cycle at the box's stiffest
+    corner (helical, 0.05 Pa s, 0.1 Hz, 1e-9 A m^2, 70 mT) and is stable with it."""
+    stiff = s.moment * hat(jnp.asarray(E_X, b_body.dtype)) @ hat(b_body)
+    return stiff @ right_jacobian(theta_ex), -beta * stiff
+
+
 def head_resistance_matrix(s: Scaled):
     """(6, 6) resistance of the head about the junction, acting on [V; Omega] (Eqs 9-13):
     U_h = V + Omega x c_h = P [V; Omega], force -D U_h, torque c_h x F - N Omega."""
@@ -355,12 +372,12 @@ def constrain(mat, rhs, hold=False, omega=None):
     return mat * keep[:, None] * keep[None, :] + jnp.diag(1.0 - keep), rhs
 
 
-def _woodbury_solve(sym, rhs, g):
+def _woodbury_solve(sym, rhs, g, solve=spd_solve):
     """z with (sym + E G E^T) z = rhs: `sym` symmetric positive definite, G (3, 3) acting on
-    the last three unknowns (Omega), by Cholesky and a rank-3 Woodbury correction."""
+    the last three unknowns (Omega), by Cholesky (`solve`) and a rank-3 Woodbury correction."""
     size = rhs.shape[0]
     e_om = jnp.zeros((size, 3), rhs.dtype).at[size - 3:].set(jnp.eye(3, dtype=rhs.dtype))
-    sol = spd_solve(sym, jnp.concatenate([rhs[:, None], e_om], axis=1))
+    sol = solve(sym, jnp.concatenate([rhs[:, None], e_om], axis=1))
     zb, ze = sol[:, 0], sol[:, 1:]
     corr = solve3(jnp.eye(3, dtype=rhs.dtype) + g @ ze[size - 3:], g @ zb[size - 3:])
     return zb - ze @ corr
@@ -380,17 +397,17 @@ def _banded_solve(band, k_ll, beta, rhs_l, r_xp, r_xx, rhs_r, g, hold, omega):
     x_r, x_b = x[..., 0].reshape(-1), x[..., 1:].reshape(2 * n, 6)
     b_rows = coupling.reshape(2 * n, 6)
     schur, rhs_s = constrain(r_xx - b_rows.T @ x_b, rhs_r - b_rows.T @ x_r, hold, omega)
-    z_r = _woodbury_solve(schur, rhs_s, g)
+    z_r = _woodbury_solve(schur, rhs_s, g, solve=small_spd_solve)
     phi = (x_r - x_b @ z_r).reshape(n, 2)
     return jnp.concatenate([phi.T.reshape(-1), z_r])
 
 
 def implicit_solve(s: Scaled, field, grid: Grid, elastic2, beta, t, rot_n, hist_phi, hist_theta,
                    theta_ex, x_ex, phi_ex, phi_acc=None, hold=False, omega=None):
-    """The linearised BDF2 system of one step (see `_integrate`).
+    """The linearised BDF system of one step (see `_integrate`).
 
-    BDF2 reads phi_{n+1} = hist_phi + beta dphi/dt and theta_{n+1} = hist_theta +
-    beta dexp^-1(theta) Omega (beta = 2/3 dt). The unknowns z = [phi_y (n), phi_z (n), V, Omega]
+    BDF reads phi_{n+1} = hist_phi + beta dphi/dt and theta_{n+1} = hist_theta +
+    beta dexp^-1(theta) Omega (beta = 6/11 dt for BDF3, 2/3 dt for BDF2). The unknowns z = [phi_y (n), phi_z (n), V, Omega]
     solve, with all geometry (K, p, W, orientation) at the extrapolated state:
     - node balance (Eq 3, SPEC 1.3): (A phi)_j + W_j [K_j (V + Omega x p_j)]_l
       + W_j K_ll,j (phi_j - hist_j) / beta = 0;
@@ -438,19 +455,16 @@ def implicit_solve(s: Scaled, field, grid: Grid, elastic2, beta, t, rot_n, hist_
     # Columns 1, 2 (y, z) of P^T K P are P^T K_{., l}: the drag of the deformation rate.
     r_xp = (wb[:, None, None] * pkp[1:, :, 1:3]).transpose(1, 2, 0).reshape(6, 2 * n)
     ext = external_loads(s, field, geom.p, grid.w, rot, x_ex, t)
-    # Magnetic torque m e_x x B_body at theta_{n+1} ~ theta_ex + delta: B_body -> B_body + B_body
-    # x delta to first order, so d torque / d delta = m [e_x]x [B_body]x; the torque's stiffness
-    # (the head's alignment) is thereby implicit. (delta = theta_{n+1} - theta_ex is O(dt^2);
-    # omitting the right Jacobian at theta_ex = O(dt) makes an O(dt^3) error.)
-    m_theta = s.moment * hat(jnp.asarray(E_X, dtype)) @ hat(ext.b_body)
+    # Magnetic torque m e_x x B_body at theta_{n+1}, linearised about theta_ex (`magnetic_
+    # linearisation`): the torque's stiffness (the head's alignment) is thereby implicit.
+    m_theta, g_full = magnetic_linearisation(s, ext.b_body, theta_ex, beta)
     dexp = dexp_inv_matrix(theta_ex)
     rhs_r = r_xp @ hist_c + jnp.concatenate(
         [ext.force, ext.torque + m_theta @ (hist_theta - theta_ex)])
     # With the lateral rows divided by beta the matrix is the symmetric positive definite
     # dissipation form of [dphi/dt, V, Omega] (drag + elastic / beta + head), except for the
-    # magnetic stiffness G = -beta m_theta dexp^-1 in the Omega block (non-symmetric when the
-    # head is off the field). Cholesky of the symmetric part and a rank-3 Woodbury update for G.
-    g_full = -beta * m_theta @ dexp
+    # magnetic stiffness G in the Omega block (non-symmetric when the head is off the field).
+    # Cholesky of the symmetric part and a rank-3 Woodbury update for G.
     g = jnp.zeros_like(g_full) if omega is not None else g_full  # no torque balance, no G
     if isinstance(elastic2, BandedElastic):
         z = _banded_solve(elastic2, k_ll, beta, rhs_l, r_xp, r_xx, rhs_r, g, hold, omega)

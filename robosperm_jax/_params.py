@@ -130,6 +130,7 @@ class Fluid(eqx.Module):
 
 TAIL_MODELS = ("small_deflection", "rod")
 SOLVERS = ("auto", "dense", "banded")
+TIME_ORDERS = (2, 3)
 
 
 class SimConfig(eqx.Module):
@@ -138,8 +139,10 @@ class SimConfig(eqx.Module):
     **Arguments:**
     - `n_nodes`: tail nodes including the clamped one, -. Default 24 (convergence study,
       `experiments/convergence.py`: -0.2 % from the converged value at 1 Pa s, 1 Hz).
-    - `steps_per_cycle`: time steps per field period, -. Default 256 (+0.3 %, same study;
-      the two add to < 0.5 % even without their partial cancellation).
+    - `steps_per_cycle`: time steps per field period, -. Default 128 (+0.11 % with BDF3, same
+      study; the two add to < 0.5 % even without their partial cancellation).
+    - `time_order`: order of the BDF time integration, 2 or 3 (`_integrate`). Default 3: at 128
+      steps per cycle it is as accurate as BDF2 at ~300 (`experiments/convergence.py`).
     - `n_cycles`: field periods averaged for the mean speed, -. Default 5 (paper).
     - `n_transient`: periods simulated before averaging; `None` chooses it from the physics
       (`transient_cycles`: magnetic alignment and elastic relaxation times). Default None.
@@ -149,10 +152,9 @@ class SimConfig(eqx.Module):
       or `"rod"`, the inextensible, geometrically exact Kirchhoff rod of issue 7 (valid at any
       deflection; see the README for which to use when). Default "small_deflection".
     - `solver`: the beam's step solve: `"dense"` (a Cholesky of the whole (2n + 6) system),
-      `"banded"` (O(n): block tridiagonal with a Schur complement, equal to rounding) or
-      `"auto"`: banded from 48 nodes, where it is faster for one run. Under `vmap` the banded
-      solve is faster already at the default 24 nodes (`benchmarks/bench_profile.py`).
-      Default "auto".
+      `"banded"` (O(n): block cyclic reduction with a Schur complement, equal to rounding) or
+      `"auto"`: banded from 20 nodes, where it is the faster, alone and under `vmap`
+      (`benchmarks/bench_profile.py`). Default "auto".
     - `periodic_tol`: the averaged cycles' speeds may differ from their mean by this fraction
       of max(|U|, 1e-3 L f) before the status is `not_periodic`; None skips the check (a field
       that is not periodic). Default 0.01 (the default transient leaves < 2e-4 over
@@ -160,7 +162,7 @@ class SimConfig(eqx.Module):
     """
 
     n_nodes: int = eqx.field(default=24, static=True)
-    steps_per_cycle: int = eqx.field(default=256, static=True)
+    steps_per_cycle: int = eqx.field(default=128, static=True)
     n_cycles: int = eqx.field(default=5, static=True)
     n_transient: int | None = eqx.field(default=None, static=True)
     shapes_per_cycle: int = eqx.field(default=32, static=True)
@@ -168,6 +170,7 @@ class SimConfig(eqx.Module):
     periodic_tol: float | None = eqx.field(default=0.01, static=True)
     tail_model: str = eqx.field(default="small_deflection", static=True)
     solver: str = eqx.field(default="auto", static=True)
+    time_order: int = eqx.field(default=3, static=True)
 
     def __check_init__(self):
         c = "SimConfig"
@@ -192,6 +195,10 @@ class SimConfig(eqx.Module):
         if self.tail_model not in TAIL_MODELS:
             raise ValueError(f"SimConfig.tail_model = {self.tail_model!r} is invalid: valid "
                              f"values are {', '.join(map(repr, TAIL_MODELS))}")
+        if (not isinstance(self.time_order, int) or isinstance(self.time_order, bool)
+                or self.time_order not in TIME_ORDERS):
+            raise ValueError(f"SimConfig.time_order = {self.time_order!r} is invalid: valid "
+                             f"values are {', '.join(map(repr, TIME_ORDERS))} (BDF order)")
         if self.solver not in SOLVERS:
             raise ValueError(f"SimConfig.solver = {self.solver!r} is invalid: valid values are "
                              f"{', '.join(map(repr, SOLVERS))}")

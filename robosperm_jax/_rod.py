@@ -11,7 +11,7 @@ Coordinates. Link i (i = 1..M, from node i-1 to node i) has the body-frame unit 
     t(psi) = (-cos r, sinc(r) psi_y, sinc(r) psi_z),   r = |psi|,   psi = (psi_y, psi_z),
 the rotation of -e_x by the rotation vector (0, -psi_z, psi_y): a chart of the whole sphere
 except the head's own direction (r = pi). For small angles psi is the slope dphi/dq of the
-small-deflection model, so the state has the same shape (M, 2) as its phi and the same BDF2
+small-deflection model, so the state has the same shape (M, 2) as its phi and the same BDF
 step (`_integrate`) advances it. Nodes: p_0 = 0 (the junction), p_i = p_{i-1} + h t_i.
 
 Elasticity (Kirchhoff, isotropic section). The bending energy is
@@ -43,7 +43,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._model import E_X, constrain, external_loads, head_resistance_matrix, stiffness_along
+from ._model import (E_X, constrain, external_loads, head_resistance_matrix,
+                     magnetic_linearisation, stiffness_along)
 from ._rotation import dexp_inv_matrix, expm_so3, hat
 
 # Below this r^2 the chart's functions use their Taylor series (exact to rounding there, and
@@ -221,7 +222,7 @@ def velocities(s, field, grid, psi, rot, x, t):
 
 def implicit_solve(s, field, grid, beta, t, rot_n, hist_phi, hist_theta, theta_ex, x_ex, phi_ex,
                    hold=False, omega=None):
-    """The rod's linearised BDF2 step, with the interface of `_model.implicit_solve` (the
+    """The rod's linearised BDF step, with the interface of `_model.implicit_solve` (the
     state's `phi` is psi here).
 
     psi_{n+1} = hist + beta dpsi/dt; geometry (R, midpoints, Jacobians) at the extrapolated
@@ -235,13 +236,13 @@ def implicit_solve(s, field, grid, beta, t, rot_n, hist_phi, hist_theta, theta_e
     dtype = hist_phi.dtype
     rot = rot_n @ expm_so3(theta_ex)
     full, rhs, hess, r_tail, b_body = _loads(s, field, grid, phi_ex, rot, x_ex, t)
-    m_theta = s.moment * hat(jnp.asarray(E_X, dtype)) @ hat(b_body)
+    m_theta, g_mag = magnetic_linearisation(s, b_body, theta_ex, beta)
     dexp = dexp_inv_matrix(theta_ex)
     hist_c, ex_c = hist_phi.reshape(-1), phi_ex.reshape(-1)
     rhs = rhs.at[:2 * m].add(-hess @ (hist_c - ex_c))
     rhs = rhs.at[2 * m + 3:].add(m_theta @ (hist_theta - theta_ex))
     mat = full.at[:2 * m, :2 * m].add(beta * hess)
-    mat = mat.at[2 * m + 3:, 2 * m + 3:].add(-beta * m_theta @ dexp)
+    mat = mat.at[2 * m + 3:, 2 * m + 3:].add(g_mag)
     full_mat, full_rhs = mat, rhs
     mat, rhs = constrain(mat, rhs, hold, omega)
     xi = jnp.linalg.solve(mat, rhs)

@@ -41,6 +41,19 @@ def dexp_inv_matrix(theta):
     return jnp.eye(3, dtype=theta.dtype) + 0.5 * k + c * (k @ k)
 
 
+def right_jacobian(theta):
+    """J_r(theta) = I - (1 - cos t) / t^2 [theta] + (t - sin t) / t^3 [theta]^2, the inverse of
+    `dexp_inv_matrix`: exp([theta + d]) = exp([theta]) exp([J_r d]) to first order in d."""
+    t2 = jnp.sum(theta**2)
+    small = t2 < 1e-8
+    t2s = jnp.where(small, 1.0, t2)
+    t = jnp.sqrt(t2s)
+    a = jnp.where(small, 0.5 - t2 / 24.0, (1.0 - jnp.cos(t)) / t2s)
+    b = jnp.where(small, 1.0 / 6.0 - t2 / 120.0, (t - jnp.sin(t)) / (t2s * t))
+    k = hat(theta)
+    return jnp.eye(3, dtype=theta.dtype) - a * k + b * (k @ k)
+
+
 def orthonormalize(r):
     """Gram-Schmidt on the columns: removes the rounding drift of repeated products."""
     x = r[:, 0] / jnp.linalg.norm(r[:, 0])

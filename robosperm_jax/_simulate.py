@@ -191,7 +191,7 @@ def tail_setup(robot, fluid, field, config, dtype, hold=False, drive_angle=None)
     angle = None if drive_angle is None else (lambda t: drive_angle(t * s.period))
     step = make_step(s, field, grid, elastic, 1.0 / config.steps_per_cycle,
                      inertia=config.timoshenko, hold=hold, angle=angle, rod=rod,
-                     banded=BANDED[config.solver])
+                     banded=BANDED[config.solver], order=config.time_order)
     return s, grid, step
 
 

@@ -10,27 +10,52 @@ from robosperm_jax import _banded, _model
 from robosperm_jax._rotation import rotation_from_x
 
 
-def test_small_cholesky_and_inverse_match_lapack():
+def test_spd_inverse_matches_lapack():
     a = jax.random.normal(jax.random.PRNGKey(0), (5, 6, 6))
-    a = a @ jnp.swapaxes(a, -1, -2) + 6 * jnp.eye(6)
-    low = _banded.small_cholesky(a)
-    np.testing.assert_allclose(low, jnp.linalg.cholesky(a), rtol=1e-12, atol=1e-12)
-    np.testing.assert_allclose(_banded.small_lower_inverse(low) @ low,
-                               jnp.broadcast_to(jnp.eye(6), a.shape), atol=1e-12)
+    a = a @ jnp.swapaxes(a, -1, -2) + 0.1 * jnp.eye(6)  # condition numbers up to ~1e2
+    np.testing.assert_allclose(_banded.spd_inverse(a), jnp.linalg.inv(a), rtol=1e-11,
+                               atol=1e-11)
 
 
-def test_block_tridiagonal_solve_matches_a_dense_solve():
-    nb, b = 7, 4
-    m = jax.random.normal(jax.random.PRNGKey(1), (nb * b, nb * b))
+def _random_block_tridiagonal(nb, b, key):
+    m = jax.random.normal(key, (nb * b, nb * b))
     near = jnp.abs(jnp.arange(nb * b)[:, None] // b - jnp.arange(nb * b)[None, :] // b) <= 1
     a = (m @ m.T) * near + nb * b * jnp.eye(nb * b)  # SPD, block tridiagonal
     blocks = a.reshape(nb, b, nb, b)
     idx = jnp.arange(nb)
     sub = jnp.concatenate([jnp.zeros((1, b, b)), blocks[idx[1:], :, idx[1:] - 1, :]])
+    return a, blocks[idx, :, idx, :], sub
+
+
+# Cyclic reduction pads even counts and recurses: the base cases (1, 2), odd and even counts,
+# and counts whose halvings are odd and even in turn.
+@pytest.mark.parametrize("nb", [1, 2, 3, 4, 7, 12, 33])
+def test_block_tridiagonal_solve_matches_a_dense_solve(nb):
+    b = 4
+    a, diag, sub = _random_block_tridiagonal(nb, b, jax.random.PRNGKey(nb))
     rhs = jax.random.normal(jax.random.PRNGKey(2), (nb, b, 3))
-    x = _banded.block_tridiagonal_solve(blocks[idx, :, idx, :], sub, rhs)
+    x = _banded.block_tridiagonal_solve(diag, sub, rhs)
     np.testing.assert_allclose(x.reshape(-1, 3), jnp.linalg.solve(a, rhs.reshape(-1, 3)),
                                rtol=1e-11, atol=1e-12)
+
+
+def test_block_tridiagonal_solve_is_accurate_for_the_stiff_beam():
+    """The lateral rows of a step at the paper's 250 nodes and dt = 5e-5 s: the bending blocks
+    dominate the drag (condition number ~3e9); cyclic reduction's Schur complements stay SPD
+    and its residual stays at rounding."""
+    s, field, grid, dense, band, args = _step_inputs(250)
+    beta = 2.0 / 3.0 / 20000
+    k_ll = jnp.broadcast_to(s.c_n * grid.w[1:, None, None] * jnp.eye(2), (249, 2, 2))
+    rhs = band.to_blocks(jax.random.normal(jax.random.PRNGKey(3), (249, 2, 1)))
+    x = _banded.block_tridiagonal_solve((band.diag + band.drag_blocks(k_ll)) / beta,
+                                        band.sub / beta, rhs)
+    node_major = (np.kron(np.asarray(_model.elastic_operator(s, grid)), np.eye(2))
+                  + np.asarray(jax.scipy.linalg.block_diag(*k_ll))) / beta
+    assert np.linalg.cond(node_major) > 1e8  # the test is of a stiff system
+    b = np.asarray(band.from_blocks(rhs)).reshape(-1)
+    x = np.asarray(band.from_blocks(x)).reshape(-1)
+    resid = node_major @ x - b
+    assert np.linalg.norm(resid) < 1e-12 * np.linalg.norm(node_major, 2) * np.linalg.norm(x)
 
 
 def _step_inputs(n_nodes):
@@ -57,8 +82,8 @@ def test_banded_step_equals_the_dense_step(n_nodes, constraint):
     kw = {"hold": constraint != "free"}
     if constraint == "hold+omega":
         kw["omega"] = jnp.array([0.0, 0.0, 0.7])
-    out_d = _model.implicit_solve(s, field, grid, dense, *args, **kw)
-    out_b = _model.implicit_solve(s, field, grid, band, *args, **kw)
+    solve = jax.jit(lambda op, *a: _model.implicit_solve(s, field, grid, op, *a, **kw))
+    out_d, out_b = solve(dense, *args), solve(band, *args)
     # Two direct solves of one stiff system (its elastic rows ~ E I h^-4 / beta^2 dwarf the
     # rigid ones) agree to rounding: measured <= 1e-10 of each output's largest entry (the
     # tail's drag force, a difference of large terms, is the worst).
@@ -68,18 +93,18 @@ def test_banded_step_equals_the_dense_step(n_nodes, constraint):
 
 
 def test_banded_step_gradient_equals_the_dense_one():
-    s, field, grid, dense, band, args = _step_inputs(64)
+    s, field, grid, dense, band, args = _step_inputs(33)
 
     def loss(op, phi_ex):
         phi, v, om, *_ = _model.implicit_solve(s, field, grid, op, *args[:-1], phi_ex)
         return jnp.sum(phi**2) + jnp.sum(v) + jnp.sum(om)
 
-    g_d = jax.grad(loss, argnums=1)(dense, args[-1])
-    g_b = jax.grad(loss, argnums=1)(band, args[-1])
+    grad = jax.jit(jax.grad(loss, argnums=1))  # eager op-by-op dispatch would take a minute
+    g_d, g_b = grad(dense, args[-1]), grad(band, args[-1])
     np.testing.assert_allclose(g_b, g_d, rtol=1e-9, atol=1e-9 * float(jnp.max(jnp.abs(g_d))))
 
 
-@pytest.mark.parametrize("n_nodes", [24, _banded.BANDED_FROM])
+@pytest.mark.parametrize("n_nodes", [24])  # the default: "auto" is the block solve
 def test_simulations_agree_across_solvers(n_nodes):
     robot, fluid, field = rsj.Robot(), rsj.Fluid(), rsj.PlanarField()
     cfg = dict(n_nodes=n_nodes, steps_per_cycle=64, shapes_per_cycle=8, n_cycles=1,

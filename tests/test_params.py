@@ -30,9 +30,11 @@ def test_invalid_values_raise(make, field, unit):
 
 
 @pytest.mark.parametrize("kwargs", [dict(n_nodes=3), dict(steps_per_cycle=100, shapes_per_cycle=32),
-                                    dict(n_cycles=0), dict(n_transient=-1), dict(n_nodes=32.0)])
+                                    dict(n_cycles=0), dict(n_transient=-1), dict(n_nodes=32.0),
+                                    dict(time_order=1), dict(time_order=4),
+                                    dict(time_order=True), dict(time_order=3.0)])
 def test_invalid_config_raises(kwargs):
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="time_order" if "time_order" in kwargs else None):
         rsj.SimConfig(**kwargs)
 
 

@@ -116,7 +116,10 @@ def test_float32_agrees_with_float64():
     u64 = speed(rsj.Robot(), GRAVITY_OFF, rsj.PlanarField())
     from robosperm_jax._simulate import _run
     assert _run(robot, fluid, field, COARSE, 1, full=False).speed.dtype == f32
-    np.testing.assert_allclose(u32, u64, rtol=1e-4)
+    # SPEC 2 asks for 1 %. Float32 rounding, amplified by the stiff step's conditioning, moves
+    # the mean speed by ~1e-4 to ~1e-3 (measured -4e-4 to +5e-4 for this 16-node, dense-solve
+    # config as the compiled program varies; up to 3e-3 with the block solve at 24 nodes).
+    np.testing.assert_allclose(u32, u64, rtol=2e-3)
 
 
 def test_implicit_step_satisfies_the_balance_at_the_new_state_to_second_order():
