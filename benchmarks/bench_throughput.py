@@ -1,6 +1,6 @@
 """Throughput of batched sweeps: 2 modes x 4 viscosities x 64 frequencies = 512 simulations.
 
-At the default resolution (SimConfig(): 24 nodes, 256 steps per cycle, 5 averaged cycles) with
+At the default resolution (SimConfig(): 24 nodes, 128 steps per cycle, 5 averaged cycles) with
 a fixed transient (`--transient`, default 8 cycles: under vmap the scan length is static), in
 float64 (`--float32`: in float32). Measured in one run:
 - batched: one jitted `jax.vmap` of `rsj.mean_speed` per mode over its 256 points (compiled

@@ -153,8 +153,9 @@ class SimConfig(eqx.Module):
       deflection; see the README for which to use when). Default "small_deflection".
     - `solver`: the beam's step solve: `"dense"` (a Cholesky of the whole (2n + 6) system),
       `"banded"` (O(n): block cyclic reduction with a Schur complement, equal to rounding) or
-      `"auto"`: banded from 20 nodes, where it is the faster, alone and under `vmap`
-      (`benchmarks/bench_profile.py`). Default "auto".
+      `"auto"`: banded from 20 nodes, where it is the faster in float64, alone and under
+      `vmap` (`benchmarks/bench_profile.py`); for float32 sweeps under `vmap` the dense solve
+      is about twice as fast (`benchmarks/bench_throughput.py`). Default "auto".
     - `periodic_tol`: the averaged cycles' speeds may differ from their mean by this fraction
       of max(|U|, 1e-3 L f) before the status is `not_periodic`; None skips the check (a field
       that is not periodic). Default 0.01 (the default transient leaves < 2e-4 over
