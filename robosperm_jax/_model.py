@@ -407,8 +407,9 @@ def implicit_solve(s: Scaled, field, grid: Grid, elastic2, beta, t, rot_n, hist_
     """The linearised BDF system of one step (see `_integrate`).
 
     BDF reads phi_{n+1} = hist_phi + beta dphi/dt and theta_{n+1} = hist_theta +
-    beta dexp^-1(theta) Omega (beta = 6/11 dt for BDF3, 2/3 dt for BDF2). The unknowns z = [phi_y (n), phi_z (n), V, Omega]
-    solve, with all geometry (K, p, W, orientation) at the extrapolated state:
+    beta dexp^-1(theta) Omega (beta = 6/11 dt for BDF3, 2/3 dt for BDF2). The unknowns
+    z = [phi_y (n), phi_z (n), V, Omega] solve, with all geometry (K, p, W, orientation) at
+    the extrapolated state:
     - node balance (Eq 3, SPEC 1.3): (A phi)_j + W_j [K_j (V + Omega x p_j)]_l
       + W_j K_ll,j (phi_j - hist_j) / beta = 0;
     - force and torque (Eq 7): sum_j W_j P_j^T f_j - H [V; Omega] + loads + magnetic = 0,

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import robosperm_jax as rsj
-from robosperm_jax import _integrate, _model
+from robosperm_jax import _integrate, _model, _rotation
 from helpers import speed
 
 FLUID = rsj.Fluid(viscosity=1.0, gravity=0.0)
@@ -109,3 +109,19 @@ def test_switching_field_reaches_the_second_fields_periodic_state():
     u_planar = speed(robot, FLUID, planar, cfg)
     assert abs(u_helical - u_planar) > 0.2 * abs(u_planar)  # the two modes differ ...
     np.testing.assert_allclose(u_switch, u_helical, rtol=2e-3)  # ... and the switch took effect
+
+
+@pytest.mark.parametrize("theta", [[0.3, -0.2, 0.5], [2e-5, 1e-5, -3e-5]])  # both branches
+def test_right_jacobian_linearises_exp_and_inverts_dexp(theta):
+    """The magnetic linearisation's J_r: exp([theta + d]) = exp([theta]) exp([J_r d]) to first
+    order in d, and J_r is the inverse of the integrator's dexp^-1."""
+    theta = jnp.asarray(theta)
+    j_r = _rotation.right_jacobian(theta)
+    np.testing.assert_allclose(j_r @ _rotation.dexp_inv_matrix(theta), np.eye(3), atol=1e-12)
+    d = 1e-6 * jnp.array([0.7, -0.4, 0.2])
+    lhs = _rotation.expm_so3(theta + d)
+    rhs = _rotation.expm_so3(theta) @ _rotation.expm_so3(j_r @ d)
+    np.testing.assert_allclose(lhs, rhs, atol=1e-11)  # O(|d|^2) ~ 1e-12
+    if float(jnp.linalg.norm(theta)) > 0.1:  # there, J_r = I would fail the check above
+        wrong = _rotation.expm_so3(theta) @ _rotation.expm_so3(d)
+        assert float(jnp.max(jnp.abs(wrong - lhs))) > 1e-8
