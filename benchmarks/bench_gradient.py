@@ -52,10 +52,11 @@ def best_times(fns, args, repeats):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--repeats", type=int, default=11, help="timed runs of each (default 11)")
+    ap.add_argument("--solver", default="auto", help="SimConfig.solver (default auto)")
     args = ap.parse_args()
     fluid = rsj.Fluid(viscosity=1.0)
     n_tr = rsj.transient_cycles(rsj.Robot(), fluid, rsj.PlanarField(frequency=1.0))
-    config = rsj.SimConfig(n_transient=n_tr)
+    config = rsj.SimConfig(n_transient=n_tr, solver=args.solver)
     params = (jnp.asarray(300e-6), jnp.asarray(0.58e9), jnp.asarray(1.0))
     fwd = jax.jit(speed, static_argnums=2)
     grad = jax.jit(jax.value_and_grad(speed), static_argnums=2)

@@ -95,9 +95,9 @@ def main():
     s = _model.scale(robot, fluid, field)
     grid = _model.Grid.make(cfg.n_nodes, jnp.float64)
     elastic = _model.elastic_operator(s, grid)
-    original = _model.spd_solve, _model.block_tridiagonal_solve, _model.small_spd_solve
+    original = _model.spd_solve, _model.spd_block_solve, _model.small_spd_solve
     _model.spd_solve = _model.small_spd_solve = lambda m, b: b / jnp.diag(m)[:, None]
-    _model.block_tridiagonal_solve = lambda d, s, r: r / d[..., :1, :1]
+    _model.spd_block_solve = lambda d, s, r: r / d[..., :1, :1]
     try:
         step = _integrate.make_step(s, field, grid, elastic, 1.0 / cfg.steps_per_cycle)
         state = _integrate.initial_state(field, n, jnp.float64)
@@ -109,7 +109,7 @@ def main():
 
         t_asm = best_of(assembly, state) / steps
     finally:
-        _model.spd_solve, _model.block_tridiagonal_solve, _model.small_spd_solve = original
+        _model.spd_solve, _model.spd_block_solve, _model.small_spd_solve = original
     solver = "block tridiagonal" if cfg.n_nodes >= _banded.BANDED_FROM else "dense Cholesky"
     print(f"per step at {cfg.n_nodes} nodes ({size} unknowns), {steps} steps, float64, "
           f"{jax.devices()[0].platform}; the default solve there: {solver}")

@@ -96,6 +96,27 @@ def block_tridiagonal_solve(diag, sub, rhs):
     return jnp.concatenate([x, x_e[-1:]])
 
 
+def block_tridiagonal_matvec(diag, sub, x):
+    """T x for the block tridiagonal T of `block_tridiagonal_solve` (x (nb, b, r))."""
+    swap = lambda m: jnp.swapaxes(m, -1, -2)  # noqa: E731
+    zero = jnp.zeros_like(x[:1])
+    below = _mm(sub[1:], x[:-1])  # T_{i, i-1} x_{i-1}
+    above = _mm(swap(sub[1:]), x[1:])  # T_{i, i+1} x_{i+1} = T_{i+1, i}^T x_{i+1}
+    return (_mm(diag, x) + jnp.concatenate([zero, below])
+            + jnp.concatenate([above, zero]))
+
+
+def spd_block_solve(diag, sub, rhs):
+    """`block_tridiagonal_solve`, differentiated implicitly: a cotangent costs one more solve
+    with the same matrix (it is symmetric) and the matrix's cotangent comes through
+    `block_tridiagonal_matvec`, where reverse mode through the cyclic reduction's levels would
+    store and transpose every level (measured: a gradient 2x the cost)."""
+    fixed = jax.lax.stop_gradient((diag, sub))
+    return jax.lax.custom_linear_solve(
+        lambda x: block_tridiagonal_matvec(diag, sub, x), rhs,
+        solve=lambda _, r: block_tridiagonal_solve(*fixed, r), symmetric=True)
+
+
 class BandedElastic(eqx.Module):
     """The elastic operator diag(E, E) of both lateral components in node-major 4x4 blocks,
     two nodes per block (the last block padded with an inert node when n is odd)."""

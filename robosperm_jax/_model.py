@@ -27,7 +27,7 @@ import numpy as np
 from jaxtyping import Array
 
 from . import _elastic
-from ._banded import BandedElastic, block_tridiagonal_solve, small_spd_solve
+from ._banded import BandedElastic, small_spd_solve, spd_block_solve
 from ._hydro import head_resistance, rft_coefficients
 from ._rotation import dexp_inv_matrix, expm_so3, hat, right_jacobian
 
@@ -393,7 +393,7 @@ def _banded_solve(band, k_ll, beta, rhs_l, r_xp, r_xx, rhs_r, g, hold, omega):
     t_diag = (band.diag + band.drag_blocks(k_ll)) / beta
     coupling = r_xp.reshape(6, 2, n).transpose(2, 1, 0)  # (n, 2, 6): B^T, node-major
     cols = jnp.concatenate([(rhs_l / beta).reshape(2, n).T[:, :, None], coupling], axis=2)
-    x = band.from_blocks(block_tridiagonal_solve(t_diag, band.sub / beta, band.to_blocks(cols)))
+    x = band.from_blocks(spd_block_solve(t_diag, band.sub / beta, band.to_blocks(cols)))
     x_r, x_b = x[..., 0].reshape(-1), x[..., 1:].reshape(2 * n, 6)
     b_rows = coupling.reshape(2 * n, 6)
     schur, rhs_s = constrain(r_xx - b_rows.T @ x_b, rhs_r - b_rows.T @ x_r, hold, omega)
