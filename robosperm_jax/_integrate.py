@@ -9,8 +9,9 @@ as a first-order error of the mean speed. BDF methods are: BDF2 is L-stable, BDF
 stable with R(inf) = 0, which suffices here, the stiff eigenvalues (bending, alignment) lying
 near the negative real axis.
 
-Each step solves BDF of order p, y_{n+1} = sum_j a_j y_{n-j} + beta dt F(y_{n+1}) (`BDF`),
-linearised once (`_model.implicit_solve`):
+Each step solves BDF of order p, written in increments (`BDF`):
+y_{n+1} = y_n + h1 (y_n - y_{n-1}) + h2 (y_{n-1} - y_{n-2}) + beta dt F(y_{n+1}), linearised
+once (`_model.implicit_solve`):
 - the geometry (tangents, |dp/dq|, node positions, orientation) is the extrapolation of the
   same order p to t_{n+1} (3 y_n - 3 y_{n-1} + y_{n-2} for BDF3): an O(dt^p) error, where
   lagging it would be O(dt);

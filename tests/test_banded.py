@@ -104,8 +104,7 @@ def test_banded_step_gradient_equals_the_dense_one():
     np.testing.assert_allclose(g_b, g_d, rtol=1e-9, atol=1e-9 * float(jnp.max(jnp.abs(g_d))))
 
 
-@pytest.mark.parametrize("n_nodes", [24])  # the default: "auto" is the block solve
-def test_simulations_agree_across_solvers(n_nodes):
+def test_simulations_agree_across_solvers(n_nodes=24):  # the default: "auto" is the block solve
     robot, fluid, field = rsj.Robot(), rsj.Fluid(), rsj.PlanarField()
     cfg = dict(n_nodes=n_nodes, steps_per_cycle=64, shapes_per_cycle=8, n_cycles=1,
                n_transient=1, periodic_tol=None)
