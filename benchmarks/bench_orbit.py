@@ -8,8 +8,12 @@ transient (`Transient()`, `rsj.transient_cycles`), timed in the same run after c
 the two speeds' relative difference.
 
 `--grid` also runs `rsj.sweep` over the benchmark grid of `bench_throughput.py` (2 modes x 4
-viscosities x 64 frequencies) with each point's own state, engine and transient, compile
-included, with the status counts. The transient grid takes ~6 min on a 2-core CPU.
+viscosities x 64 frequencies) with each point's own state: the engine with its error control
+(the default: resolution per point for 0.5 %), the engine at the fixed default resolution,
+and the transient, compile included, with the status counts and the resolutions used. The
+last column of the single points times the default, controlled `rsj.mean_speed` (concrete:
+companions and refinement included, after compilation). The transient grid takes ~6 min on
+a 2-core CPU.
 
 Run: `.venv/bin/python benchmarks/bench_orbit.py [--grid | --grid-only] [--repeats 5]`.
 """
@@ -48,8 +52,8 @@ def _timed(fn, args, repeats):
 def single_points(repeats):
     print("| mode | mu (Pa s) | f (Hz) | engine periods | forward engine | forward transient "
           "(cycles) | speedup | grad engine | grad / forward | grad transient | "
-          "speed difference |")
-    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+          "speed difference | forward with error control (resolution, bound) |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for mode, (mu, f) in [(m, p) for p in POINTS for m in FIELDS]:
         fluid = rsj.Fluid(viscosity=mu)
         out = {}
@@ -75,28 +79,45 @@ def single_points(repeats):
                                  throw=False)
                 out[name]["periods"] = n_tr + int(r.orbit_iterations) + cfg.averaged_cycles(True)
                 out[name]["status"] = r.status_name
+        field = FIELDS[mode](frequency=f)
+        controlled = rsj.simulate(rsj.Robot(), fluid, field, throw=False)  # compiles
+        t_ctl = _timed(lambda fl=fluid, fd=field: rsj.mean_speed(rsj.Robot(), fl, fd,
+                                                                 throw=False)[0], (), repeats)
+        ctl = (f"{t_ctl * 1e3:.0f} ms ({controlled.n_nodes} x {controlled.steps_per_cycle}, "
+               f"{float(controlled.speed_error) / abs(float(controlled.mean_speed)):.2%})")
         o, t = out["orbit"], out["transient"]
         print(f"| {mode} | {mu:g} | {f:g} | {o['periods']} ({o['status']}) | "
               f"{o['fwd'] * 1e3:.1f} ms | {t['fwd'] * 1e3:.1f} ms ({t['n_tr']}) | "
               f"{t['fwd'] / o['fwd']:.1f} | {o['grad'] * 1e3:.0f} ms | "
               f"{o['grad'] / o['fwd']:.1f} | {t['grad'] * 1e3:.0f} ms | "
-              f"{o['u'] / t['u'] - 1:+.1e} |", flush=True)
+              f"{o['u'] / t['u'] - 1:+.1e} | {ctl} |", flush=True)
 
 
 def grid(with_transient=True):
     fields = {m: c() for m, c in FIELDS.items()}
-    print("| steady state | rsj.sweep, 512 points, compile included | statuses |")
-    print("|---|---:|---|")
-    ways = (("PeriodicOrbit()", rsj.PeriodicOrbit()), ("Transient()", rsj.Transient()))
-    for name, steady in ways[:2 if with_transient else 1]:
+    print("| steady state | rsj.sweep, 512 points, compile included | statuses | "
+          "resolutions (nodes x steps: points) | largest error bound |")
+    print("|---|---:|---|---|---:|")
+    ways = (("PeriodicOrbit(), error control (the default)", rsj.SimConfig()),
+            ("PeriodicOrbit(), fixed 24 x 128 (accuracy=None)", rsj.SimConfig(accuracy=None)),
+            ("Transient()", rsj.SimConfig(steady_state=rsj.Transient())))
+    for name, config in ways[:3 if with_transient else 2]:
         t0 = time.perf_counter()
-        ds = rsj.sweep(rsj.Robot(), rsj.Fluid(), fields, rsj.SimConfig(steady_state=steady),
+        ds = rsj.sweep(rsj.Robot(), rsj.Fluid(), fields, config,
                        grid={"viscosity": list(VISCOSITIES), "frequency": FREQUENCIES})
         dt = time.perf_counter() - t0
         codes, counts = np.unique(ds.status.values, return_counts=True)
         st = ", ".join(f"{rsj.Status(int(c)).name} {k}" for c, k in zip(codes, counts,
                                                                           strict=True))
-        print(f"| {name} | {dt:.0f} s | {st} |", flush=True)
+        res, worst = "-", "-"
+        if "n_nodes" in ds:
+            pairs = np.stack([ds.n_nodes.values.ravel(), ds.steps_per_cycle.values.ravel()], 1)
+            pairs = pairs[np.isfinite(pairs).all(axis=1)].astype(int)
+            kinds, k = np.unique(pairs, axis=0, return_counts=True)
+            res = ", ".join(f"{a} x {b}: {c}" for (a, b), c in zip(kinds, k, strict=True))
+            rel = np.abs(ds.speed_error.values / ds.mean_speed.values)
+            worst = f"{np.nanmax(rel):.2%}"
+        print(f"| {name} | {dt:.0f} s | {st} | {res} | {worst} |", flush=True)
 
 
 def main():

@@ -116,6 +116,12 @@ def gen_convergence(quick, tmp):
           + demote((pathlib.Path(tmp) / "convergence.md").read_text()))
 
 
+def gen_accuracy(quick, tmp):
+    run(["experiments/accuracy.py", "--out", tmp] + (["--quick"] if quick else []))
+    write("accuracy.md", header("accuracy", quick)
+          + (pathlib.Path(tmp) / "accuracy.md").read_text())
+
+
 def gen_large_deflection(quick, tmp):
     run(["experiments/large_deflection.py", "--out", tmp] + (["--quick"] if quick else []))
     copy(pathlib.Path(tmp) / "large_deflection.png", "large_deflection.png")
@@ -202,6 +208,18 @@ def gen_beyond(quick, tmp):
     write("beyond.md", header("beyond", quick) + text)
 
 
+def gen_nonlocal_stroke(quick, tmp):
+    run(["experiments/nonlocal_stroke.py", "--out", tmp] + (["--quick"] if quick else []))
+    text = header("nonlocal_stroke", quick) + demote(
+        (pathlib.Path(tmp) / "nonlocal_stroke.md").read_text())
+    fd, part = tempfile.mkstemp(dir=OUT, prefix=".nonlocal_stroke.md.", suffix=".tmp")
+    with os.fdopen(fd, "w") as fh:  # atomic: a killed run leaves the old fragment whole
+        fh.write(text)
+    os.chmod(part, 0o644)
+    os.replace(part, OUT / "nonlocal_stroke.md")
+    print("wrote docs/generated/nonlocal_stroke.md", flush=True)
+
+
 def tidy_tables(text):
     """A printout's markdown tables, whole: lines a script prints between the rows of one
     table (per-row remarks) move below it, and blank lines separate tables from text."""
@@ -247,10 +265,12 @@ GENERATORS = {
     "validation_checks": (gen_validation_checks, "3 min"),
     "weak_field": (gen_weak_field, "3 min / 1 min quick"),
     "convergence": (gen_convergence, "20 min / 3 min quick"),
+    "accuracy": (gen_accuracy, "15 min / 5 min quick"),
     "large_deflection": (gen_large_deflection, "15 min / 4 min quick"),
     "sperm_number_map": (gen_sperm_number_map, "20 min / 5 min quick"),
     "calibration": (gen_calibration, "25 min / 5 min quick"),
     "beyond": (gen_beyond, "10 min / 2 min quick"),
+    "nonlocal_stroke": (gen_nonlocal_stroke, "13 min / 3 min quick"),
     "bench_simulate": (bench("bench_simulate", []), "2 min (the paper's preset included)"),
     "bench_gradient": (bench("bench_gradient", []), "1 min"),
     "bench_rod": (bench("bench_rod", []), "2 min"),

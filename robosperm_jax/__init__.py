@@ -25,6 +25,7 @@ from ._fields import PlanarField as PlanarField
 from ._fields import SwitchingField as SwitchingField
 from ._hydro import head_resistance as head_resistance
 from ._hydro import rft_coefficients as rft_coefficients
+from ._nonlocal import Nonlocal as Nonlocal
 from ._params import COIL_MAX_FIELD as COIL_MAX_FIELD
 from ._params import DEFAULT_MAGNETIC_MOMENT as DEFAULT_MAGNETIC_MOMENT
 from ._params import MAGNETIC_MOMENT_BOUND as MAGNETIC_MOMENT_BOUND
@@ -34,6 +35,7 @@ from ._params import SimConfig as SimConfig
 from ._periodic import PeriodicOrbit as PeriodicOrbit
 from ._periodic import Transient as Transient
 from ._simulate import Result as Result
+from ._simulate import choose_resolution as choose_resolution
 from ._simulate import mean_speed as mean_speed
 from ._simulate import simulate as simulate
 from ._simulate import transient_cycles as transient_cycles

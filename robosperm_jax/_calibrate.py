@@ -16,6 +16,7 @@ simulation; the covariance is the Gauss-Newton one, (J^T J)^-1 in the physical p
 """
 
 import dataclasses
+import functools
 import os
 import pickle
 from collections.abc import Callable, Sequence
@@ -99,13 +100,19 @@ def _coordinate(kind, bounds):
 def model_speed(robot, planar, helical, m: SpeedMeasurement, config, n_transient):
     """The simulated mean speed (m/s) and its `Status` at the conditions of measurement `m`
     (traceable)."""
-    fluid = Fluid(viscosity=m.viscosity)
-    if m.mode == "planar":
-        field = apply_design(robot, planar, {"frequency": m.frequency})[1]
-    elif m.mode == "helical":
-        field = apply_design(robot, helical, {"frequency": m.frequency})[1]
+    return _speed_at(robot, planar, helical, m.mode, m.viscosity, m.frequency, config,
+                     n_transient)
+
+
+def _speed_at(robot, planar, helical, mode, viscosity, frequency, config, n_transient):
+    """`model_speed` in `mode` ('planar' or 'helical') at `viscosity` and `frequency`."""
+    fluid = Fluid(viscosity=viscosity)
+    if mode == "planar":
+        field = apply_design(robot, planar, {"frequency": frequency})[1]
+    elif mode == "helical":
+        field = apply_design(robot, helical, {"frequency": frequency})[1]
     else:
-        raise ValueError(f"measurement mode must be 'planar' or 'helical', got {m.mode!r}")
+        raise ValueError(f"measurement mode must be 'planar' or 'helical', got {mode!r}")
     out = _run(robot, fluid, field, config, n_transient, full=False)
     return out.speed, out.status
 
@@ -116,6 +123,57 @@ def _split(values):
     for name, v in values.items():
         parts[CALIBRATION_PARAMETERS[name][0]][name] = v
     return parts
+
+
+@dataclasses.dataclass(frozen=True)
+class _Problem:
+    """The static part of a fit, the key its compiled programs are shared on: the free
+    parameters and their coordinates, the measurements' conditions (not their speeds and
+    uncertainties, which are arguments), the priors and the resolution. Fits that differ only
+    in data, starting values or what is held fixed reuse one compile."""
+
+    free: tuple  # names
+    coords: tuple  # (kind, bounds or None) per free parameter
+    conditions: tuple  # (mode, viscosity, frequency) per measurement
+    types: tuple  # the types of those values (1 and 1.0 are equal keys, but not equal arrays)
+    priors: tuple  # (name, mean, std) of the priors on free parameters, in `priors`' order
+    config: SimConfig
+
+
+def _build(uv, robot, planar, helical, problem):
+    """(values, robot, planar, helical) at the unconstrained coordinates `uv`."""
+    values = {n: _coordinate(*c)[0](uv[i])
+              for i, (n, c) in enumerate(zip(problem.free, problem.coords, strict=True))}
+    parts = _split(values)
+    r = apply_design(robot, planar, parts["robot"])[0]
+    p = apply_design(r, planar, parts["planar"])[1]
+    h = apply_design(r, helical, parts["helical"])[1]
+    return values, r, p, h
+
+
+def _residual_and_status_impl(uv, robot, planar, helical, target, sigma, problem, n_tr):
+    values, r, p, h = _build(uv, robot, planar, helical, problem)
+    out = [_speed_at(r, p, h, *c, problem.config, n)
+           for c, n in zip(problem.conditions, n_tr, strict=True)]
+    status = jnp.stack([st for _, st in out])
+    # A point that is not `ok` (outside the model, diverged) has no residual: NaN, which
+    # the Levenberg-Marquardt step rejects like a rise of chi^2.
+    speeds = jnp.where(status == Status.ok, jnp.stack([sp for sp, _ in out]), jnp.nan)
+    prior = [(values[n] - mu) / sd for n, mu, sd in problem.priors]
+    res = jnp.concatenate([(speeds - target) / sigma, jnp.asarray(prior).reshape(-1)])
+    return res, status
+
+
+# Compiled once per static problem (`_Problem`, the transients `n_tr`) and reused by every
+# call of `calibrate` with it (a resumed fit, a refit to other data or from another start).
+# One program gives both the residuals and the statuses; the Jacobian is forward mode.
+_residual_and_status = jax.jit(_residual_and_status_impl, static_argnames=("problem", "n_tr"))
+
+
+@functools.partial(jax.jit, static_argnames=("problem", "n_tr"))
+def _residual_jacobian(uv, robot, planar, helical, target, sigma, problem, n_tr):
+    return jax.jacfwd(lambda u: _residual_and_status_impl(
+        u, robot, planar, helical, target, sigma, problem, n_tr)[0])(uv)
 
 
 def calibrate(
@@ -166,21 +224,26 @@ def calibrate(
     if bounds is None:
         b0 = float(jnp.maximum(planar.strength, helical.strength))
         bounds = {"magnetic_moment": (1e-14, MAGNETIC_MOMENT_BOUND * COIL_MAX_FIELD / b0)}
-    coords = [_coordinate(CALIBRATION_PARAMETERS[n][1], bounds.get(n)) for n in free]
+    coord_keys = tuple((CALIBRATION_PARAMETERS[n][1],
+                        None if bounds.get(n) is None else tuple(float(b) for b in bounds[n]))
+                       for n in free)
+    coords = [_coordinate(*c) for c in coord_keys]
     owners = {"robot": robot, "planar": planar, "helical": helical}
     x0 = [float(getattr(owners[CALIBRATION_PARAMETERS[n][0]], n)) for n in free]
     u = np.array([c[1](x) for c, x in zip(coords, x0, strict=True)])
     meas = list(measurements)
     target = jnp.array([m.speed for m in meas])
     sigma = jnp.array([m.uncertainty for m in meas])
+    problem = _Problem(
+        free=free, coords=coord_keys,
+        conditions=tuple((m.mode, m.viscosity, m.frequency) for m in meas),
+        types=tuple((type(m.viscosity), type(m.frequency)) for m in meas),
+        priors=tuple((n, float(mu), float(sd)) for n, (mu, sd) in priors.items() if n in free),
+        config=config)
+    data = (robot, planar, helical, target, sigma)
 
     def build(uv):
-        values = {n: c[0](uv[i]) for i, (n, c) in enumerate(zip(free, coords, strict=True))}
-        parts = _split(values)
-        r = apply_design(robot, planar, parts["robot"])[0]
-        p = apply_design(r, planar, parts["planar"])[1]
-        h = apply_design(r, helical, parts["helical"])[1]
-        return values, r, p, h
+        return _build(uv, robot, planar, helical, problem)
 
     def transients(uv):
         _, r, p, h = build(jnp.asarray(uv))
@@ -188,23 +251,9 @@ def calibrate(
             r, p if m.mode == "planar" else h, {"frequency": m.frequency})[1], config)
             for m in meas)
 
-    def residual_and_status(uv, n_tr):
-        values, r, p, h = build(uv)
-        out = [model_speed(r, p, h, m, config, n) for m, n in zip(meas, n_tr, strict=True)]
-        status = jnp.stack([st for _, st in out])
-        # A point that is not `ok` (outside the model, diverged) has no residual: NaN, which
-        # the Levenberg-Marquardt step rejects like a rise of chi^2.
-        speeds = jnp.where(status == Status.ok, jnp.stack([sp for sp, _ in out]), jnp.nan)
-        prior = [(values[n] - mu) / sd for n, (mu, sd) in priors.items() if n in values]
-        res = jnp.concatenate([(speeds - target) / sigma, jnp.asarray(prior).reshape(-1)])
-        return res, status
-
-    residual_fn = lambda uv, n_tr: residual_and_status(uv, n_tr)[0]  # noqa: E731
-    # One compiled program gives both the residuals and the statuses.
-    both = jax.jit(residual_and_status, static_argnums=1)
-    fun = lambda uv, n_tr: both(uv, n_tr)[0]  # noqa: E731
-    status_fn = lambda uv, n_tr: both(uv, n_tr)[1]  # noqa: E731
-    jac = jax.jit(jax.jacfwd(residual_fn), static_argnums=1)
+    fun = lambda uv, n_tr: _residual_and_status(uv, *data, problem, n_tr)[0]  # noqa: E731
+    status_fn = lambda uv, n_tr: _residual_and_status(uv, *data, problem, n_tr)[1]  # noqa: E731
+    jac = lambda uv, n_tr: _residual_jacobian(uv, *data, problem, n_tr)  # noqa: E731
     key = _fingerprint(robot, planar, helical, config, meas, free, priors, bounds, max_steps,
                        tol)
     fit = _Fit(u=u, n_tr=None, lam=1e-2, steps=0, history=[], finished=False)

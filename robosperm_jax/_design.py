@@ -13,6 +13,7 @@ do, so the gradient recompiles rarely and the objective does not flicker between
 """
 
 import dataclasses
+import functools
 import hashlib
 import os
 import pickle
@@ -196,12 +197,12 @@ def optimize_design(
     start = {**current, **(start or {})}
     _check_bounds(free, bounds, start)
     free_bounds = {n: bounds[n] for n in free}
+    static = dict(config=config, objective=objective,
+                  bounds=tuple((n, tuple(float(b) for b in free_bounds[n])) for n in free))
 
-    def value(u, n_tr, orbit):
-        r, f = apply_design(robot, field, from_unconstrained(u, free_bounds))
-        return _objective(r, fluid, f, config, n_tr, objective, start=orbit)
+    def value_and_grad(u, n_tr, orbit):
+        return _value_and_grad(u, orbit, robot, fluid, field, n_tr=n_tr, **static)
 
-    value_and_grad = jax.jit(jax.value_and_grad(value, has_aux=True), static_argnums=1)
     u = to_unconstrained({n: jnp.asarray(v) for n, v in start.items()}, free_bounds)
     opt = optimizer or optax.adam(optax.cosine_decay_schedule(learning_rate, steps, alpha=0.05))
     run = _Run(k=0, u=u, opt_state=opt.init(u), history=[], last_ok=None, backtracks=0,
@@ -256,6 +257,22 @@ def optimize_design(
     best = max(good, key=lambda h: h.objective)
     return DesignResult(values=best.values, objective=best.objective, history=run.history,
                         objective_name=objective, bounds=free_bounds, stopped=run.stopped)
+
+
+def _design_value(u, orbit, robot, fluid, field, n_tr, config, objective, bounds):
+    """(objective, (status, orbit state)) at the unconstrained design `u`; `bounds` as a
+    tuple of (name, (lo, hi))."""
+    r, f = apply_design(robot, field, from_unconstrained(u, dict(bounds)))
+    return _objective(r, fluid, f, config, n_tr, objective, start=orbit)
+
+
+# The objective and its gradient in u, compiled once per static configuration (transient,
+# resolution, objective, box) and reused by every `optimize_design` call with it (a resumed
+# run, another start or robot).
+@functools.partial(jax.jit, static_argnames=("n_tr", "config", "objective", "bounds"))
+def _value_and_grad(u, orbit, robot, fluid, field, n_tr, config, objective, bounds):
+    return jax.value_and_grad(_design_value, has_aux=True)(
+        u, orbit, robot, fluid, field, n_tr, config, objective, bounds)
 
 
 MAX_BACKTRACKS = 8  # halvings towards the last ok iterate before a design run stops
@@ -367,11 +384,10 @@ def evaluate_designs(
 
     n_tr = np.array([transient(i) for i in range(m)], dtype=int)
 
-    def one(vals, n):
-        r, f = apply_design(robot, field, vals)
-        return objective_value(r, fluid, f, config, n, objective)
+    def batched(vals, n):
+        return _batched_objective(vals, robot, fluid, field, n_transient=n, config=config,
+                                  objective=objective)
 
-    batched = jax.jit(jax.vmap(one, in_axes=(0, None)), static_argnums=1)
     out = np.full(m, np.nan)
     status = np.zeros(m, dtype=np.int32)
     done = 0
@@ -384,3 +400,16 @@ def evaluate_designs(
         if callback is not None:
             callback(done)
     return out, n_tr, status
+
+
+def _one_design(vals, robot, fluid, field, n_transient, config, objective):
+    r, f = apply_design(robot, field, vals)
+    return objective_value(r, fluid, f, config, n_transient, objective)
+
+
+# Compiled once per static configuration (transient, resolution, objective) and batch shape,
+# and reused by every `evaluate_designs` call with it.
+@functools.partial(jax.jit, static_argnames=("n_transient", "config", "objective"))
+def _batched_objective(vals, robot, fluid, field, n_transient, config, objective):
+    return jax.vmap(lambda v: _one_design(v, robot, fluid, field, n_transient, config,
+                                          objective))(vals)

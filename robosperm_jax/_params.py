@@ -133,6 +133,8 @@ class Fluid(eqx.Module):
 TAIL_MODELS = ("small_deflection", "rod")
 SOLVERS = ("auto", "dense", "banded")
 TIME_ORDERS = (2, 3)
+DEFAULT_NODES, DEFAULT_STEPS = 24, 128
+DEFAULT_ACCURACY = 0.005  # SPEC 2: within 0.5 % of a refined reference
 
 
 class SimConfig(eqx.Module):
@@ -169,14 +171,24 @@ class SimConfig(eqx.Module):
     - `head_model`: the head's resistance (`head_resistance`): `"exact"`, the exact
       prolate-spheroid resistance, or `"paper"`, the slender-body Eqs 12-13 (13 % too much
       axial drag and 12 % too little axial torque for the paper's head). Default "exact".
+    - `accuracy`: the target on the mean speed's discretisation error, a fraction of
+      max(|U|, 1e-3 L f), -, or None. Where it is set, every concrete periodic-orbit run
+      (`simulate`, `mean_speed`, `sweep`) estimates its time and space error from two coarser
+      companion orbits and refines its resolution per point, starting from `n_nodes` and
+      `steps_per_cycle`, until the estimate is under the target (`_accuracy`; the status is
+      `inaccurate` where the ladder ends first). None: exactly the resolution given, no
+      estimate. Default "auto": 0.005 (SPEC 2's 0.5 %) when `n_nodes` and `steps_per_cycle`
+      are left at their defaults, None when either is set (a resolution you choose is the
+      one you get). Traced runs (inside jit / vmap / grad) use the resolution given:
+      `choose_resolution` finds a point's resolution to use there.
     - `periodic_tol`: the averaged cycles' speeds may differ from their mean by this fraction
       of max(|U|, 1e-3 L f) before the status is `not_periodic`; None skips the check (a field
       that is not periodic). Default 0.01 (the default transient leaves < 2e-4 over
       0.1-50 Hz, 1 and 5 Pa s).
     """
 
-    n_nodes: int = eqx.field(default=24, static=True)
-    steps_per_cycle: int = eqx.field(default=128, static=True)
+    n_nodes: int = eqx.field(default=DEFAULT_NODES, static=True)
+    steps_per_cycle: int = eqx.field(default=DEFAULT_STEPS, static=True)
     n_cycles: int | None = eqx.field(default=None, static=True)
     n_transient: int | None = eqx.field(default=None, static=True)
     shapes_per_cycle: int = eqx.field(default=32, static=True)
@@ -187,6 +199,19 @@ class SimConfig(eqx.Module):
     time_order: int = eqx.field(default=3, static=True)
     steady_state: PeriodicOrbit | Transient = eqx.field(default=PeriodicOrbit(), static=True)
     head_model: str = eqx.field(default="exact", static=True)
+    accuracy: float | str | None = eqx.field(default="auto", static=True)
+
+    @property
+    def accuracy_target(self) -> float | None:
+        """The accuracy target in force (fraction, -), or None for none (`accuracy`): "auto"
+        is 0.005 at the default resolution, None at a resolution set by hand; a `Transient`
+        run (the reference) has none."""
+        if not self.orbit:
+            return None
+        if self.accuracy == "auto":
+            default = (self.n_nodes, self.steps_per_cycle) == (DEFAULT_NODES, DEFAULT_STEPS)
+            return DEFAULT_ACCURACY if default else None
+        return self.accuracy
 
     def averaged_cycles(self, orbit: bool) -> int:
         """The periods averaged: `n_cycles`, or its default, 1 for a run that solves for the
@@ -222,6 +247,11 @@ class SimConfig(eqx.Module):
                 and not isinstance(self.periodic_tol, bool) and self.periodic_tol > 0):
             raise ValueError(f"SimConfig.periodic_tol = {self.periodic_tol!r} is invalid: valid "
                              "range is (0, inf) (a fraction, -) or None")
+        if self.accuracy != "auto" and self.accuracy is not None and not (
+                isinstance(self.accuracy, (int, float)) and not isinstance(self.accuracy, bool)
+                and 0 < self.accuracy < 1):
+            raise ValueError(f"SimConfig.accuracy = {self.accuracy!r} is invalid: valid values "
+                             "are a fraction in (0, 1), 'auto' or None")
         if not isinstance(self.timoshenko, bool):
             raise ValueError(f"SimConfig.timoshenko must be a bool, got {self.timoshenko!r}")
         if self.tail_model not in TAIL_MODELS:

@@ -9,7 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array
 
-from . import _periodic, _rod
+from . import _accuracy, _periodic, _rod
 from ._diagnostics import wave_fit
 from ._fields import SwitchingField
 from ._hydro import head_resistance, rft_coefficients
@@ -77,7 +77,14 @@ class Result(eqx.Module):
     #   periodic state (a symmetry: the lab geometry repeats; NaN for a transient run)
     orbit_state: State  # integrator state (scaled units) at the start of the averaged cycles:
     #   pass it as `start=` to a run at nearby parameters to continue from this orbit
+    speed_error: Array  # m/s, the bound |time part| + |space part| on mean_speed's
+    #   discretisation error (`_accuracy`; NaN where not estimated: SimConfig.accuracy None,
+    #   a transient run, or a traced one)
+    speed_error_time: Array  # m/s, signed estimate of the time-step part of U - U*
+    speed_error_space: Array  # m/s, signed estimate of the node-spacing part of U - U*
     n_transient: int = eqx.field(static=True)  # cycles simulated before averaging
+    n_nodes: int = eqx.field(static=True)  # the resolution this result was computed at
+    steps_per_cycle: int = eqx.field(static=True)
 
     @property
     def status_name(self) -> str:
@@ -308,8 +315,16 @@ def steady_run(step, state, config, n_transient, field, make_step=None, theta=No
                             "converged": converged, "roll": roll}
 
 
-@functools.partial(jax.jit, static_argnames=("config", "n_transient", "full"))
 def _run(robot, fluid, field, config, n_transient, full=True, start=None):
+    """One run at `config`'s resolution (no error control): a `Result` (`full`) or an
+    `Outcome`. Compiled once per resolution and options: the accuracy target, which does not
+    enter the run, is dropped from the compile key."""
+    return _run_program(robot, fluid, field, dataclasses.replace(config, accuracy=None),
+                        n_transient, full=full, start=start)
+
+
+@functools.partial(jax.jit, static_argnames=("config", "n_transient", "full"))
+def _run_program(robot, fluid, field, config, n_transient, full=True, start=None):
     robot, fluid, field = _guarded(robot, fluid, field)
     dtype = jnp.result_type(robot.tail_length, fluid.viscosity, field.frequency, float)
     s, grid, step = tail_setup(robot, fluid, field, config, dtype)
@@ -367,7 +382,9 @@ def _run(robot, fluid, field, config, n_transient, full=True, start=None):
         roll_rate=(jnp.asarray(jnp.nan, dtype) if orbit is None
                    else orbit["roll"] / s.period),
         orbit_state=orbit_state,
-        n_transient=n_transient,
+        speed_error=jnp.asarray(jnp.nan, dtype), speed_error_time=jnp.asarray(jnp.nan, dtype),
+        speed_error_space=jnp.asarray(jnp.nan, dtype),
+        n_transient=n_transient, n_nodes=config.n_nodes, steps_per_cycle=config.steps_per_cycle,
     )
 
 
@@ -511,6 +528,53 @@ def _settle(robot, fluid, field, config, n_transient, status):
         return None
 
 
+def _error_control(robot, fluid, field, config, first, full):
+    """`_accuracy.control` on a concrete run `first` (a `Result` if `full`, else an
+    `Outcome`): (the accepted run, its config, its `Estimate`, its status), or None where
+    there is no control (no target, a transient or traced run, a run that is not ok)."""
+    if (config.accuracy_target is None or not uses_orbit(field, config)
+            or _concrete_status(first.status) is not Status.ok
+            or not _accuracy.concrete((robot, fluid, field))):
+        return None
+
+    def run(cfg, start, run_full):
+        out = _run(robot, fluid, field, cfg, 0, full=run_full and full, start=start)
+        speed = out.mean_speed if isinstance(out, Result) else out.speed
+        return speed, out.status, out.orbit_state, out
+
+    speed = first.mean_speed if full else first.speed
+    return _accuracy.control(run, robot, fluid, field, config,
+                             (speed, first.status, first.orbit_state, first))
+
+
+def _with_estimate(result, first, estimate, status):
+    """`result` (a refined or the first `Result`) with the estimate and the status, its
+    `transient_time` counting the periods that led to it."""
+    nan = float("nan")
+    e = (nan, nan, nan) if estimate is None else (estimate.bound, estimate.time,
+                                                  estimate.space)
+    dtype = result.mean_speed.dtype
+    extra = 0.0 if result is first else first.transient_time
+    return eqx.tree_at(
+        lambda r: (r.speed_error, r.speed_error_time, r.speed_error_space, r.status,
+                   r.transient_time),
+        result, (*(jnp.asarray(v, dtype) for v in e), jnp.asarray(status, jnp.int32),
+                 result.transient_time + extra))
+
+
+def choose_resolution(robot, fluid, field, config=None):
+    """The `SimConfig` at the resolution that meets `config.accuracy` (default "auto": 0.5 %)
+    for this point, with error control off (`accuracy=None`): pass it to runs of this point
+    inside jit / vmap / grad, where the resolution cannot adapt. Concrete parameters.
+
+    **Returns:** `(config, result)`: the chosen config and the controlled `Result` (check its
+    `status`: `inaccurate` where the target was not met; `speed_error`, m/s)."""
+    config = SimConfig() if config is None else config
+    result = simulate(robot, fluid, field, config, throw=False)
+    chosen = _accuracy.at_resolution(config, result.n_nodes, result.steps_per_cycle)
+    return chosen, result
+
+
 def simulate(robot, fluid, field, config=None, *, throw=True, start=None) -> Result:
     """Simulate the robot swimming in `fluid` under `field` (SPEC 1, 3).
 
@@ -526,12 +590,21 @@ def simulate(robot, fluid, field, config=None, *, throw=True, start=None) -> Res
     **Returns:** a `Result` with the trajectory, orientation, tail shapes of the averaged
     cycles, the diagnostics of SPEC 1.9 and the failure status. `Result.n_transient` records
     the transient used.
+
+    Error control (`SimConfig.accuracy`, default "auto": 0.5 % at the default resolution): a
+    concrete periodic-orbit run estimates its discretisation error and is refined until the
+    estimate is under the target (`_accuracy`); the `Result` is the refined run's
+    (`Result.n_nodes`, `Result.steps_per_cycle`) with its `speed_error`, or `inaccurate`.
     """
     config = SimConfig() if config is None else config
     n_tr, start = _resolve_start(robot, fluid, field, config, start)
     result = _run(robot, fluid, field, config, n_tr, full=True, start=start)
     settled = _settle(robot, fluid, field, config, n_tr, result.status)
     result = result if settled is None else settled
+    controlled = _error_control(robot, fluid, field, config, result, full=True)
+    if controlled is not None:
+        out, _, estimate, status = controlled
+        result = _with_estimate(out[3], result, estimate, status)
     if throw:  # attached to the speed, so that under jit the check is part of the output
         checked = _raise_or_flag(result.mean_speed, result.status, result.failure_time)
         result = eqx.tree_at(lambda r: r.mean_speed, result, checked)
@@ -549,7 +622,8 @@ def mean_speed(robot, fluid, field, config=None, *, throw=True, start=None):
     returns `(speed, status)`: speed NaN where the status is not usable (`Status.usable`:
     `ok`, or `asynchronous`, whose speed is a long-time mean), so one bad point does not stop
     a batch. A concrete run that the engine does not converge on is settled by a long transient
-    (`asynchronous_fallback`). `start`: as for `simulate`.
+    (`asynchronous_fallback`), and one with an accuracy target is error-controlled as in
+    `simulate` (the speed is the refined run's). `start`: as for `simulate`.
     """
     config = SimConfig() if config is None else config
     n_tr, start = _resolve_start(robot, fluid, field, config, start)
@@ -557,6 +631,11 @@ def mean_speed(robot, fluid, field, config=None, *, throw=True, start=None):
     settled = _settle(robot, fluid, field, config, n_tr, out.status)
     speed, status, failure_time = (out.speed, out.status, out.failure_time) if settled is None \
         else (settled.mean_speed, settled.status, settled.failure_time)
+    controlled = _error_control(robot, fluid, field, config, settled if settled is not None
+                                else out, full=settled is not None)
+    if controlled is not None:
+        speed, status = controlled[0][0], jnp.asarray(controlled[3], jnp.int32)
+        failure_time = jnp.asarray(jnp.nan, jnp.result_type(speed))
     if throw:
         return _raise_or_flag(speed, status, failure_time)
     return jnp.where(_usable(status), speed, jnp.nan), status

@@ -57,6 +57,7 @@ class Status(enum.IntEnum):
     not_periodic = 4
     not_converged = 5
     asynchronous = 6
+    inaccurate = 7
 
     @property
     def usable(self) -> bool:
@@ -65,8 +66,8 @@ class Status(enum.IntEnum):
 
     @property
     def category(self) -> str:
-        """'ok', 'asynchronous', 'diverged' or 'outside_model'."""
-        if self in (Status.ok, Status.asynchronous):
+        """'ok', 'asynchronous', 'inaccurate', 'diverged' or 'outside_model'."""
+        if self in (Status.ok, Status.asynchronous, Status.inaccurate):
             return self.name
         return "diverged" if self is Status.diverged else "outside_model"
 
@@ -90,6 +91,9 @@ _MESSAGES = {
     Status.asynchronous: "asynchronous: no period-T orbit; the numbers are long-time means over "
                          f"{ASYNC_CYCLES} periods, whose {ASYNC_BLOCKS} blocks agree within "
                          f"{ASYNC_TOL:.0%}",
+    Status.inaccurate: "inaccurate: the estimated discretisation error of the mean speed is "
+                       "above SimConfig.accuracy at the finest resolution tried (or could not "
+                       "be estimated); Result.speed_error holds the estimate",
 }
 MESSAGES = tuple(_MESSAGES[s] for s in Status)
 

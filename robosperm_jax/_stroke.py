@@ -7,7 +7,10 @@ on the whole robot balance its buoyant weight (Eq 7 without the magnetic terms):
 - the tail, by resistive-force theory (Eq 5): f_k = -K_k (V + Omega x p_k + dp_k/dt),
   K = C_t t t^T + C_n (I - t t^T), integrated along the tail with |dp/dq| dq (SPEC 1.3);
 - the head (Eqs 9-13, or the exact spheroid, `head_resistance`): -D (V + Omega x c_h) at its
-  centre c_h and the torque -N Omega.
+  centre c_h and the torque -N Omega;
+- or, with `hydrodynamics="nonlocal"` (or a `Nonlocal`), regularized Stokeslets on the head's
+  surface and along the tail, coupled both ways (`_nonlocal`), which give the same (6, 6)
+  resistance and stroke load in place of the two above.
 With `orientation` the head's rotation is prescribed (whatever torque the field applies closes
 the torque balance) and the force balance gives V. Without it the motion is also torque-free,
 and the orientation is integrated from Omega (fourth-order Magnus); the lab frame is then the
@@ -25,9 +28,10 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from ._hydro import head_resistance, rft_coefficients
+from ._nonlocal import Nonlocal, nonlocal_resistance
 from ._rotation import expm_so3, hat
 
-HYDRODYNAMICS = ("rft",)
+HYDRODYNAMICS = ("rft", "nonlocal")
 _STENCIL = 7  # points of the time-difference stencils: sixth order
 
 
@@ -153,14 +157,19 @@ def stroke_speed(robot, fluid, times: Float[Array, " S"], tail_shapes: Float[Arr
       junction at the origin, tail along -x), as in `Result.tail_shape`.
     - `orientation`: (S, 3, 3) lab <- body rotations, as in `Result.orientation`, or None.
       With it the head's rotation is prescribed; without it the motion is torque-free too.
-    - `hydrodynamics`: `"rft"`, the tail's resistive-force theory (Eq 5).
-    - `head_model`: `"exact"` or `"paper"` (`head_resistance`).
+    - `hydrodynamics`: `"rft"`, the tail's resistive-force theory (Eq 5) beside the head's
+      resistance; `"nonlocal"`, regularized Stokeslets on the head's surface and along the
+      tail with the head-tail interaction (`Nonlocal()`'s default resolution); or a
+      `Nonlocal` with its own resolution.
+    - `head_model`: `"exact"` or `"paper"` (`head_resistance`), for `"rft"` only.
     - `gravity`: include the buoyant weights of head and tail (needs `orientation`, which
       says where down is; lab z is up). Default True.
 
     **Returns:** a `StrokeResult`; `mean_speed` in m/s.
     """
-    if hydrodynamics not in HYDRODYNAMICS:
+    if isinstance(hydrodynamics, str) and hydrodynamics == "nonlocal":
+        hydrodynamics = Nonlocal()
+    if not isinstance(hydrodynamics, Nonlocal) and hydrodynamics not in HYDRODYNAMICS:
         raise ValueError(f"stroke_speed hydrodynamics must be one of {HYDRODYNAMICS}, got "
                          f"{hydrodynamics!r}")
     times = jnp.asarray(times)
@@ -182,10 +191,14 @@ def stroke_speed(robot, fluid, times: Float[Array, " S"], tail_shapes: Float[Arr
     n_head = jnp.stack([n_x, n_yz, n_yz]).astype(times.dtype)
     a = robot.head_semi_axes[0]
     c_h = jnp.stack([a, 0.0 * a, 0.0 * a]).astype(times.dtype)
-    resist, k, proj = jax.vmap(_resistance, in_axes=(0, None, None, None, None, None))(
-        shapes, c_t, c_n, d_head, n_head, c_h)
-    # The stroke's own drag, as a load on [V; Omega]: -sum_k P_k^T K_k dp_k/dt.
-    stroke_load = -jnp.einsum("skia,skij,skj->sa", proj, k, shape_rate)
+    if isinstance(hydrodynamics, Nonlocal):
+        resist, stroke_load = nonlocal_resistance(robot, fluid, shapes, shape_rate,
+                                                  hydrodynamics)
+    else:
+        resist, k, proj = jax.vmap(_resistance, in_axes=(0, None, None, None, None, None))(
+            shapes, c_t, c_n, d_head, n_head, c_h)
+        # The stroke's own drag, as a load on [V; Omega]: -sum_k P_k^T K_k dp_k/dt.
+        stroke_load = -jnp.einsum("skia,skij,skj->sa", proj, k, shape_rate)
 
     if orientation is None:
         xi = jnp.linalg.solve(resist, stroke_load[..., None])[..., 0]  # force- and torque-free

@@ -21,6 +21,7 @@ import jax.flatten_util
 import jax.numpy as jnp
 import numpy as np
 
+from . import _accuracy
 from ._batch import chunks, transient_for
 from ._diagnostics import sperm_number
 from ._fields import AbstractField, HelicalField
@@ -39,7 +40,12 @@ DIAGNOSTICS = {
     "lateral_drift": ("m/s", "horizontal velocity across the heading"),
     "sinking_velocity": ("m/s", "downward velocity"),
     "max_field_angle": ("rad", "largest angle between the head axis and the field (its lag)"),
+    # With error control (SimConfig.accuracy), stored for every point:
+    "speed_error": ("m/s", "bound on mean_speed's estimated discretisation error"),
+    "n_nodes": ("-", "tail nodes the point was computed at"),
+    "steps_per_cycle": ("-", "time steps per period the point was computed at"),
 }
+CONTROL = ("speed_error", "n_nodes", "steps_per_cycle")  # filled by the error control
 UNITS = {
     "viscosity": "Pa s", "density": "kg/m^3", "gravity": "m/s^2", "frequency": "Hz",
     "strength": "T", "sweep": "rad", "cone_angle": "rad", "heading": "rad",
@@ -112,7 +118,10 @@ def sweep(
     - `fields`: one field, or {mode name: field} (e.g. {"planar": PlanarField(),
       "helical": HelicalField()}) for a `mode` dimension.
     - `config`: resolution; `n_transient=None` chooses each point's transient from the
-      physics (`transient_cycles`, rounded up to a bucket); the value used is stored.
+      physics (`transient_cycles`, rounded up to a bucket); the value used is stored. With an
+      accuracy target (`SimConfig.accuracy`, default "auto") every ok point is error-
+      controlled as in `simulate`, batched by resolution: `speed_error` (m/s), `n_nodes`
+      and `steps_per_cycle` are stored per point (and `mean_speed` always).
     - `grid`: {parameter name: 1-D values, SI units}: any field of Robot, Fluid or the fields.
       A parameter only some fields have (sweep, cone_angle) leaves the others unchanged.
     - `diagnostics`: names of `DIAGNOSTICS`; `"sperm_number"` adds the standard Sp.
@@ -142,6 +151,13 @@ def sweep(
         if d not in DIAGNOSTICS:
             raise ValueError(f"unknown diagnostic {d!r}; choose from {tuple(DIAGNOSTICS)} "
                              "or 'sperm_number'")
+    controlled = config.accuracy_target is not None and all(
+        uses_orbit(f, config) for f in fields.values())
+    if controlled:  # the error control needs the speed and stores its estimate
+        want = list(dict.fromkeys(["mean_speed", *want, *CONTROL]))
+    else:
+        want = [d for d in want if d not in CONTROL]
+    computed = [d for d in want if d not in CONTROL]
     axes = {n: np.asarray(grid[n], dtype=float).reshape(-1) for n in names}
     shape = (len(fields),) + tuple(len(a) for a in axes.values())
     total = int(np.prod(shape))
@@ -181,7 +197,7 @@ def sweep(
     for p in points:
         r, f, fl = _build(robot, fluid, fields[mode_names[p[0]]], point_values(p))
         keys.append((p[0], int(transient_for(r, f, fl, config)), False))
-    full = any(d != "mean_speed" for d in want)
+    full = any(d != "mean_speed" for d in computed)
     finished = int(done.sum())
     if callback is not None:
         callback(finished, total)
@@ -198,7 +214,7 @@ def sweep(
                 r, f, fl = _build(robot, fluid, field, vals)
                 out = _run(r, f, fl, config, n, full=full,
                            start=ravel.unravel(start) if continued else None)
-                vals = ({d: getattr(out, d) for d in want} if full
+                vals = ({d: getattr(out, d) for d in computed} if full
                         else {"mean_speed": out.speed})
                 bad = out.status != Status.ok if mask_failures else (
                     out.status == Status.diverged)
@@ -211,8 +227,9 @@ def sweep(
         starts = jnp.asarray(np.stack([orbit_state[_before(p, cont)] if continued
                                        else orbit_state[p] for p in padded]))
         out = {d: np.asarray(v)[:len(part)] for d, v in compiled[key](batch, starts).items()}
+        fresh = [p for i, p in enumerate(part) if out["status"][i] == Status.ok]
         for i, p in enumerate(part):
-            for d in want:
+            for d in computed:
                 values[d][p] = out[d][i]
             status[p], fail_t[p] = out["status"][i], out["failure_time"][i]
             orbit_state[p] = out["orbit_state"][i]
@@ -220,6 +237,8 @@ def sweep(
             done[p] = True
             if status[p] == Status.not_converged:  # a long transient may settle it
                 settle(p, m, n)
+        if controlled:
+            control(fresh, m)
 
     def settle(p, m, n):
         """The asynchronous fallback (`Status.asynchronous`) of an unconverged point."""
@@ -230,9 +249,96 @@ def sweep(
             return
         code = Status(int(res.status))
         bad = not code.usable if mask_failures else code is Status.diverged
-        for d in want:
+        for d in computed:
             values[d][p] = np.nan if bad else float(getattr(res, d))
         status[p], fail_t[p] = int(code), float(res.failure_time)
+
+    runners = {}
+
+    def batched(cfg, m, full_run, vals, starts):
+        """One vmapped run at `cfg` of the points `vals` from `starts` (a batched State),
+        padded to a power of two (few programs); NumPy outputs."""
+        key = (cfg, m, full_run)
+        if key not in runners:
+            def one(v, start, field=fields[mode_names[m]]):
+                r, f, fl = _build(robot, fluid, field, v)
+                out = _run(r, f, fl, cfg, 0, full=full_run, start=start)
+                res = {d: getattr(out, d) for d in computed} if full_run else {}
+                res["mean_speed"] = out.mean_speed if full_run else out.speed
+                return {**res, "status": out.status, "failure_time": out.failure_time,
+                        "orbit_state": out.orbit_state}
+
+            runners[key] = jax.jit(jax.vmap(one))
+        k = len(vals)
+        size = max(ndev, 1 << (k - 1).bit_length())
+        pad = lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], size - k, 0)])  # noqa: E731
+        batch = _shard({n: np.array([v[n] for v in vals] + [vals[-1][n]] * (size - k))
+                        for n in names}, ndev)
+        out = runners[key](batch, jax.tree_util.tree_map(pad, starts))
+        return jax.tree_util.tree_map(lambda a: np.asarray(a)[:k], out)
+
+    def stack(states):
+        return jax.tree_util.tree_map(lambda *a: jnp.stack(a), *states)
+
+    def control(pts, m):
+        """Error control of a chunk's ok points (`_accuracy`): estimates from the two
+        companions of each point's resolution, batched by resolution; points above the
+        target refined (batched by their new resolution) and estimated again."""
+        target = config.accuracy_target
+        level = {p: config for p in pts}
+        state = {p: ravel.unravel(jnp.asarray(orbit_state[p])) for p in pts}
+        speed = {p: float(values["mean_speed"][p]) for p in pts}
+        for index in range(_accuracy.MAX_LEVELS + 1):
+            refine = {}
+            for cfg in dict.fromkeys(level[p] for p in pts):
+                group = [p for p in pts if level[p] == cfg]
+                vals = [point_values(p) for p in group]
+                comp = []
+                for c in _accuracy.companions(cfg):
+                    starts = _accuracy.regrid(stack([state[p] for p in group]), cfg, c)
+                    out = batched(c, m, False, vals, starts)
+                    comp.append(np.where(out["status"] == Status.ok, out["mean_speed"], np.nan))
+                for i, p in enumerate(group):
+                    e_t, e_s = _accuracy.split_error(cfg, speed[p], comp[0][i], comp[1][i])
+                    floor = _accuracy.SPEED_FLOOR * float(np.asarray(_build(
+                        robot, fluid, fields[mode_names[m]], vals[i])[0].tail_length)) * float(
+                        np.asarray(_build(robot, fluid, fields[mode_names[m]],
+                                          vals[i])[2].frequency))
+                    tol = max(abs(speed[p]), floor) * target
+                    est = _accuracy.Estimate(e_t, e_s, tol)
+                    values["speed_error"][p] = est.bound
+                    values["n_nodes"][p], values["steps_per_cycle"][p] = (
+                        cfg.n_nodes, cfg.steps_per_cycle)
+                    if est.ok:
+                        continue
+                    if not np.isfinite(est.bound):
+                        e_t = e_s = 4.0 * tol
+                    nxt = _accuracy.next_resolution(cfg, e_t, e_s, tol)
+                    if nxt is None or index == _accuracy.MAX_LEVELS:
+                        status[p] = Status.inaccurate
+                        if mask_failures:
+                            for d in computed:
+                                values[d][p] = np.nan
+                        continue
+                    refine[p] = _accuracy.at_resolution(config, *nxt)
+            pts = []
+            for cfg in dict.fromkeys(refine.values()):
+                group = [p for p in refine if refine[p] == cfg]
+                starts = stack([_accuracy.regrid(state[p], level[p], cfg) for p in group])
+                out = batched(cfg, m, full, [point_values(p) for p in group], starts)
+                for i, p in enumerate(group):
+                    code = Status(int(out["status"][i]))
+                    status[p], fail_t[p] = int(code), out["failure_time"][i]
+                    bad = code is not Status.ok if mask_failures else code is Status.diverged
+                    for d in computed:
+                        values[d][p] = np.nan if bad else out[d][i]
+                    if code is Status.ok:
+                        pts.append(p)
+                        level[p], speed[p] = cfg, float(out["mean_speed"][i])
+                        state[p] = jax.tree_util.tree_map(lambda a, i=i: jnp.asarray(a[i]),
+                                                          out["orbit_state"])
+            if not pts:
+                return
 
     # Continuation (the periodic-orbit engine, one process): along the longest grid axis the
     # first point of each line starts from rest, every later one from its predecessor's orbit,

@@ -66,6 +66,11 @@ def _add_model_flags(p, many=False):
     p.add_argument("--nodes", type=int, default=24, help="tail nodes (default 24)")
     p.add_argument("--steps-per-cycle", type=int, default=128,
                    help="time steps per field period (default 128)")
+    p.add_argument("--accuracy", default="auto",
+                   help="target on the mean speed's discretisation error, a fraction: the "
+                        "resolution is refined per run until the estimate is under it; 'none' "
+                        "keeps --nodes and --steps-per-cycle exactly (default 'auto': 0.005 at "
+                        "the default resolution, none at one you set)")
     p.add_argument("--cycles", type=int, default=None,
                    help="averaged periods (default 1 on the solved periodic orbit, 5 after a "
                         "transient)")
@@ -134,8 +139,18 @@ def _model(args, mode, viscosity, frequency):
     config = rsj.SimConfig(n_nodes=args.nodes, steps_per_cycle=args.steps_per_cycle,
                            n_cycles=args.cycles, n_transient=args.transient,
                            tail_model=args.tail_model, steady_state=steady,
-                           head_model=args.head_model)
+                           head_model=args.head_model, accuracy=_accuracy(args.accuracy))
     return rsj.Robot(**robot_kw), rsj.Fluid(viscosity=viscosity), field, config
+
+
+def _accuracy(text):
+    if text in ("auto", "none"):
+        return None if text == "none" else "auto"
+    try:
+        return float(text)
+    except ValueError:
+        raise ValueError(f"--accuracy must be a fraction, 'auto' or 'none', got {text!r}") \
+            from None
 
 
 def cmd_simulate(args):
@@ -156,6 +171,9 @@ def cmd_simulate(args):
         "lateral_drift_um_s": float(res.lateral_drift) * 1e6,
         "sinking_velocity_um_s": float(res.sinking_velocity) * 1e6,
         "sperm_number": float(rsj.sperm_number(robot, fluid, args.frequency, mode=args.mode)),
+        "speed_error_um_s": float(res.speed_error) * 1e6,
+        "n_nodes": res.n_nodes,
+        "steps_per_cycle": res.steps_per_cycle,
         "n_transient": res.n_transient,
         "orbit_iterations": int(res.orbit_iterations),
         "orbit_residual": float(res.orbit_residual),

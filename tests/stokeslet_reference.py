@@ -66,3 +66,78 @@ def extrapolated_spheroid_resistance(a, b, mu, n):
     coarse, h1 = spheroid_resistance(a, b, mu, n)
     fine, h2 = spheroid_resistance(a, b, mu, 2 * n)
     return (h1 * fine - h2 * coarse) / (h1 - h2)
+
+
+# --- The whole robot: a prescribed stroke ------------------------------------------------------
+# The same flow model as the library's nonlocal hydrodynamics, discretised independently: the
+# head as above (blob 0.3 h, no correction, extrapolated in h), the tail as a line of
+# regularized Stokeslets with eps = sqrt(e) r (the blob that makes the line Johnson's
+# slender-body theory: the straight-segment integrals of the blob give
+# [2 t t L_eps + (I - t t)(L_eps + 2)] f / (8 pi mu) against Johnson's
+# [(I + t t) L_r + (I - 3 t t)] f / (8 pi mu), equal when L_eps = L_r - 1), at points taken on
+# the analytic centreline itself, the head-tail pairs with eps^2 the mean of the two; the
+# rigid motion, the force balance and the deformation velocity written out as one dense
+# bordered system per instant, with the stroke's rates differentiated analytically.
+
+
+def pair_matrix(x, y, eps, mu):
+    """(3n, 3m) velocities at x per unit point forces at y, blob eps (scalar)."""
+    d = x[:, None, :] - y[None, :, :]
+    r2 = np.einsum("ijk,ijk->ij", d, d)
+    den = (r2 + eps**2) ** 1.5
+    m = (np.eye(3) * ((r2 + 2 * eps**2) / den)[..., None, None]
+         + d[..., :, None] * d[..., None, :] / den[..., None, None])
+    return m.transpose(0, 2, 1, 3).reshape(3 * len(x), 3 * len(y)) / (8 * np.pi * mu)
+
+
+def robot_velocity(head_points, head_eps, tail_points, tail_rates, tail_eps, omega, mu):
+    """The junction velocity V (3,) of the robot whose points move with V + omega x x (+ the
+    tail's rates) and on which the fluid's force vanishes (its torque is whatever keeps the
+    prescribed omega): M F - [I] V = omega x x + u_def, sum F = 0."""
+    cross_eps = np.sqrt(0.5 * (head_eps**2 + tail_eps**2))
+    nh, nt = len(head_points), len(tail_points)
+    n = nh + nt
+    a = np.zeros((3 * n + 3, 3 * n + 3))
+    a[:3 * nh, :3 * nh] = pair_matrix(head_points, head_points, head_eps, mu)
+    a[3 * nh:3 * n, 3 * nh:3 * n] = pair_matrix(tail_points, tail_points, tail_eps, mu)
+    a[:3 * nh, 3 * nh:3 * n] = pair_matrix(head_points, tail_points, cross_eps, mu)
+    a[3 * nh:3 * n, :3 * nh] = a[:3 * nh, 3 * nh:3 * n].T
+    translation = np.tile(np.eye(3), (n, 1))
+    a[:3 * n, 3 * n:] = -translation
+    a[3 * n:, :3 * n] = translation.T
+    points = np.concatenate([head_points, tail_points])
+    rhs = np.concatenate([np.cross(omega, points)
+                          + np.concatenate([np.zeros((nh, 3)), tail_rates]), ]).ravel()
+    return np.linalg.solve(a, np.concatenate([rhs, np.zeros(3)]))[3 * n:]
+
+
+def stroke_mean_velocity(a, b, tail_radius, mu, stroke, rotation, n_head, n_tail, n_times,
+                         blob=0.3):
+    """Lab mean velocity (3,) of the head centre over one period (1 s) of the stroke:
+    `stroke(q, t)` -> body-frame tail positions and their time derivatives at the tail's
+    parameter q in [0, 1] (the junction at q = 0); `rotation(t)` -> (R lab <- body, body
+    angular velocity). Head: n_head points, blob `blob` times the spacing; tail: the midpoints
+    of n_tail equal intervals of q; time: the periodic trapezoid on n_times instants."""
+    surface, area = spheroid_points(a, b, n_head)
+    head = surface + np.array([a, 0.0, 0.0])  # the junction is a behind the head's centre
+    spacing = np.sqrt(area / n_head)
+    q = (np.arange(n_tail) + 0.5) / n_tail
+    total = np.zeros(3)
+    for t in np.arange(n_times) / n_times:
+        points, rates = stroke(q, t)
+        rot, omega = rotation(t)
+        v = robot_velocity(head, blob * spacing, points, rates, np.sqrt(np.e) * tail_radius,
+                           omega, mu)
+        total += rot @ (v + np.cross(omega, [a, 0.0, 0.0]))
+    return total / n_times
+
+
+def extrapolated_stroke_mean_velocity(a, b, tail_radius, mu, stroke, rotation, n_head, n_tail,
+                                      n_times):
+    """Richardson extrapolation (first order in the head's spacing) of n_head and 2 n_head."""
+    coarse = stroke_mean_velocity(a, b, tail_radius, mu, stroke, rotation, n_head, n_tail,
+                                  n_times)
+    fine = stroke_mean_velocity(a, b, tail_radius, mu, stroke, rotation, 2 * n_head, n_tail,
+                                n_times)
+    h1, h2 = 1.0, np.sqrt(0.5)  # spacing ~ n^(-1/2)
+    return (h1 * fine - h2 * coarse) / (h1 - h2), coarse, fine

@@ -105,8 +105,11 @@ def test_banded_step_gradient_equals_the_dense_one():
 
 def test_simulations_agree_across_solvers(n_nodes=24):  # the default: "auto" is the block solve
     robot, fluid, field = rsj.Robot(), rsj.Fluid(), rsj.PlanarField()
+    # On the transient reference, whose three programs compile about three times faster than
+    # the periodic-orbit engine's: the engine's period map is the same `tail_setup` step for
+    # the same `solver`, scanned over a period, so its runs agree where the steps agree.
     cfg = dict(n_nodes=n_nodes, steps_per_cycle=64, shapes_per_cycle=8, n_cycles=1,
-               n_transient=1, periodic_tol=None)
+               n_transient=1, periodic_tol=None, steady_state=rsj.Transient())
     dense = rsj.simulate(robot, fluid, field, rsj.SimConfig(solver="dense", **cfg), throw=False)
     for solver in ("banded", "auto"):
         other = rsj.simulate(robot, fluid, field, rsj.SimConfig(solver=solver, **cfg),

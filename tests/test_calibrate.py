@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 import robosperm_jax as rsj
+from robosperm_jax import _calibrate
 from robosperm_jax._calibrate import model_speed
 
 TINY = rsj.SimConfig(n_nodes=12, steps_per_cycle=64, shapes_per_cycle=16, n_cycles=1,
@@ -29,11 +30,33 @@ def synthetic(robot, planar, helical, rel_sigma=0.02, conditions=CONDITIONS, con
     return out
 
 
-def test_fit_recovers_the_moment_and_cone_angle_and_scales_its_uncertainty():
-    truth_m, truth_cone = 0.7e-9, 0.9
-    meas = synthetic(rsj.Robot(magnetic_moment=truth_m), rsj.PlanarField(),
-                     rsj.HelicalField(cone_angle=truth_cone), config=TINY_TRANSIENT)
-    res = rsj.calibrate(meas, config=TINY_TRANSIENT, free=("magnetic_moment", "cone_angle"))
+@pytest.fixture(scope="module", autouse=True)
+def _release_fit_programs():
+    """The fits' compiled programs (`_calibrate` keeps them for later fits) are shared by this
+    module's tests only: dropped after them, as they were after each fit (each program holds
+    about a thousand memory mappings, see conftest.py)."""
+    yield
+    _calibrate._residual_and_status.clear_cache()
+    _calibrate._residual_jacobian.clear_cache()
+
+
+# The fit of the moment and the cone angle to speeds simulated at (0.7e-9 A m^2, 0.9 rad):
+# computed once per test process, checked by the recovery test and the reference of the
+# resume test (both run its compiled programs: `_calibrate` shares them between fits).
+FIT_A = dict(config=TINY_TRANSIENT, free=("magnetic_moment", "cone_angle"))
+TRUTH_A = (0.7e-9, 0.9)
+
+
+@pytest.fixture(scope="module")
+def fit_a():
+    meas = synthetic(rsj.Robot(magnetic_moment=TRUTH_A[0]), rsj.PlanarField(),
+                     rsj.HelicalField(cone_angle=TRUTH_A[1]), config=TINY_TRANSIENT)
+    return meas, rsj.calibrate(meas, **FIT_A)
+
+
+def test_fit_recovers_the_moment_and_cone_angle_and_scales_its_uncertainty(fit_a):
+    truth_m, truth_cone = TRUTH_A
+    meas, res = fit_a
     assert res.values["magnetic_moment"] == pytest.approx(truth_m, rel=1e-5)
     assert res.values["cone_angle"] == pytest.approx(truth_cone, rel=1e-5)
     assert res.chi2 < 1e-8 and res.at_bound == ()
@@ -43,9 +66,28 @@ def test_fit_recovers_the_moment_and_cone_angle_and_scales_its_uncertainty():
     # Started at the solution (the standard deviations come from the Jacobian there).
     res2 = rsj.calibrate(wide, rsj.Robot(magnetic_moment=res.values["magnetic_moment"]),
                          helical=rsj.HelicalField(cone_angle=res.values["cone_angle"]),
-                         config=TINY_TRANSIENT, free=("magnetic_moment", "cone_angle"))
+                         **FIT_A)
     for n in res.names:
         assert res2.std[n] == pytest.approx(2 * res.std[n], rel=1e-3)
+
+
+def test_an_interrupted_calibration_resumes_to_the_same_fit(fit_a, tmp_path):
+    meas, reference = fit_a  # the uninterrupted fit
+    assert len(reference.history) >= 3
+    path = tmp_path / "fit.ckpt"
+
+    def interrupt(step, chi2, values):
+        if step == 2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        rsj.calibrate(meas, **FIT_A, checkpoint=path, callback=interrupt)
+    seen = []
+    resumed = rsj.calibrate(meas, **FIT_A, checkpoint=path,
+                            callback=lambda step, chi2, values: seen.append(step))
+    assert seen[0] == 3  # continued after the two saved steps
+    assert resumed.history == reference.history
+    assert resumed.values == reference.values and resumed.chi2 == reference.chi2
 
 
 def test_a_moment_beyond_its_bound_is_reported_at_the_bound():
@@ -63,26 +105,3 @@ def test_a_moment_beyond_its_bound_is_reported_at_the_bound():
 def test_unknown_calibration_parameter_raises():
     with pytest.raises(ValueError, match="cannot calibrate"):
         rsj.calibrate([], config=TINY, free=("head_colour",))
-
-
-def test_an_interrupted_calibration_resumes_to_the_same_fit(tmp_path):
-    meas = synthetic(rsj.Robot(magnetic_moment=0.7e-9), rsj.PlanarField(), rsj.HelicalField(),
-                     conditions=CONDITIONS[:2],  # one parameter: two speeds suffice
-                     config=TINY_TRANSIENT)
-    kwargs = dict(config=TINY_TRANSIENT, free=("magnetic_moment",))
-    reference = rsj.calibrate(meas, **kwargs)
-    assert len(reference.history) >= 3
-    path = tmp_path / "fit.ckpt"
-
-    def interrupt(step, chi2, values):
-        if step == 2:
-            raise KeyboardInterrupt
-
-    with pytest.raises(KeyboardInterrupt):
-        rsj.calibrate(meas, **kwargs, checkpoint=path, callback=interrupt)
-    seen = []
-    resumed = rsj.calibrate(meas, **kwargs, checkpoint=path,
-                            callback=lambda step, chi2, values: seen.append(step))
-    assert seen[0] == 3  # continued after the two saved steps
-    assert resumed.history == reference.history
-    assert resumed.values == reference.values and resumed.chi2 == reference.chi2

@@ -2,19 +2,39 @@
 
 import dataclasses
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 import robosperm_jax as rsj
+from robosperm_jax import _design
 from robosperm_jax._batch import bucket_transient
-from robosperm_jax._design import from_unconstrained, to_unconstrained
+from robosperm_jax._design import _value_and_grad, from_unconstrained, to_unconstrained
 from robosperm_jax._simulate import _run
 
 TINY = rsj.SimConfig(n_nodes=12, steps_per_cycle=64, shapes_per_cycle=16, n_cycles=1,
                      n_transient=2)
 BOUNDS = {"tail_length": (50e-6, 1000e-6), "frequency": (0.1, 50.0)}
+# Batched evaluation on the transient reference with transients from the physics: what is
+# checked (the objectives' rescaling, the grouping by bucket, padding and scattering back)
+# happens outside the simulation and does not depend on its engine, and the transient
+# reference compiles about three times faster than the periodic-orbit engine.
+BATCH = rsj.SimConfig(n_nodes=12, steps_per_cycle=64, shapes_per_cycle=16, n_cycles=1,
+                      steady_state=rsj.Transient())
+# The soft-tail box of the tests of the optimiser's gradient and of iterates outside the
+# model: with the same box, resolution and objective they run one compiled program
+# (`_design._value_and_grad`, shared within a test process).
+SOFT_BOX = {"tail_length": (100e-6, 1000e-6)}
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _release_design_programs():
+    """The design programs (`_design` keeps them for later runs) are shared by this module's
+    tests only: dropped after them, as they were after each run (each program holds about a
+    thousand memory mappings, see conftest.py)."""
+    yield
+    _design._value_and_grad.clear_cache()
+    _design._batched_objective.clear_cache()
 
 
 def test_reparameterisation_round_trips_and_never_leaves_the_box():
@@ -37,11 +57,13 @@ def test_transient_buckets_round_up():
 
 def test_objectives_are_the_speed_rescaled():
     robot, fluid, field = rsj.Robot(), rsj.Fluid(), rsj.PlanarField(frequency=2.0)
-    values, _, _ = rsj.evaluate_designs(robot, fluid, field, TINY, {"frequency": [2.0]})
-    per_cycle, _, _ = rsj.evaluate_designs(robot, fluid, field, TINY, {"frequency": [2.0]},
+    # (At 2 Hz, BATCH's 'speed' program is one of the batched test's below.)
+    values, _, _ = rsj.evaluate_designs(robot, fluid, field, BATCH, {"frequency": [2.0]})
+    per_cycle, _, _ = rsj.evaluate_designs(robot, fluid, field, BATCH, {"frequency": [2.0]},
                                         objective="body_lengths_per_cycle")
-    per_b, _, _ = rsj.evaluate_designs(robot, fluid, field, TINY, {"frequency": [2.0]},
+    per_b, _, _ = rsj.evaluate_designs(robot, fluid, field, BATCH, {"frequency": [2.0]},
                                     objective="speed_per_strength")
+    assert np.isfinite(values[0]) and values[0] != 0
     total = float(robot.tail_length + robot.head_length)
     np.testing.assert_allclose(per_cycle[0], values[0] / (total * 2.0), rtol=1e-12)
     np.testing.assert_allclose(per_b[0], values[0] / float(field.strength), rtol=1e-12)
@@ -51,15 +73,16 @@ def test_batched_evaluation_matches_single_runs_across_transient_buckets():
     """Points fall in different transient buckets and are padded to batch shapes: each value
     must equal its own unbatched simulation with the transient reported for it (the
     transient reference: the engine's warm-up is 4 periods at all of them)."""
-    cfg = rsj.SimConfig(n_nodes=12, steps_per_cycle=64, shapes_per_cycle=16, n_cycles=1,
-                        steady_state=rsj.Transient())
     robot, fluid, field = rsj.Robot(), rsj.Fluid(), rsj.PlanarField()
-    freqs = np.array([0.3, 1.0, 2.5, 4.0, 6.0])
-    values, n_tr, status = rsj.evaluate_designs(robot, fluid, field, cfg, {"frequency": freqs},
-                                                chunk=2)
-    assert len(set(n_tr.tolist())) >= 2
+    # Three buckets (4, 16 and 8 periods), out of order; the three points of the 4-period
+    # bucket make one chunk of 4, padded.
+    freqs = np.array([0.3, 2.0, 0.5, 1.0, 0.6])
+    values, n_tr, status = rsj.evaluate_designs(robot, fluid, field, BATCH,
+                                                {"frequency": freqs}, chunk=4)
+    assert n_tr.tolist() == [4, 16, 4, 8, 4]
     for f, v, n in zip(freqs, values, n_tr, strict=True):
-        single = _run(robot, fluid, rsj.PlanarField(frequency=f), cfg, int(n), full=False).speed
+        single = _run(robot, fluid, rsj.PlanarField(frequency=f), BATCH, int(n),
+                      full=False).speed
         np.testing.assert_allclose(v, float(single), rtol=1e-10)
 
 
@@ -75,25 +98,16 @@ def test_optimiser_climbs_and_stays_in_bounds():
     # Continuation: every iterate after the first starts from its predecessor's orbit (no
     # warm-up), and lands on the orbit a cold start finds.
     assert [h.n_transient for h in res.history[1:]] == [0] * (len(res.history) - 1)
+    # The cold start: the program of the run's first iterate (warm-up from rest, then the
+    # orbit's solve; no second compile), at the last iterate's design.
     last = res.history[-1]
-    cold = rsj.mean_speed(robot, fluid, rsj.PlanarField(frequency=last.values["frequency"]),
-                          TINY)
+    box = {"frequency": (0.2, 3.0)}
+    u = to_unconstrained({"frequency": jnp.asarray(last.values["frequency"])}, box)
+    (cold, (status, _)), _ = _value_and_grad(u, None, robot, fluid, field, n_tr=2,
+                                             config=TINY, objective="speed",
+                                             bounds=tuple(box.items()))
+    assert int(status) == rsj.Status.ok
     assert last.objective == pytest.approx(float(cold), rel=1e-6)
-
-
-def test_gradient_of_the_design_objective_matches_finite_differences():
-    """The optimiser's gradient (through the sigmoid-log reparameterisation) is right."""
-    fluid, field = rsj.Fluid(), rsj.PlanarField()
-
-    def f(u):
-        x = from_unconstrained({"tail_length": u}, BOUNDS)
-        r = rsj.Robot(tail_length=x["tail_length"])
-        return _run(r, fluid, field, TINY, 2, full=False).speed * 1e6
-
-    u0, h = jnp.asarray(-0.7), 1e-5
-    g = float(jax.grad(f)(u0))
-    fd = (float(f(u0 + h)) - float(f(u0 - h))) / (2 * h)
-    np.testing.assert_allclose(g, fd, rtol=1e-4)
 
 
 @pytest.mark.parametrize("kwargs, match", [
@@ -108,16 +122,36 @@ def test_bad_design_requests_raise(kwargs, match):
                             **kwargs)
 
 
+def test_gradient_of_the_design_objective_matches_finite_differences():
+    """The optimiser's gradient (through the sigmoid-log reparameterisation) is right: the
+    program `optimize_design` runs, its gradient at u0 against central differences of its
+    value (one compile; the same program as the next tests' first iterate)."""
+    fluid, field = rsj.Fluid(), rsj.PlanarField()
+    box = tuple((n, b) for n, b in SOFT_BOX.items())
+
+    def f(u):
+        (value, _), grad = _value_and_grad({"tail_length": jnp.asarray(u, jnp.float64)}, None,
+                                           rsj.Robot(), fluid, field, n_tr=2, config=TINY,
+                                           objective="speed", bounds=box)
+        return float(value) * 1e6, float(grad["tail_length"]) * 1e6
+
+    u0, h = -1.9, 1e-5  # a 135 um tail
+    g = f(u0)[1]
+    fd = (f(u0 + h)[0] - f(u0 - h)[0]) / (2 * h)
+    assert g != 0
+    np.testing.assert_allclose(g, fd, rtol=1e-4)
+
+
 def _u(h):
     return float(to_unconstrained({"tail_length": jnp.asarray(h.values["tail_length"])},
-                                  {"tail_length": (100e-6, 1000e-6)})["tail_length"])
+                                  SOFT_BOX)["tail_length"])
 
 
 def test_an_iterate_outside_the_model_is_stepped_back_half_way():
     # A soft tail: lengths beyond ~150 um bend past the small-deflection range (slope > 1).
     res = rsj.optimize_design(rsj.Robot(youngs_modulus=1e8), rsj.Fluid(), rsj.PlanarField(),
                               TINY, free=("tail_length",), start={"tail_length": 130e-6},
-                              bounds={"tail_length": (100e-6, 1000e-6)}, steps=8,
+                              bounds=SOFT_BOX, steps=8,
                               learning_rate=1.0)
     status = [h.status for h in res.history]
     assert "large_slope" in status and status[0] == "ok"
@@ -137,7 +171,7 @@ def test_a_start_outside_the_model_is_refused():
     with pytest.raises(ValueError, match="large_slope"):
         rsj.optimize_design(rsj.Robot(youngs_modulus=1e8), rsj.Fluid(), rsj.PlanarField(),
                             TINY, free=("tail_length",), start={"tail_length": 600e-6},
-                            steps=2)
+                            bounds=SOFT_BOX, steps=2)
 
 
 def test_an_interrupted_design_run_resumes_to_the_same_history(tmp_path):

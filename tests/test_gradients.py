@@ -1,6 +1,7 @@
 """Reverse-mode gradients through the scan agree with central finite differences (issue 3)."""
 
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -41,6 +42,21 @@ def _log_speed_fn(mode):
     return lambda logp: _speed_um(mode, jax.tree_util.tree_map(jnp.exp, logp))
 
 
+@functools.cache
+def _log_speed_programs(mode):
+    """The jitted speed and its gradient, one pair per mode: all parameters are arguments, so
+    the parameter sets of one mode share their compiles (nearly all of a case's time)."""
+    return jax.jit(_log_speed_fn(mode)), jax.jit(jax.grad(_log_speed_fn(mode)))
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _release_programs():
+    """`_log_speed_programs` serves this module only: its programs (about a thousand memory
+    mappings each, see conftest.py) are dropped after it."""
+    yield
+    _log_speed_programs.cache_clear()
+
+
 @pytest.mark.parametrize("case", sorted(SETS))
 def test_every_parameter_gradient_matches_central_differences(case):
     """x dU/dx (um/s) by reverse mode against central differences in log x; `pytest -s`
@@ -48,8 +64,8 @@ def test_every_parameter_gradient_matches_central_differences(case):
     mode, overrides = SETS[case]
     p = {**BASE, **overrides}
     logp = {k: jnp.log(jnp.asarray(p[k], jnp.float64)) for k in NAMES}
-    f = jax.jit(_log_speed_fn(mode))
-    grads = jax.jit(jax.grad(_log_speed_fn(mode)))(logp)
+    f, grad = _log_speed_programs(mode)
+    grads = grad(logp)
     h = 1e-5
     for name in NAMES:
         up = dict(logp, **{name: logp[name] + h})

@@ -178,8 +178,10 @@ def test_a_sweep_records_failures_and_finishes_the_grid(tmp_path):
 
 def test_status_codes_have_names_and_categories():
     assert [s.name for s in rsj.Status] == ["ok", "diverged", "large_slope", "step_out",
-                                            "not_periodic", "not_converged", "asynchronous"]
+                                            "not_periodic", "not_converged", "asynchronous",
+                                            "inaccurate"]
     assert [s.category for s in rsj.Status] == (["ok", "diverged"] + ["outside_model"] * 4
-                                                + ["asynchronous"])
+                                                + ["asynchronous", "inaccurate"])
+    assert [s.usable for s in rsj.Status] == [True] + [False] * 5 + [True, False]
     with pytest.raises(ValueError, match="periodic_tol"):
         rsj.SimConfig(periodic_tol=-1.0)

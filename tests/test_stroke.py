@@ -100,4 +100,4 @@ def test_stroke_speed_is_differentiable_and_checks_its_input():
     with pytest.raises(ValueError, match="tail_shapes"):
         rsj.stroke_speed(ROBOT, FLUID, t, shapes[:, :, :2])
     with pytest.raises(ValueError, match="hydrodynamics"):
-        rsj.stroke_speed(ROBOT, FLUID, t, shapes, hydrodynamics="nonlocal")
+        rsj.stroke_speed(ROBOT, FLUID, t, shapes, hydrodynamics="boundary_integral")

@@ -1,5 +1,6 @@
 """Batched sweeps: values, resume after SIGKILL, sharding over 4 host devices (issue 4)."""
 
+import dataclasses
 import os
 import subprocess
 import sys
@@ -195,10 +196,13 @@ def test_orbit_sweep_continues_along_frequency_and_resumes_exactly(tmp_path):
     assert np.all(ref.status.values == 0)
     # Continued points ran no warm-up (n_transient 0), the first of each line did.
     assert np.all(ref.n_transient.values[..., 1:] == 0) and np.all(ref.n_transient.values[..., 0])
+    # Cold starts with one warm-up for all three, the longest the engine picks for them (8
+    # periods; 4 at 1 and 2 Hz): one program to compile, and each converges to its orbit.
+    cold_cfg = dataclasses.replace(cfg, n_transient=8)
     for m, field in fields.items():
         for j, f in enumerate(grid["frequency"]):
             cold = rsj.mean_speed(rsj.Robot(), rsj.Fluid(viscosity=5.0),
-                                  type(field)(frequency=f), cfg)
+                                  type(field)(frequency=f), cold_cfg)
             np.testing.assert_allclose(float(ref.mean_speed.sel(mode=m)[0, j]), float(cold),
                                        rtol=1e-8)
     path = tmp_path / "orbit.nc"

@@ -1,0 +1,192 @@
+"""Error control: every result's discretisation error, estimated, and the resolution chosen
+per point to bring it under `SimConfig.accuracy` (SPEC 2: "within 0.5 %" over the whole
+parameter box, the resolution chosen per parameter set, every result carrying its estimate).
+
+Estimate. The mean speed U(h, dt) of the periodic state converges as U* + a h^2 + b dt^p,
+second order in the node spacing h (the centred differences of `_elastic`, and the rod's
+links) and, asymptotically, of order p = `SimConfig.time_order` in the time step (BDF;
+`experiments/convergence.py`). Two companion orbits at coarser resolution separate the two
+parts (Richardson): at half the steps per cycle, e_t = (U(h, 2 dt) - U) / (2^q - 1); at two
+thirds of the links, e_s = (U(h r, dt) - U) / (r^2 - 1), r = (N - 1) / (N_c - 1). The time
+part is divided at q = `TIME_RATE` = 2, not 3: at coarse steps the observed order falls to
+about 2 (tests/test_accuracy.py: 64 against 32 steps at planar 5 Pa s, 4 Hz), where
+dividing by 7 would halve the error; at the asymptotic third order q = 2 overstates it by
+7 / 3. Each companion starts from the orbit itself, carried to its resolution (`regrid`: the
+tail interpolated along the tail, the BDF increments rescaled to the new step), so its solve
+takes a handful of periods (4-10 measured) instead of a warm-up and a solve.
+
+Bound. The run is judged on |e_t| + |e_s| (no credit for the two parts cancelling) against
+`accuracy` x max(|U|, SPEED_FLOOR L f) (slow speeds are judged on the same floor as the
+statuses). Space and time errors are not always separable: at a soft, weakly driven tail the
+finer grid's faster modes raise the time error at a fixed step, and the companions then
+overstate the error (a safe failure: the point is refined further than it needs).
+`experiments/accuracy.py` measures the estimate against refined references.
+
+Refinement. Where the bound exceeds the target, each part is brought under half of it by the
+rates h^2 and dt^TIME_RATE, rounded up to a ladder of resolutions (`NODE_LADDER`, steps
+doubling), so that batches of points share their compiled programs; the refined orbit starts
+from the coarse one and is estimated again with its own companions. A point still above the
+target at the ladder's top (`MAX_NODES`, `MAX_STEPS`) or whose companions fail is
+`Status.inaccurate`.
+"""
+
+import dataclasses
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._integrate import State
+from ._status import SPEED_FLOOR, Status
+
+NODE_LADDER = (16, 24, 32, 48, 64, 96, 128, 192, 256)  # n_nodes a refinement may take
+MAX_NODES = 256
+MAX_STEPS = 4096  # steps per cycle
+MAX_LEVELS = 4  # refinements of one point
+SPACE_RATIO = 1.5  # links of the run / links of its spatial companion (about)
+TIME_RATE = 2  # the order the time part is estimated and extrapolated at (module docstring)
+
+
+def _link_positions(n_nodes, rod):
+    """q (tail lengths) of the tail unknowns: the beam's nodes 1..N-1, the rod's link
+    midpoints."""
+    m = n_nodes - 1
+    if rod:
+        return (np.arange(1, m + 1) - 0.5) / m
+    return np.arange(1, m + 1) / m
+
+
+def interpolation_matrix(n_from, n_to, rod):
+    """(n_to - 1, n_from - 1) linear interpolation of the tail unknowns along the tail: the
+    beam's deflections (zero at the clamp, q = 0), the rod's link angles (held constant
+    beyond the first and last midpoints)."""
+    qa, qb = _link_positions(n_from, rod), _link_positions(n_to, rod)
+    if not rod:
+        qa = np.concatenate([[0.0], qa])
+    eye = np.eye(len(qa))
+    w = np.stack([np.interp(qb, qa, eye[:, j]) for j in range(len(qa))], axis=1)
+    return w if rod else w[:, 1:]
+
+
+def regrid(state: State, config_from, config_to) -> State:
+    """A start state at `config_to`'s resolution from `state` at `config_from`'s (works on
+    batched states, leading axes first): tail unknowns interpolated along the tail, BDF
+    increments (displacements per step) rescaled to the new step. A start guess for the
+    orbit solve, not a solution."""
+    rod = config_from.tail_model == "rod"
+    w = jnp.asarray(interpolation_matrix(config_from.n_nodes, config_to.n_nodes, rod),
+                    state.phi.dtype)
+    k = config_from.steps_per_cycle / config_to.steps_per_cycle
+
+    def along(a):
+        return jnp.einsum("ij,...jc->...ic", w, a)
+
+    phi = along(state.phi)
+    d1 = (phi - along(state.phi_prev)) * k
+    d2 = (along(state.phi_prev) - along(state.phi_prev2)) * k
+    return dataclasses.replace(
+        state, phi=phi, phi_prev=phi - d1, phi_prev2=phi - d1 - d2,
+        phi_acc=along(state.phi_acc), theta_prev=state.theta_prev * k,
+        theta_prev2=state.theta_prev2 * k, dx_prev=state.dx_prev * k,
+        dx_prev2=state.dx_prev2 * k)
+
+
+def at_resolution(config, n_nodes, steps):
+    """`config` at `n_nodes` nodes and `steps` steps per cycle (shapes per cycle kept where
+    they divide the steps), without error control (the companions and levels are plain runs)."""
+    shapes = math.gcd(config.shapes_per_cycle, steps)
+    return dataclasses.replace(config, n_nodes=n_nodes, steps_per_cycle=steps,
+                               shapes_per_cycle=shapes, accuracy=None)
+
+
+def companions(config):
+    """(time companion, space companion): half the steps per cycle; about 1 / `SPACE_RATIO`
+    of the links (at least 7)."""
+    links = max(7, round((config.n_nodes - 1) / SPACE_RATIO))
+    return (at_resolution(config, config.n_nodes, config.steps_per_cycle // 2),
+            at_resolution(config, links + 1, config.steps_per_cycle))
+
+
+def split_error(config, speed, speed_time, speed_space):
+    """(e_t, e_s) m/s, signed: the estimated time and space parts of speed - U* from the
+    companions' speeds (Richardson at the orders of the module docstring)."""
+    _, space = companions(config)
+    r = (config.n_nodes - 1) / (space.n_nodes - 1)
+    return ((speed_time - speed) / (2.0**TIME_RATE - 1.0),
+            (speed_space - speed) / (r**2 - 1.0))
+
+
+def speed_scale(robot, field, speed):
+    """max(|U|, SPEED_FLOOR L f), m/s: what the accuracy target is a fraction of."""
+    floor = SPEED_FLOOR * robot.tail_length * field.frequency
+    return jnp.maximum(jnp.abs(speed), floor)
+
+
+def next_resolution(config, e_t, e_s, target):
+    """The ladder's resolution that brings each part under half of `target` (m/s) by its
+    asymptotic rate, or None where the ladder ends (concrete floats)."""
+    n, s = config.n_nodes, config.steps_per_cycle
+    need_links = (n - 1) * math.sqrt(max(abs(e_s), 1e-300) / (0.5 * target))
+    need_steps = s * (max(abs(e_t), 1e-300) / (0.5 * target)) ** (1.0 / TIME_RATE)
+    new_n = n if need_links <= n - 1 else next(
+        (m for m in NODE_LADDER if m - 1 >= need_links and m > n), MAX_NODES)
+    new_s = s
+    while new_s < need_steps and new_s < MAX_STEPS:
+        new_s *= 2
+    if (new_n, new_s) == (n, s):
+        return None
+    return new_n, new_s
+
+
+class Estimate:
+    """A run's error estimate (concrete floats, m/s): `time`, `space` (signed parts of
+    U - U*), `bound` = |time| + |space| (NaN where a companion failed), and `ok`."""
+
+    def __init__(self, e_t, e_s, target):
+        self.time, self.space = float(e_t), float(e_s)
+        self.bound = abs(self.time) + abs(self.space)
+        self.target = float(target)
+        self.ok = bool(np.isfinite(self.bound) and self.bound <= self.target)
+
+
+def control(run, robot, fluid, field, config, first):
+    """Estimate and refine one concrete point.
+
+    `run(config, start, full)` runs the periodic orbit at `config` (no error control) from the
+    start state `start` and returns (speed, status, orbit state, anything); `full` is False
+    for a companion, whose speed is all that is used; `first` is that tuple for `config`.
+    Returns (the tuple of the accepted run, its config, its `Estimate`, status): status ok,
+    `Status.inaccurate`, or a failure of a refined run (its own)."""
+    target_fraction = config.accuracy_target
+    level, out = config, first
+    estimate = None
+    for level_index in range(MAX_LEVELS + 1):
+        speed, status, state = out[0], out[1], out[2]
+        if Status(int(status)) is not Status.ok:
+            return out, level, estimate, Status(int(status))
+        target = float(speed_scale(robot, field, speed)) * target_fraction
+        time_cfg, space_cfg = companions(level)
+        speeds = []
+        for cfg in (time_cfg, space_cfg):
+            c = run(cfg, regrid(state, level, cfg), False)
+            ok = Status(int(c[1])) is Status.ok
+            speeds.append(float(c[0]) if ok else float("nan"))
+        e_t, e_s = split_error(level, float(speed), *speeds)
+        estimate = Estimate(e_t, e_s, target)
+        if estimate.ok:
+            return out, level, estimate, Status.ok
+        if not np.isfinite(estimate.bound):  # a companion failed: refine both, if possible
+            e_t = e_s = 4.0 * target
+        nxt = next_resolution(level, e_t, e_s, target)
+        if nxt is None or level_index == MAX_LEVELS:
+            break
+        new = at_resolution(config, *nxt)
+        out = run(new, regrid(state, level, new), True)
+        level = new
+    return out, level, estimate, Status.inaccurate
+
+
+def concrete(tree):
+    """Whether every array leaf of `tree` is concrete (not traced)."""
+    return not any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(tree))

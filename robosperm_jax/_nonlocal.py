@@ -1,0 +1,293 @@
+"""Nonlocal Stokes hydrodynamics of the whole robot: regularized Stokeslets on the head's surface
+and along the tail's centreline, coupled both ways.
+
+The fluid at Re ~ 1e-5 obeys the Stokes equations; the robot's surface moves with the rigid
+motion (V, Omega) of the head plus, on the tail, the tail's deformation rate (SPEC 1.2). The
+flow is represented by point forces F_k (the force on the fluid) at points x_k with the
+regularized Stokeslet of Cortez, Fauci & Medovikov (2005, Phys. Fluids 17, 031504, Eq 10, the
+blob phi = 15 eps^4 / (8 pi (r^2 + eps^2)^(7/2))):
+
+    u(x) = sum_k S_eps(x - x_k) F_k,
+    S_eps(d) = [(|d|^2 + 2 eps^2) I + d d^T] / (8 pi mu (|d|^2 + eps^2)^(3/2)).
+
+The blob's Fourier transform is positive, so the mobility matrix M (u_j = sum_k M_jk F_k) is
+symmetric positive definite for distinct points: the dissipation sum_k F_k . u_k of every
+motion is positive.
+
+**The tail.** A line of regularized Stokeslets along the centreline. Along a straight segment
+with force density f, S_eps integrates to (8 pi mu) u = [2 t t^T L_eps + (I - t t^T)(L_eps + 2)]
+f + (nonlocal), with L_eps = ln(4 s (L - s) / eps^2) (the integrals of 2 / sqrt(s^2 + eps^2) and
+(s^2 + 2 eps^2) / (s^2 + eps^2)^(3/2)). Slender-body theory for a filament of radius r (Johnson
+1980, J. Fluid Mech. 99, 411, Eq 24; Tornberg & Shelley 2004, J. Comput. Phys. 196, 8, Eq 4)
+gives (8 pi mu) u = [(I + t t^T) L_r + (I - 3 t t^T)] f + (nonlocal), L_r = ln(4 s (L - s) / r^2).
+Both components agree when L_eps = L_r - 1, that is eps = sqrt(e) r: with it the regularized
+line is Johnson's slender-body theory, the local O(1) terms included (and the paper's RFT
+coefficients, Eq 5, are that theory's local operator averaged along a straight rod:
+<ln(4 x (1 - x))> = 2 ln 2 - 2 gives the constants 0.193 and -0.807). The points are the
+midpoints of `tail_points` equal intervals of the node index; their positions and deformation
+rates are the not-a-knot cubic spline through the given nodes (a fixed linear map of the nodes,
+so the sampling stays a function of the tail nodes). With a spacing h below eps, the
+point sum is a trapezoid rule of an integrand analytic within |Im s| < eps: its error falls
+like exp(-2 pi eps / h).
+
+**The head.** Regularized Stokeslets on quasi-uniform points of the spheroid's surface (equal
+areas in bands along the axis, golden-angle azimuths), with eps equal to the point spacing
+h = sqrt(area / n), where the point sum resolves the blob. The surface integral of S_eps
+differs from the singular single layer by a local term: on a plane, int (S_eps - S_0) dA =
+-eps / (4 mu) (I - n n^T) (the same integrals, in the plane), which gives the well-known O(eps)
+error of the method. It is added back on the diagonal: u_j += eps / (4 mu A_j) (I - n_j n_j^T)
+F_j, A_j the point's area. That leaves an O(h^2) error (0.6 % at 300 points, 0.25 % at 600 on
+the paper's head against the exact spheroid; tests/test_nonlocal.py), and the added term is
+positive semi-definite, so M stays positive definite. The head is rigid: its points, its
+block of M and that block's Cholesky factor are computed once per call, in the body frame.
+
+**Head-tail coupling.** The pairs between a head point and a tail point use the blob
+eps_ht = sqrt((eps_h^2 + eps_t^2) / 2), which keeps M symmetric (Lorentz reciprocity) and is
+the single-blob kernel where eps_h = eps_t (the default resolution nearly has that).
+
+Per sample, with A the head block, B the coupling and C the tail block, the head is eliminated
+through the Schur complement S = C - B^T A^-1 B (the inverse of A's Cholesky factor is
+precomputed), and the (6, 6) resistance about the junction P^T M^-1 P and the stroke's load
+-P^T M^-1 u_def follow, P the rigid-motion map [I, -[x]x] of every point. They replace RFT's
+in `stroke_speed`.
+
+Internally lengths are in tail lengths and the viscosity is 1 (float32-safe); the results are
+scaled back to SI.
+"""
+
+import functools
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from scipy.interpolate import CubicSpline
+
+from ._hydro import head_resistance
+from ._rotation import hat
+
+_SQRT_E = float(np.sqrt(np.e))  # eps / r on the tail: Johnson's slender-body theory (above)
+_NEWTON_ITERATIONS = 12  # of the equal-area band positions, from a guess within 10 %
+
+
+class Nonlocal(eqx.Module):
+    """Nonlocal hydrodynamics: regularized Stokeslets on the head's surface and along the
+    tail's centreline, with the head-tail interaction both ways (`stroke_speed`).
+
+    **Fields:**
+    - `head_points`: points on the head's surface, -. Default 400 (the mean speed is within
+      0.05 % of that at 1600 points; tests/test_nonlocal.py).
+    - `tail_points`: points along the tail, -. Default 256 (spacing 1.2 um at the paper's 300
+      um tail, half the blob width sqrt(e) r = 2.5 um; the mean speed converges like h^3 and
+      is within 0.3 % of its converged value there, 1 % at 160 points).
+    - `head_tail_interaction`: False gives the tail's nonlocal self-interaction beside the
+      head's exact resistance (`head_resistance(model="exact")`), which do not see each
+      other: a diagnostic of how much the interaction does. Default True.
+    """
+
+    head_points: int = eqx.field(default=400, static=True)
+    tail_points: int = eqx.field(default=256, static=True)
+    head_tail_interaction: bool = eqx.field(default=True, static=True)
+
+    def __check_init__(self):
+        for name, low in (("head_points", 20), ("tail_points", 8)):
+            value = getattr(self, name)
+            if not isinstance(value, int) or not low <= value <= 20000:
+                raise ValueError(f"Nonlocal.{name} = {value!r} is invalid: an integer number of "
+                                 f"points in [{low}, 20000]")
+
+
+def stokeslet_matrix(x, y, eps):
+    """(3n, 3m) regularized Stokeslet S_eps(x_i - y_j) of unit viscosity (Cortez, Fauci &
+    Medovikov 2005, Eq 10) between points x (n, 3) and y (m, 3); eps a scalar or (n, m)."""
+    d = x[:, None, :] - y[None, :, :]
+    r2 = jnp.sum(d * d, axis=-1)
+    e2 = eps * eps
+    inv = 1.0 / (r2 + e2) ** 1.5
+    eye = jnp.eye(3, dtype=x.dtype)
+    m = ((r2 + 2 * e2) * inv)[:, :, None, None] * eye + d[:, :, :, None] * d[:, :, None, :] * inv[
+        :, :, None, None]
+    return m.transpose(0, 2, 1, 3).reshape(3 * x.shape[0], 3 * y.shape[0]) / (8 * jnp.pi)
+
+
+def spheroid_surface(a, b, n):
+    """n quasi-uniform points on the spheroid x^2/a^2 + (y^2 + z^2)/b^2 = 1 (a along x), their
+    unit outward normals (n, 3) and the area per point (each point carries area / n).
+
+    With x = a u the area element is 2 pi a b sqrt(1 - e^2 u^2) du, e^2 = 1 - b^2/a^2, whose
+    integral F(u) = (u sqrt(1 - e^2 u^2) + arcsin(e u) / e) / 2 is inverted (Newton) at the
+    band centres; azimuths advance by the golden angle. Differentiable in a and b."""
+    e2 = jnp.clip(1.0 - (b / a) ** 2, 0.0, 1.0)
+    small = e2 < 1e-6
+    e_safe = jnp.sqrt(jnp.where(small, 1e-6, e2))  # no infinite d sqrt / d e2 at the sphere
+
+    def area_integral(u):
+        asin_term = jnp.where(small, u + e2 * u**3 / 6, jnp.arcsin(e_safe * u) / e_safe)
+        return 0.5 * (u * jnp.sqrt(1.0 - e2 * u * u) + asin_term)
+
+    total = 2.0 * area_integral(jnp.ones((), a.dtype))
+    target = ((np.arange(n) + 0.5) / n * 2.0 - 1.0).astype(a.dtype) * 0.5 * total
+    u = target / (0.5 * total)
+    for _ in range(_NEWTON_ITERATIONS):  # F is increasing and convex-concave: Newton converges
+        u = jnp.clip(u - (area_integral(u) - target) / jnp.sqrt(1.0 - e2 * u * u), -1.0, 1.0)
+    rho = b * jnp.sqrt(jnp.clip(1.0 - u * u, 0.0, None))
+    azimuth = jnp.asarray(np.arange(n) * np.pi * (3.0 - np.sqrt(5.0)), a.dtype)
+    points = jnp.stack([a * u, rho * jnp.cos(azimuth), rho * jnp.sin(azimuth)], axis=1)
+    normals = points / jnp.stack([a * a, b * b, b * b])
+    normals = normals / jnp.linalg.norm(normals, axis=1, keepdims=True)
+    area = 2.0 * jnp.pi * a * b * total
+    return points, normals, area / n
+
+
+def surface_mobility(points, normals, point_area):
+    """(3n, 3n) mobility of point forces on a closed surface, unit viscosity: S_eps with eps the
+    spacing sqrt(point_area), plus the local correction eps / (4 A) (I - n n^T) on the diagonal
+    (the O(eps) difference of the regularized and singular single layers, module docstring)."""
+    eps = jnp.sqrt(point_area)
+    m = stokeslet_matrix(points, points, eps)
+    tangential = jnp.eye(3, dtype=points.dtype) - normals[:, :, None] * normals[:, None, :]
+    idx = 3 * jnp.arange(points.shape[0])[:, None] + jnp.arange(3)[None, :]
+    return m.at[idx[:, :, None], idx[:, None, :]].add(eps / (4.0 * point_area) * tangential)
+
+
+def rigid_modes(points):
+    """(3n, 6) velocities of the points per unit [V; Omega] about the origin: [I, -[x]x]."""
+    eye = jnp.broadcast_to(jnp.eye(3, dtype=points.dtype), (points.shape[0], 3, 3))
+    return jnp.concatenate([eye, -jax.vmap(hat)(points)], axis=2).reshape(-1, 6)
+
+
+@functools.lru_cache(maxsize=32)
+def spline_matrix(n_nodes, n_points):
+    """(n_points, n_nodes) not-a-knot cubic spline from equally spaced nodes (index s in
+    [0, 1]) to the midpoints of n_points equal intervals: positions at the tail's points."""
+    nodes = np.linspace(0.0, 1.0, n_nodes)
+    points = (np.arange(n_points) + 0.5) / n_points
+    kind = "not-a-knot" if n_nodes >= 4 else "natural"
+    return CubicSpline(nodes, np.eye(n_nodes), axis=0, bc_type=kind)(points)
+
+
+def tail_blob(robot):
+    """The tail's regularisation eps = sqrt(e) r, m (Johnson's slender-body theory)."""
+    return _SQRT_E * robot.tail_radius
+
+
+class _Head(eqx.Module):
+    points: jax.Array  # (nh, 3) body frame about the junction, in tail lengths
+    eps: jax.Array  # blob, tail lengths
+    inverse_factor: jax.Array  # L^-1, L the Cholesky factor of the head block A = L L^T
+    solved_modes: jax.Array  # (3nh, 6) A^-1 P_h
+    resistance: jax.Array  # (6, 6) P_h^T A^-1 P_h
+
+
+def _head(robot, dtype, n_points):
+    scale = robot.tail_length
+    a, b = (jnp.asarray(s / scale, dtype) for s in robot.head_semi_axes)
+    points, normals, point_area = spheroid_surface(a, b, n_points)
+    points = points + jnp.stack([a, 0.0 * a, 0.0 * a])  # head centre a ahead of the junction
+    block = surface_mobility(points, normals, point_area)
+    factor = jnp.linalg.cholesky(block)
+    # L^-1 once, so that each sample's L^-1 B is a matrix product (faster than a triangular
+    # solve with many right-hand sides on the CPU).
+    inverse_factor = jax.scipy.linalg.solve_triangular(
+        factor, jnp.eye(factor.shape[0], dtype=dtype), lower=True)
+    modes = rigid_modes(points)
+    solved = inverse_factor.T @ (inverse_factor @ modes)
+    return _Head(points, jnp.sqrt(point_area), inverse_factor, solved, modes.T @ solved)
+
+
+def _scale_back(resist, load, mu, length):
+    """SI from the unit-viscosity, tail-length-unit problem: R = mu l S R~ S, S = diag(1, l)."""
+    s = jnp.concatenate([jnp.ones(3, resist.dtype), jnp.full(3, length, resist.dtype)])
+    return mu * length * s[:, None] * resist * s[None, :], mu * length * s * load
+
+
+@eqx.filter_jit  # one compile per (resolution, sizes); the per-sample map is vmapped inside
+def nonlocal_resistance(robot, fluid, shapes, shape_rates, method: Nonlocal):
+    """The (S, 6, 6) resistances about the junction on [V; Omega] (N s/m, N s, N m s blocks) and
+    the (S, 6) loads of the stroke's own deformation (N, N m), body frame, at S samples of
+    tail shapes (S, N, 3) m and their time derivatives (S, N, 3) m/s; the analogue of RFT's
+    `_stroke._resistance` for `Nonlocal` hydrodynamics."""
+    dtype = shapes.dtype
+    scale = jnp.asarray(robot.tail_length, dtype)
+    interp = jnp.asarray(spline_matrix(shapes.shape[1], method.tail_points), dtype)
+    tail_x = jnp.einsum("kn,snj->skj", interp, shapes) / scale
+    tail_u = jnp.einsum("kn,snj->skj", interp, shape_rates)  # m/s: F = mu l M~^-1 u
+    eps_t = jnp.asarray(tail_blob(robot), dtype) / scale
+    mu = jnp.asarray(fluid.viscosity, dtype)
+
+    if not method.head_tail_interaction:
+        def one(x, u):
+            c = stokeslet_matrix(x, x, eps_t)
+            modes = rigid_modes(x)
+            factor = jnp.linalg.cholesky(c)
+            solved = jax.scipy.linalg.cho_solve((factor, True),
+                                                jnp.concatenate([modes, u.reshape(-1, 1)], 1))
+            out = modes.T @ solved
+            return out[:, :6], -out[:, 6]
+
+        resist, load = jax.vmap(one)(tail_x, tail_u)
+        resist, load = _scale_back(resist, load, mu, scale)
+        (d_x, d_yz), (n_x, n_yz) = head_resistance(robot, fluid, "exact")
+        d_head = jnp.stack([d_x, d_yz, d_yz]).astype(dtype)
+        n_head = jnp.stack([n_x, n_yz, n_yz]).astype(dtype)
+        a = jnp.asarray(robot.head_semi_axes[0], dtype)
+        proj_h = jnp.concatenate([jnp.eye(3, dtype=dtype),
+                                  -hat(jnp.stack([a, 0.0 * a, 0.0 * a]))], axis=1)
+        r_head = (proj_h.T @ jnp.diag(d_head) @ proj_h).at[3:, 3:].add(jnp.diag(n_head))
+        return resist + r_head, load
+
+    head = _head(robot, dtype, method.head_points)
+    eps_ht = jnp.sqrt(0.5 * (head.eps**2 + eps_t**2))
+
+    def one(x, u):
+        b = stokeslet_matrix(head.points, x, eps_ht)  # (3nh, 3nt)
+        c = stokeslet_matrix(x, x, eps_t)
+        w = head.inverse_factor @ b  # L^-1 B
+        schur = c - w.T @ w  # C - B^T A^-1 B
+        modes_t = rigid_modes(x)
+        # Tail rows of M x = y after eliminating the head: S x_t = y_t - B^T A^-1 y_h, for the
+        # six rigid modes (y_h = P_h, y_t = P_t) and the deformation (y_h = 0, y_t = u).
+        rhs = jnp.concatenate([modes_t - b.T @ head.solved_modes, u.reshape(-1, 1)], axis=1)
+        x_t = jax.scipy.linalg.cho_solve((jnp.linalg.cholesky(schur), True), rhs)
+        # P^T x = P_h^T x_h + P_t^T x_t, x_h = A^-1 (y_h - B x_t).
+        out = modes_t.T @ x_t - head.solved_modes.T @ (b @ x_t)
+        out = out.at[:, :6].add(head.resistance)
+        return out[:, :6], -out[:, 6]
+
+    # One sample at a time, recomputed in the backward pass: memory stays that of one sample's
+    # matrices (about 25 MB at the default resolution), not S of them.
+    resist, load = jax.lax.map(jax.checkpoint(lambda xu: one(*xu)), (tail_x, tail_u))
+    return _scale_back(resist, load, mu, scale)
+
+
+def robot_mobility(robot, fluid, shape, method: Nonlocal):
+    """The dense (3n, 3n) mobility (m/(N s)) of all the robot's points (head's surface first,
+    then the tail's) and the points (n, 3) m, body frame, for one tail shape (N, 3) m: the
+    operator `nonlocal_resistance` eliminates block by block (a check of it, and of the
+    dissipation)."""
+    dtype = shape.dtype
+    scale = jnp.asarray(robot.tail_length, dtype)
+    head = _head(robot, dtype, method.head_points)
+    tail_x = jnp.asarray(spline_matrix(shape.shape[0], method.tail_points), dtype) @ shape / scale
+    eps_t = jnp.asarray(tail_blob(robot), dtype) / scale
+    eps_ht = jnp.sqrt(0.5 * (head.eps**2 + eps_t**2))
+    a_head, b_head = (jnp.asarray(s / scale, dtype) for s in robot.head_semi_axes)
+    a = surface_mobility(*spheroid_surface(a_head, b_head, method.head_points))
+    b = stokeslet_matrix(head.points, tail_x, eps_ht)
+    c = stokeslet_matrix(tail_x, tail_x, eps_t)
+    m = jnp.block([[a, b], [b.T, c]]) / (jnp.asarray(fluid.viscosity, dtype) * scale)
+    return m, jnp.concatenate([head.points, tail_x]) * scale
+
+
+def head_surface_resistance(robot, fluid, head_points):
+    """(6, 6) resistance of the head alone about its centre, on [U; Omega] in head axes (N s/m,
+    N s, N m s blocks), by the surface Stokeslets of `Nonlocal` (a check against
+    `head_resistance(model="exact")`)."""
+    scale = robot.tail_length
+    dtype = jnp.result_type(float)
+    a, b = (jnp.asarray(s / scale, dtype) for s in robot.head_semi_axes)
+    points, normals, point_area = spheroid_surface(a, b, head_points)
+    modes = rigid_modes(points)
+    resist = modes.T @ jnp.linalg.solve(surface_mobility(points, normals, point_area), modes)
+    return _scale_back(resist, jnp.zeros(6, dtype), jnp.asarray(fluid.viscosity, dtype),
+                       jnp.asarray(scale, dtype))[0]

@@ -1,0 +1,184 @@
+"""Error control (`_accuracy`, SimConfig.accuracy): the estimate of a run's discretisation
+error, the per-point refinement, the `inaccurate` status, and the batched sweep's agreement
+with single runs.
+
+- The companions' start (`regrid`) is exact on what it should carry: a linear shape, rates per
+  period, the identity at equal resolution.
+- The estimate's two parts match the true time and space errors, measured independently: the
+  time part (estimated at second order, conservative) against a run at 8x the steps, the
+  space part against the Richardson limit of 2x and 4x the nodes (the truths are cheap at the
+  coarse resolution this test starts from).
+- A controlled run's speed lies within its target of a run refined twice over in both
+  directions, at random points of the SPEC box (hypothesis; `--hypothesis-profile=nightly`
+  for many more and the default resolution).
+"""
+
+import dataclasses
+import os
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import robosperm_jax as rsj
+from robosperm_jax import _accuracy
+from robosperm_jax._integrate import initial_state
+
+hypothesis = pytest.importorskip("hypothesis")
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+
+@pytest.mark.parametrize("rod", [False, True])
+def test_the_start_carries_a_linear_shape_and_rates_per_period(rod):
+    tail = "rod" if rod else "small_deflection"
+    a = rsj.SimConfig(n_nodes=13, steps_per_cycle=64, tail_model=tail, accuracy=None)
+    b = _accuracy.at_resolution(a, 31, 256)
+    q = _accuracy._link_positions(13, rod)
+    qb = _accuracy._link_positions(31, rod)
+    state = initial_state(rsj.PlanarField(), 12, jnp.float64)
+    slope = np.array([0.3, -0.1])
+    rate = np.array([0.05, 0.02])  # per period
+    shape = q[:, None] * slope  # a linear shape, zero at the clamp
+    state = dataclasses.replace(
+        state, phi=jnp.asarray(shape), phi_prev=jnp.asarray(shape - q[:, None] * rate / 64),
+        phi_prev2=jnp.asarray(shape - 2 * q[:, None] * rate / 64),
+        dx_prev=jnp.array([1e-3, 0, 0]), theta_prev=jnp.array([0, 2e-3, 0]))
+    out = _accuracy.regrid(state, a, b)
+    inside = (qb >= q[0]) & (qb <= q[-1]) if rod else np.ones(len(qb), bool)
+    np.testing.assert_allclose(np.asarray(out.phi)[inside], (qb[:, None] * slope)[inside],
+                               atol=1e-15)
+    step = np.asarray(out.phi - out.phi_prev)[inside] * 256  # per period at the new step
+    np.testing.assert_allclose(step, (qb[:, None] * rate)[inside], atol=1e-14)
+    np.testing.assert_allclose(np.asarray(out.dx_prev) * 256, [0.064, 0, 0], atol=1e-15)
+    np.testing.assert_allclose(np.asarray(out.theta_prev) * 256, [0, 0.128, 0], atol=1e-15)
+    same = _accuracy.regrid(state, a, a)
+    for x, y in zip(jax.tree_util.tree_leaves(same), jax.tree_util.tree_leaves(state),
+                    strict=True):
+        np.testing.assert_allclose(np.asarray(x), np.asarray(y), atol=1e-15)
+
+
+def test_the_estimate_equals_the_true_time_and_space_errors():
+    """At planar 5 Pa s, 4 Hz from 16 nodes and 64 steps per cycle, where both parts are
+    large. The truths: time, U(16, 64) - U(16, 512) (whose own time error is 1/512 of it at
+    third order); space, U(16, 64) - the Richardson limit of U(32, 64) and U(64, 64)."""
+    robot, fluid, field = rsj.Robot(), rsj.Fluid(viscosity=5.0), rsj.PlanarField(frequency=4.0)
+    base = rsj.SimConfig(n_nodes=16, steps_per_cycle=64, accuracy=1e-3)
+
+    def speed(n, s):
+        cfg = _accuracy.at_resolution(base, n, s)
+        return float(rsj.mean_speed(robot, fluid, field, cfg))
+
+    res = rsj.simulate(robot, fluid, field, dataclasses.replace(
+        base, accuracy=0.5), throw=False)  # a target it meets at once: only the estimate
+    assert (res.n_nodes, res.steps_per_cycle) == (16, 64) and res.status_name == "ok"
+    u = float(res.mean_speed)
+    true_time = u - speed(16, 512)
+    true_space = u - (4 * speed(64, 64) - speed(32, 64)) / 3
+    print(f"time {float(res.speed_error_time) / u:+.4%} (true {true_time / u:+.4%}), "
+          f"space {float(res.speed_error_space) / u:+.4%} (true {true_space / u:+.4%})")
+    assert abs(true_time) > 2e-3 * abs(u) and abs(true_space) > 2e-3 * abs(u)  # not trivial
+    # Time: estimated at second order, which the observed order (~2 at these coarse steps,
+    # 3 asymptotically) never falls below: at least the truth, at most 7/3 of it.
+    e_t = float(res.speed_error_time)
+    assert 0.9 <= e_t / true_time <= 7 / 3
+    # Space: second order holds to ~10 % of the part at 16 nodes.
+    assert float(res.speed_error_space) == pytest.approx(true_space, rel=0.2)
+    assert float(res.speed_error) == pytest.approx(
+        abs(float(res.speed_error_time)) + abs(float(res.speed_error_space)), rel=1e-12)
+
+
+def test_a_target_out_of_reach_is_inaccurate_and_the_api_says_so(monkeypatch):
+    robot, fluid, field = rsj.Robot(), rsj.Fluid(viscosity=5.0), rsj.PlanarField(frequency=4.0)
+    cfg = rsj.SimConfig(n_nodes=16, steps_per_cycle=64, accuracy=1e-3)
+    monkeypatch.setattr(_accuracy, "MAX_LEVELS", 0)  # no refinement allowed
+    res = rsj.simulate(robot, fluid, field, cfg, throw=False)
+    assert res.status_name == "inaccurate"
+    assert float(res.speed_error) > 1e-3 * abs(float(res.mean_speed))
+    assert np.isfinite(float(res.mean_speed))  # simulate keeps the numbers, the status warns
+    speed, status = rsj.mean_speed(robot, fluid, field, cfg, throw=False)
+    assert rsj.Status(int(status)) is rsj.Status.inaccurate and np.isnan(float(speed))
+    assert not rsj.Status.inaccurate.usable
+    with pytest.raises(rsj.SimulationError, match="inaccurate"):
+        rsj.mean_speed(robot, fluid, field, cfg)
+
+
+def test_auto_accuracy_applies_at_the_default_resolution_only():
+    assert rsj.SimConfig().accuracy_target == 0.005
+    assert rsj.SimConfig(n_nodes=48).accuracy_target is None
+    assert rsj.SimConfig(steps_per_cycle=256, accuracy=0.01).accuracy_target == 0.01
+    assert rsj.SimConfig(steady_state=rsj.Transient()).accuracy_target is None
+    for bad in (0.0, 1.0, -0.1, "high", True):
+        with pytest.raises(ValueError, match="accuracy"):
+            rsj.SimConfig(accuracy=bad)
+
+
+# CI: a coarse start and a 2 % target, so that the refinement ladder is exercised at most
+# points (4 draws: each new resolution compiles its programs); nightly
+# (`--hypothesis-profile=nightly`): the default config, 100 draws (ACCURACY_DRAWS=K for K).
+NIGHTLY = settings.default.max_examples > 1000
+DRAWS = int(os.environ.get("ACCURACY_DRAWS", 100)) if NIGHTLY else 4
+COARSE = rsj.SimConfig(n_nodes=12, steps_per_cycle=32, shapes_per_cycle=16, accuracy=0.02)
+PROPERTY_CFG = rsj.SimConfig(accuracy=0.005) if NIGHTLY else COARSE
+POINTS = st.fixed_dictionaries({
+    "viscosity": st.floats(np.log(0.05), np.log(20.0)).map(np.exp),
+    "frequency": st.floats(np.log(0.1), np.log(100.0)).map(np.exp),
+    "youngs_modulus": st.floats(np.log(1e7), np.log(1e10)).map(np.exp),
+    "tail_length": st.floats(np.log(100e-6), np.log(1000e-6)).map(np.exp),
+    "mode": st.sampled_from(["planar", "helical"]),
+})
+
+
+@settings(max_examples=DRAWS, deadline=None, derandomize=not NIGHTLY)
+@given(POINTS)
+def test_a_controlled_speed_is_within_its_target_of_a_refined_run(p):
+    robot = rsj.Robot(tail_length=float(p["tail_length"]),
+                      youngs_modulus=float(p["youngs_modulus"]))
+    fluid = rsj.Fluid(viscosity=float(p["viscosity"]))
+    kind = rsj.PlanarField if p["mode"] == "planar" else rsj.HelicalField
+    field = kind(frequency=float(p["frequency"]))
+    res = rsj.simulate(robot, fluid, field, PROPERTY_CFG, throw=False)
+    if res.status_name != "ok":
+        print(f"draw {p}: {res.status_name}")
+        return
+    links = 2 * (res.n_nodes - 1)
+    ref_cfg = _accuracy.at_resolution(PROPERTY_CFG, links + 1, 2 * res.steps_per_cycle)
+    ref = rsj.simulate(robot, fluid, field, ref_cfg, throw=False, start=_accuracy.regrid(
+        res.orbit_state, _accuracy.at_resolution(PROPERTY_CFG, res.n_nodes,
+                                                 res.steps_per_cycle), ref_cfg))
+    assert ref.status_name == "ok"
+    u, u_ref = float(res.mean_speed), float(ref.mean_speed)
+    scale = float(_accuracy.speed_scale(robot, field, u))
+    print(f"draw {p}: {res.status_name} at {res.n_nodes} x {res.steps_per_cycle}, "
+          f"|U - U_ref| / scale {abs(u - u_ref) / scale:.3%}, bound "
+          f"{float(res.speed_error) / scale:.3%}")
+    # The refined run's own error is ~1/4 of the accepted one's: their difference is within
+    # the target when the accepted error is within ~1.15 x it.
+    assert abs(u - u_ref) <= PROPERTY_CFG.accuracy * scale, (p, res.n_nodes,
+                                                              res.steps_per_cycle)
+    assert float(res.speed_error) <= PROPERTY_CFG.accuracy * scale
+
+
+def test_a_sweep_controls_each_point_as_simulate_does():
+    """One point (each resolution the control visits compiles a batched program and a single
+    one: the compiles are this test's cost), from the property test's coarse start."""
+    robot, fluid = rsj.Robot(), rsj.Fluid(viscosity=5.0)
+    cfg = COARSE
+    freqs = [4.0]
+    ds = rsj.sweep(robot, fluid, rsj.PlanarField(), cfg, grid={"frequency": freqs},
+                   diagnostics=("mean_speed", "wave_amplitude"))
+    # Batched and single orbit solves each stop at their own residual below 1e-8 (scaled
+    # units): their speeds agree to ~1e-8 (2e-9 measured), the error estimates, differences
+    # of such speeds ~1e-3 of U, to ~1e-5.
+    for i, f in enumerate(freqs):
+        res = rsj.simulate(robot, fluid, rsj.PlanarField(frequency=f), cfg)
+        assert int(ds["n_nodes"][i]) == res.n_nodes
+        assert int(ds["steps_per_cycle"][i]) == res.steps_per_cycle
+        np.testing.assert_allclose(float(ds["mean_speed"][i]), float(res.mean_speed),
+                                   rtol=5e-8)
+        np.testing.assert_allclose(float(ds["wave_amplitude"][i]), float(res.wave_amplitude),
+                                   rtol=5e-8)
+        np.testing.assert_allclose(float(ds["speed_error"][i]), float(res.speed_error),
+                                   rtol=1e-4)
+    assert (ds["n_nodes"] > 12).any() or (ds["steps_per_cycle"] > 32).any()  # refined
