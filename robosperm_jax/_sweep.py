@@ -300,11 +300,8 @@ def sweep(
                     comp.append(np.where(out["status"] == Status.ok, out["mean_speed"], np.nan))
                 for i, p in enumerate(group):
                     e_t, e_s = _accuracy.split_error(cfg, speed[p], comp[0][i], comp[1][i])
-                    floor = _accuracy.SPEED_FLOOR * float(np.asarray(_build(
-                        robot, fluid, fields[mode_names[m]], vals[i])[0].tail_length)) * float(
-                        np.asarray(_build(robot, fluid, fields[mode_names[m]],
-                                          vals[i])[2].frequency))
-                    tol = max(abs(speed[p]), floor) * target
+                    r, _, fl = _build(robot, fluid, fields[mode_names[m]], vals[i])
+                    tol = float(_accuracy.speed_scale(r, fl, speed[p])) * target
                     est = _accuracy.Estimate(e_t, e_s, tol)
                     values["speed_error"][p] = est.bound
                     values["n_nodes"][p], values["steps_per_cycle"][p] = (
