@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test docs docs-data bench bench-orbit bench-grad bench-baselines bench-pyelastica convergence calibrate design beyond map reproduce clean
+.PHONY: run test test-full docs docs-data bench bench-orbit bench-grad bench-baselines bench-pyelastica convergence calibrate design beyond map reproduce clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -15,10 +15,16 @@ $(STAMP): pyproject.toml
 run: $(STAMP)
 	$(BIN)/robosperm reproduce --quick
 
+# CI's suite leaves the `nightly` tests (each with a cheaper sibling here) to `make test-full`.
 test: $(STAMP)
 	$(BIN)/ruff check .
-	$(BIN)/python -m pytest -q -n 2 --durations=25
+	$(BIN)/python -m pytest -q -n 2 --durations=25 -m "not nightly"
 	NO_MKDOCS_2_WARNING=1 $(BIN)/python -m mkdocs build --strict --quiet
+
+# Everything, the nightly checks included (about 40 min on 2 cores). For the property tests'
+# many-draw profile add `--hypothesis-profile=nightly` (hours).
+test-full: $(STAMP)
+	$(BIN)/python -m pytest -q -n 2 --durations=25
 
 # The docs site (mkdocs-material + mkdocstrings) into site/; --strict: a broken link, include
 # or API reference fails the build.

@@ -122,6 +122,13 @@ def gen_accuracy(quick, tmp):
           + (pathlib.Path(tmp) / "accuracy.md").read_text())
 
 
+def gen_accuracy_box(quick, tmp):
+    run(["experiments/accuracy_box.py", "--out", tmp] + (["--draws", "8"] if quick else []))
+    copy(pathlib.Path(tmp) / "accuracy_box.csv", "accuracy_box.csv")
+    write("accuracy_box.md", header("accuracy_box", quick)
+          + (pathlib.Path(tmp) / "accuracy_box.md").read_text())
+
+
 def gen_large_deflection(quick, tmp):
     run(["experiments/large_deflection.py", "--out", tmp] + (["--quick"] if quick else []))
     copy(pathlib.Path(tmp) / "large_deflection.png", "large_deflection.png")
@@ -266,6 +273,7 @@ GENERATORS = {
     "weak_field": (gen_weak_field, "3 min / 1 min quick"),
     "convergence": (gen_convergence, "20 min / 3 min quick"),
     "accuracy": (gen_accuracy, "15 min / 5 min quick"),
+    "accuracy_box": (gen_accuracy_box, "60 min / 12 min quick"),
     "large_deflection": (gen_large_deflection, "15 min / 4 min quick"),
     "sperm_number_map": (gen_sperm_number_map, "20 min / 5 min quick"),
     "calibration": (gen_calibration, "25 min / 5 min quick"),

@@ -150,22 +150,26 @@ class Estimate:
         self.ok = bool(np.isfinite(self.bound) and self.bound <= self.target)
 
 
-def control(run, robot, fluid, field, config, first):
+def control(run, robot, fluid, field, config, first, level=None, scale=None):
     """Estimate and refine one concrete point.
 
     `run(config, start, full)` runs the periodic orbit at `config` (no error control) from the
     start state `start` and returns (speed, status, orbit state, anything); `full` is False
-    for a companion, whose speed is all that is used; `first` is that tuple for `config`.
+    for a companion, whose speed is all that is used; `first` is that tuple for `level`
+    (default `config`: a resolution the control reached before, for a run that continues).
+    `scale(value)`: what the target is a fraction of, in the value's unit (default
+    `speed_scale`; a tethered run controls its thrust).
     Returns (the tuple of the accepted run, its config, its `Estimate`, status): status ok,
     `Status.inaccurate`, or a failure of a refined run (its own)."""
     target_fraction = config.accuracy_target
-    level, out = config, first
+    level, out = (config if level is None else level), first
     estimate = None
     for level_index in range(MAX_LEVELS + 1):
         speed, status, state = out[0], out[1], out[2]
         if Status(int(status)) is not Status.ok:
             return out, level, estimate, Status(int(status))
-        target = float(speed_scale(robot, field, speed)) * target_fraction
+        size = speed_scale(robot, field, speed) if scale is None else scale(speed)
+        target = float(size) * target_fraction
         time_cfg, space_cfg = companions(level)
         speeds = []
         for cfg in (time_cfg, space_cfg):
@@ -190,3 +194,78 @@ def control(run, robot, fluid, field, config, first):
 def concrete(tree):
     """Whether every array leaf of `tree` is concrete (not traced)."""
     return not any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(tree))
+
+
+@dataclasses.dataclass
+class Controlled:
+    """What the batched control decided for one point: the resolution it ended at (`level`),
+    its error bound (m/s, NaN where a companion failed; after a refined run that failed, the
+    bound that asked for it, as `control` reports), its `Status` (ok, inaccurate, or the
+    failure of a refined run) and `out`, the row of the refined run's outputs (None when the
+    point's first run was accepted)."""
+
+    level: object
+    bound: float
+    status: Status
+    out: dict | None = None
+
+
+def _stack(states):
+    return jax.tree_util.tree_map(lambda *a: jnp.stack(a), *states)
+
+
+def control_batch(points, config, speed, state, run_batch, scale):
+    """`control` for many concrete points at once, batched by resolution.
+
+    `points`: hashable ids of points whose run at `config` was ok; `speed[p]` (m/s) and
+    `state[p]` (an unbatched orbit `State`) their runs' speed and orbit.
+    `run_batch(cfg, group, starts, full)` runs the points `group` at `cfg` (no error control)
+    from the batched `starts` and returns a dict of NumPy arrays with leading axis
+    len(group), holding at least "mean_speed", "status" and "orbit_state" (batched `State`);
+    `full` is False for companions. `scale(p, speed)`: the point's speed scale, m/s
+    (`speed_scale`). Returns {p: `Controlled`}."""
+    target = config.accuracy_target
+    level = {p: config for p in points}
+    speed, state = dict(speed), dict(state)
+    final = {}
+    pts = list(points)
+    for index in range(MAX_LEVELS + 1):
+        refine = {}
+        for cfg in dict.fromkeys(level[p] for p in pts):
+            group = [p for p in pts if level[p] == cfg]
+            comp = []
+            for c in companions(cfg):
+                out = run_batch(c, group, regrid(_stack([state[p] for p in group]), cfg, c),
+                                False)
+                comp.append(np.where(out["status"] == Status.ok, out["mean_speed"], np.nan))
+            for i, p in enumerate(group):
+                e_t, e_s = split_error(cfg, speed[p], comp[0][i], comp[1][i])
+                tol = float(scale(p, speed[p])) * target
+                est = Estimate(e_t, e_s, tol)
+                rec = final.setdefault(p, Controlled(cfg, est.bound, Status.ok))
+                rec.level, rec.bound, rec.status = cfg, est.bound, Status.ok
+                if est.ok:
+                    continue
+                if not np.isfinite(est.bound):  # a companion failed: refine both
+                    e_t = e_s = 4.0 * tol
+                nxt = next_resolution(cfg, e_t, e_s, tol)
+                if nxt is None or index == MAX_LEVELS:
+                    rec.status = Status.inaccurate
+                    continue
+                refine[p] = at_resolution(config, *nxt)
+        pts = []
+        for cfg in dict.fromkeys(refine.values()):
+            group = [p for p in refine if refine[p] == cfg]
+            starts = _stack([regrid(state[p], level[p], cfg) for p in group])
+            out = run_batch(cfg, group, starts, True)
+            for i, p in enumerate(group):
+                row = jax.tree_util.tree_map(lambda a, i=i: a[i], out)
+                code = Status(int(row["status"]))
+                final[p] = Controlled(cfg, final[p].bound, code, row)  # bound: the last
+                if code is Status.ok:
+                    pts.append(p)
+                    level[p], speed[p] = cfg, float(row["mean_speed"])
+                    state[p] = jax.tree_util.tree_map(jnp.asarray, row["orbit_state"])
+        if not pts:
+            break
+    return final

@@ -25,12 +25,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from . import _accuracy
 from ._batch import transient_for
 from ._design import _fingerprint, apply_design
 from ._fields import HelicalField, PlanarField
 from ._io import atomic_write
 from ._params import COIL_MAX_FIELD, MAGNETIC_MOMENT_BOUND, Fluid, Robot, SimConfig
-from ._simulate import _run
+from ._simulate import _error_control, _run, uses_orbit
 from ._status import Status
 
 # Parameter -> (where it lives, unconstrained coordinate).
@@ -74,6 +75,8 @@ class CalibrationResult:
     n_transient: tuple  # transient cycles used per measurement
     history: list  # (step, chi2, values) per accepted step
     status: tuple  # `Status` name of the simulation at each measurement (all 'ok' when fitted)
+    speed_error: np.ndarray | None = None  # error bound of each prediction, m/s (error control)
+    resolution: tuple = ()  # (n_nodes, steps_per_cycle) the fit ended at
 
 
 def _coordinate(kind, bounds):
@@ -209,6 +212,14 @@ def calibrate(
     - `checkpoint`: a file the fit's state is written to (atomically) after every accepted
       step; a fit started again with the same arguments resumes from it and ends where an
       uninterrupted one ends.
+
+    Error control (`SimConfig.accuracy`, default "auto"): at the fitted values each
+    measurement's predicted speed is error-controlled as in `simulate`. Where one needs a
+    finer resolution, the fit goes on from where it stands at the finest resolution any
+    measurement needs (one resolution for all, so that one program serves the fit), until
+    every prediction is within the target there. `CalibrationResult.speed_error` holds the
+    bounds and `resolution` the resolution; a prediction that cannot meet the target has
+    status 'inaccurate'.
     """
     robot = Robot() if robot is None else robot
     planar = PlanarField() if planar is None else planar
@@ -251,17 +262,28 @@ def calibrate(
             r, p if m.mode == "planar" else h, {"frequency": m.frequency})[1], config)
             for m in meas)
 
-    fun = lambda uv, n_tr: _residual_and_status(uv, *data, problem, n_tr)[0]  # noqa: E731
-    status_fn = lambda uv, n_tr: _residual_and_status(uv, *data, problem, n_tr)[1]  # noqa: E731
-    jac = lambda uv, n_tr: _residual_jacobian(uv, *data, problem, n_tr)  # noqa: E731
+    plain = dataclasses.replace(config, accuracy=None)
+    controlled = config.accuracy_target is not None and all(
+        uses_orbit(f, config) for f in (planar, helical))
+    fit = _Fit(u=u, n_tr=None, lam=1e-2, steps=0, history=[], finished=False,
+               resolution=(config.n_nodes, config.steps_per_cycle))
     key = _fingerprint(robot, planar, helical, config, meas, free, priors, bounds, max_steps,
                        tol)
-    fit = _Fit(u=u, n_tr=None, lam=1e-2, steps=0, history=[], finished=False)
     if checkpoint is not None and os.path.exists(checkpoint):
         with open(checkpoint, "rb") as fh:
             saved = pickle.load(fh)
         if saved["fingerprint"] == key:
             fit = saved["fit"]
+            fit.resolution = getattr(fit, "resolution", None) or (config.n_nodes,
+                                                                  config.steps_per_cycle)
+
+    def at(uv):  # the problem at the fit's current resolution
+        return dataclasses.replace(problem, config=_accuracy.at_resolution(
+            plain, *fit.resolution))
+
+    fun = lambda uv, n_tr: _residual_and_status(uv, *data, at(uv), n_tr)[0]  # noqa: E731
+    status_fn = lambda uv, n_tr: _residual_and_status(uv, *data, at(uv), n_tr)[1]  # noqa: E731
+    jac = lambda uv, n_tr: _residual_jacobian(uv, *data, at(uv), n_tr)  # noqa: E731
     history = fit.history
     if fit.n_tr is None:
         fit.n_tr = transients(u)
@@ -283,13 +305,25 @@ def calibrate(
 
         atomic_write(checkpoint, write)
 
-    while not fit.finished:
-        _levenberg_marquardt(fun, jac, fit, max_steps, tol, build, callback, save)
-        longer = tuple(max(a, b) for a, b in zip(fit.n_tr, transients(fit.u), strict=True))
-        if longer == fit.n_tr:
-            fit.finished = True
-        else:  # a new round at the longer transients
-            fit.n_tr, fit.lam, fit.steps = longer, 1e-2, 0
+    errors = None
+    while not fit.finished or errors is None:
+        if not fit.finished:
+            _levenberg_marquardt(fun, jac, fit, max_steps, tol, build, callback, save)
+            longer = tuple(max(a, b) for a, b in zip(fit.n_tr, transients(fit.u),
+                                                     strict=True))
+            if longer != fit.n_tr:  # a new round at the longer transients
+                fit.n_tr, fit.lam, fit.steps = longer, 1e-2, 0
+                save(fit)
+                continue
+        if not controlled:
+            fit.finished, errors = True, (np.full(len(meas), np.nan), None)
+            break
+        errors = _prediction_errors(build(jnp.asarray(fit.u)), meas, config, fit)
+        finest = errors[2]
+        fit.finished = finest == fit.resolution
+        if not fit.finished:  # a new round at the resolution every prediction needs
+            fit.resolution, fit.lam, fit.steps = finest, 1e-2, 0
+            errors = None
         save(fit)
     u, n_tr = fit.u, fit.n_tr
     u_j = jnp.asarray(u)
@@ -317,7 +351,35 @@ def calibrate(
         prior_residuals={n: float(r) for n, r in zip([p for p in priors if p in values],
                                                       res[n_m:], strict=True)},
         chi2=float(np.sum(res**2)), n_transient=n_tr, history=history,
-        status=tuple(Status(int(c)).name for c in np.asarray(status_fn(u_j, n_tr))))
+        status=tuple(Status(int(c)).name if e is None or Status(int(c)) is not Status.ok
+                     else e.name for c, e in zip(np.asarray(status_fn(u_j, n_tr)),
+                                                 errors[1] or [None] * n_m, strict=True)),
+        speed_error=errors[0], resolution=fit.resolution)
+
+
+def _prediction_errors(built, meas, config, fit):
+    """Error control of each measurement's prediction at the fit's values, from the fit's
+    resolution (`_accuracy.control`, single runs): (bounds (M,) m/s, the statuses it ends
+    with, the finest (n_nodes, steps_per_cycle) any prediction was accepted at)."""
+    _, r, p, h = built
+    level = _accuracy.at_resolution(config, *fit.resolution)
+    target = dataclasses.replace(level, accuracy=config.accuracy_target)
+    bounds, codes, finest = [], [], fit.resolution
+    for m, n_tr in zip(meas, fit.n_tr, strict=True):
+        fluid = Fluid(viscosity=m.viscosity)
+        field = apply_design(r, p if m.mode == "planar" else h, {"frequency": m.frequency})[1]
+        first = _run(r, fluid, field, level, n_tr, full=False)
+        decided = _error_control(r, fluid, field, target, first, full=False)
+        if decided is None:  # the prediction is not ok: its status says so already
+            bounds.append(float("nan"))
+            codes.append(Status(int(first.status)))
+            continue
+        _, accepted, estimate, code = decided
+        bounds.append(float("nan") if estimate is None else estimate.bound)
+        codes.append(code)
+        if code is Status.ok:
+            finest = (max(finest[0], accepted.n_nodes), max(finest[1], accepted.steps_per_cycle))
+    return np.array(bounds), codes, finest
 
 
 @dataclasses.dataclass
@@ -331,6 +393,7 @@ class _Fit:
     steps: int
     history: list
     finished: bool
+    resolution: tuple = ()  # (n_nodes, steps_per_cycle) of this round
 
 
 def _levenberg_marquardt(fun, jac, fit, max_steps, tol, build, callback, save):

@@ -25,6 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from . import _accuracy
 from ._batch import chunks, transient_for
 from ._io import atomic_write
 from ._params import Robot, SimConfig
@@ -77,11 +78,17 @@ def _objective(robot, fluid, field, config, n_transient, objective, start=None):
         raise ValueError(f"objective must be one of {OBJECTIVES}, got {objective!r}")
     out = _run(robot, fluid, field, config, n_transient, full=False, start=start)
     u = jnp.where(out.status == Status.ok, out.speed, jnp.nan)
+    return u * _objective_factor(robot, field, objective), (out.status, out.orbit_state)
+
+
+def _objective_factor(robot, field, objective):
+    """objective / mean speed: 1 for 'speed', 1 / ((L + head length) f) s/m for
+    'body_lengths_per_cycle', 1 / B0 1/T for 'speed_per_strength'."""
     if objective == "body_lengths_per_cycle":
-        u = u / ((robot.tail_length + robot.head_length) * field.frequency)
-    elif objective == "speed_per_strength":
-        u = u / field.reference_strength()
-    return u, (out.status, out.orbit_state)
+        return 1.0 / ((robot.tail_length + robot.head_length) * field.frequency)
+    if objective == "speed_per_strength":
+        return 1.0 / field.reference_strength()
+    return jnp.ones((), jnp.result_type(robot.tail_length, float))
 
 
 def _check_bounds(free, bounds, start):
@@ -124,6 +131,10 @@ class DesignStep:
     grad_norm: float  # |d objective / d u| (relative to the starting objective)
     n_transient: int
     status: str = "ok"  # `Status` name; a failed iterate is stepped back towards the last ok one
+    speed_error: float | None = None  # error bound of the iterate's mean speed, m/s (None:
+    #   no error control; NaN: a companion failed)
+    n_nodes: int = 0  # the resolution it was simulated at (error control)
+    steps_per_cycle: int = 0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -179,6 +190,14 @@ def optimize_design(
     iterate's orbit (continuation, no warm-up: `DesignStep.n_transient` 0); the checkpoint
     keeps that orbit, so a resumed run continues from the same one.
 
+    With an accuracy target (`SimConfig.accuracy`, default "auto") every ok iterate is
+    error-controlled as in `simulate`: where its mean speed's error bound exceeds the target,
+    its objective and gradient are computed again at the finer resolution the control
+    chooses, and later iterates start there (the resolution never coarsens during a run, so
+    the objective does not jump back and forth). `DesignStep` records the bound and the
+    resolution; an iterate that cannot meet the target is `Status.inaccurate` and is stepped
+    back like a failed one.
+
     An iterate whose simulation is not `Status.ok` (outside the model, diverged) is not used:
     the next iterate is half-way back to the last ok one (the optimiser's state unchanged);
     after `MAX_BACKTRACKS` such halvings in a row the run stops (`DesignResult.stopped`).
@@ -200,14 +219,17 @@ def optimize_design(
     static = dict(config=config, objective=objective,
                   bounds=tuple((n, tuple(float(b) for b in free_bounds[n])) for n in free))
 
-    def value_and_grad(u, n_tr, orbit):
-        return _value_and_grad(u, orbit, robot, fluid, field, n_tr=n_tr, **static)
+    def value_and_grad(u, n_tr, orbit, level):
+        return _value_and_grad(u, orbit, robot, fluid, field, n_tr=n_tr,
+                               **{**static, "config": level})
 
     u = to_unconstrained({n: jnp.asarray(v) for n, v in start.items()}, free_bounds)
     opt = optimizer or optax.adam(optax.cosine_decay_schedule(learning_rate, steps, alpha=0.05))
-    run = _Run(k=0, u=u, opt_state=opt.init(u), history=[], last_ok=None, backtracks=0,
-               stopped="", orbit=None)
     continued = uses_orbit(field, config)
+    controlled = continued and config.accuracy_target is not None
+    plain = dataclasses.replace(config, accuracy=None)  # the same program as "auto"'s
+    run = _Run(k=0, u=u, opt_state=opt.init(u), history=[], last_ok=None, backtracks=0,
+               stopped="", orbit=None, resolution=(config.n_nodes, config.steps_per_cycle))
     key = _fingerprint(robot, fluid, field, config, free, free_bounds, objective, start, steps,
                        learning_rate, optimizer is None)
     if checkpoint is not None:
@@ -227,7 +249,15 @@ def optimize_design(
                 # flicker between two transients, yet a path out of a slow region speeds up.
                 last = run.history[-1].n_transient
                 n_tr = n_tr if 4 * n_tr <= last else last
-        (val, (status, orbit_state)), grad = value_and_grad(u, n_tr, orbit)
+        level = _accuracy.at_resolution(plain, *run.resolution) if controlled else plain
+        (val, (status, orbit_state)), grad = value_and_grad(u, n_tr, orbit, level)
+        estimate = None
+        if controlled and Status(int(status)) is Status.ok and np.isfinite(float(val)):
+            (val, status, orbit_state, grad), level, estimate, status = _controlled_iterate(
+                robot, fluid, field, config, design, objective, value_and_grad, u, level,
+                (val, status, orbit_state, grad))
+            if Status(int(status)) is Status.ok:  # later iterates continue from this orbit
+                run.resolution = (level.n_nodes, level.steps_per_cycle)
         val, status = float(val), Status(int(status))
         ok = status is Status.ok and np.isfinite(val) and all(
             bool(jnp.all(jnp.isfinite(g))) for g in jax.tree_util.tree_leaves(grad))
@@ -238,7 +268,9 @@ def optimize_design(
         grad = jax.tree_util.tree_map(lambda g, c=scale: -g / c, grad)  # minimise -objective
         gnorm = float(optax.tree.norm(grad)) if ok else float("nan")
         rec = DesignStep(step=k, values=design, objective=val if ok else float("nan"),
-                         grad_norm=gnorm, n_transient=n_tr, status=status.name)
+                         grad_norm=gnorm, n_transient=n_tr, status=status.name,
+                         speed_error=None if estimate is None else estimate.bound,
+                         n_nodes=level.n_nodes, steps_per_cycle=level.steps_per_cycle)
         run.history.append(rec)
         if callback is not None:
             callback(rec)
@@ -257,6 +289,30 @@ def optimize_design(
     best = max(good, key=lambda h: h.objective)
     return DesignResult(values=best.values, objective=best.objective, history=run.history,
                         objective_name=objective, bounds=free_bounds, stopped=run.stopped)
+
+
+def _controlled_iterate(robot, fluid, field, config, design, objective, value_and_grad, u,
+                        level, first):
+    """`_accuracy.control` of one ok iterate at `level`: the error of its mean speed
+    estimated from the two companions, and, where it exceeds the target, the objective and
+    its gradient again at a finer resolution, from the iterate's own orbit. Returns
+    ((objective, status, orbit state, gradient) of the accepted run, its config, its
+    `Estimate`, its status)."""
+    r, f = apply_design(robot, field, design)
+    factor = float(_objective_factor(r, f, objective))
+
+    def run(cfg, start, full):
+        if not full:  # a companion: its speed only
+            out = _run(r, fluid, f, cfg, 0, full=False, start=start)
+            return out.speed, out.status, out.orbit_state, None
+        (val, (status, state)), grad = value_and_grad(u, 0, start, cfg)
+        return float(val) / factor, status, state, grad
+
+    val, status, state, grad = first
+    out, level, estimate, code = _accuracy.control(
+        run, r, fluid, f, config, (float(val) / factor, status, state, grad), level=level)
+    speed, status, state, grad = out
+    return (speed * factor, status, state, grad), level, estimate, code
 
 
 def _design_value(u, orbit, robot, fluid, field, n_tr, config, objective, bounds):
@@ -290,6 +346,7 @@ class _Run:
     backtracks: int
     stopped: str
     orbit: object = None  # the last ok iterate's orbit state (continuation), or None
+    resolution: tuple = ()  # (n_nodes, steps_per_cycle) the error control has reached
 
 
 def _advance(run, opt, grad, ok, status):
@@ -353,6 +410,7 @@ def _load_run(path, key, fresh):
     run.last_ok = None if run.last_ok is None else as_jax(run.last_ok)
     orbit = getattr(run, "orbit", None)
     run.orbit = None if orbit is None else as_jax(orbit)
+    run.resolution = getattr(run, "resolution", fresh.resolution) or fresh.resolution
     return run
 
 
@@ -366,50 +424,92 @@ def evaluate_designs(
     objective: str = "speed",
     chunk: int = 64,
     callback: Callable[[int], None] | None = None,
+    details: bool = False,
 ):
     """The objective at many designs in vmapped batches: `designs` is {name: 1-D array}, all
     of one length M. Points are grouped by their transient bucket (a static scan length) and
-    evaluated `chunk` at a time; `callback(n_done)` after each batch. Returns (values (M,),
-    n_transient (M,), status (M,)) as NumPy arrays: values in the objective's unit (m/s for
-    'speed', see `DesignStep`), NaN where the `Status` code is not ok (0). Designs are
-    evaluated independently (no continuation between them: they need not be neighbours)."""
+    evaluated `chunk` at a time; `callback(n_done)` after each batch. Designs are evaluated
+    independently (no continuation between them: they need not be neighbours).
+
+    With an accuracy target (`SimConfig.accuracy`, default "auto") every ok design is
+    error-controlled as in `simulate`, batched by resolution (`_accuracy.control_batch`): a
+    design whose error cannot be brought under the target is `Status.inaccurate`.
+
+    **Returns:** (values (M,), n_transient (M,), status (M,)) as NumPy arrays: values in the
+    objective's unit (m/s for 'speed', see `DesignStep`), NaN where the `Status` code is not
+    ok (0). With `details=True`, a dict with those three ("values", "n_transient", "status")
+    and, per design, "speed_error" (the error bound of its mean speed, m/s; NaN without
+    control), "n_nodes" and "steps_per_cycle" (the resolution it was evaluated at)."""
     config = SimConfig() if config is None else config
+    if objective not in OBJECTIVES:
+        raise ValueError(f"objective must be one of {OBJECTIVES}, got {objective!r}")
     names = list(designs)
     cols = {n: np.asarray(designs[n], dtype=float) for n in names}
     m = len(next(iter(cols.values())))
 
-    def transient(i):
-        r, f = apply_design(robot, field, {n: cols[n][i] for n in names})
-        return transient_for(r, fluid, f, config)
+    def design(i):
+        return apply_design(robot, field, {n: cols[n][i] for n in names})
 
-    n_tr = np.array([transient(i) for i in range(m)], dtype=int)
-
-    def batched(vals, n):
-        return _batched_objective(vals, robot, fluid, field, n_transient=n, config=config,
-                                  objective=objective)
-
-    out = np.full(m, np.nan)
-    status = np.zeros(m, dtype=np.int32)
-    done = 0
+    n_tr = np.array([transient_for(design(i)[0], fluid, design(i)[1], config)
+                     for i in range(m)], dtype=int)
+    controlled = config.accuracy_target is not None and uses_orbit(field, config)
     pow2 = lambda k: min(chunk, 1 << (k - 1).bit_length())  # noqa: E731
-    for n, part, padded in chunks(n_tr.tolist(), chunk, pow2):
-        vals = {k: jnp.asarray(cols[k][padded]) for k in names}
-        v, st = batched(vals, int(n))
-        out[part], status[part] = np.asarray(v)[:len(part)], np.asarray(st)[:len(part)]
+
+    def run_batch(cfg, idx, starts, n, full=False):
+        """The runs of designs `idx` at `cfg` (padded to a power of two), NumPy outputs."""
+        k = len(idx)
+        padded = list(idx) + [idx[-1]] * (pow2(k) - k)
+        vals = {c: jnp.asarray(cols[c][padded]) for c in names}
+        if starts is not None:
+            starts = jax.tree_util.tree_map(
+                lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], len(padded) - k, 0)]), starts)
+        out = _batched_runs(vals, starts, robot, fluid, field, n_transient=n, config=cfg)
+        return jax.tree_util.tree_map(lambda a: np.asarray(a)[:k], out)
+
+    speed = np.full(m, np.nan)
+    status = np.zeros(m, dtype=np.int32)
+    error = np.full(m, np.nan)
+    nodes = np.full(m, config.n_nodes)
+    steps = np.full(m, config.steps_per_cycle)
+    done = 0
+    plain = dataclasses.replace(config, accuracy=None)  # the same program as "auto"'s
+    for n, part, _ in chunks(n_tr.tolist(), chunk, pow2):
+        out = run_batch(plain, part, None, int(n))
+        speed[part], status[part] = out["mean_speed"], out["status"]
+        if controlled:
+            row = {i: j for j, i in enumerate(part) if out["status"][j] == Status.ok}
+            decided = _accuracy.control_batch(
+                list(row), config, {i: float(speed[i]) for i in row},
+                {i: jax.tree_util.tree_map(lambda a, j=j: jnp.asarray(a[j]),
+                                           out["orbit_state"]) for i, j in row.items()},
+                lambda cfg, idx, starts, full: run_batch(cfg, idx, starts, 0),
+                lambda i, u: _accuracy.speed_scale(design(i)[0], design(i)[1], u))
+            for i, rec in decided.items():
+                error[i], nodes[i], steps[i] = (rec.bound, rec.level.n_nodes,
+                                                rec.level.steps_per_cycle)
+                if rec.out is not None:
+                    speed[i] = rec.out["mean_speed"]
+                status[i] = int(rec.status)
         done += len(part)
         if callback is not None:
             callback(done)
-    return out, n_tr, status
+    factor = np.array([float(_objective_factor(*design(i), objective)) for i in range(m)])
+    values = np.where(status == Status.ok, speed * factor, np.nan)
+    if not details:
+        return values, n_tr, status
+    return {"values": values, "n_transient": n_tr, "status": status, "speed_error": error,
+            "n_nodes": nodes, "steps_per_cycle": steps}
 
 
-def _one_design(vals, robot, fluid, field, n_transient, config, objective):
-    r, f = apply_design(robot, field, vals)
-    return objective_value(r, fluid, f, config, n_transient, objective)
+# Compiled once per static configuration (transient, resolution) and batch shape, and reused
+# by every `evaluate_designs` call with it; `starts` None: from rest.
+@functools.partial(jax.jit, static_argnames=("n_transient", "config"))
+def _batched_runs(vals, starts, robot, fluid, field, n_transient, config):
+    def one(v, start):
+        r, f = apply_design(robot, field, v)
+        out = _run(r, fluid, f, config, n_transient, full=False, start=start)
+        return {"mean_speed": out.speed, "status": out.status, "orbit_state": out.orbit_state}
 
-
-# Compiled once per static configuration (transient, resolution, objective) and batch shape,
-# and reused by every `evaluate_designs` call with it.
-@functools.partial(jax.jit, static_argnames=("n_transient", "config", "objective"))
-def _batched_objective(vals, robot, fluid, field, n_transient, config, objective):
-    return jax.vmap(lambda v: _one_design(v, robot, fluid, field, n_transient, config,
-                                          objective))(vals)
+    if starts is None:
+        return jax.vmap(lambda v: one(v, None))(vals)
+    return jax.vmap(one)(vals, starts)

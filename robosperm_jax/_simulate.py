@@ -318,14 +318,35 @@ def steady_run(step, state, config, n_transient, field, make_step=None, theta=No
 def _run(robot, fluid, field, config, n_transient, full=True, start=None):
     """One run at `config`'s resolution (no error control): a `Result` (`full`) or an
     `Outcome`. Compiled once per resolution and options: the accuracy target, which does not
-    enter the run, is dropped from the compile key."""
+    enter the run, is dropped from the compile key. Concrete parameters are checked here, so
+    that the program carries no runtime check (nor its host callback, which would keep it
+    out of JAX's persistent compilation cache); traced ones inside it (`_guarded`)."""
+    concrete = _accuracy.concrete((robot, fluid, field))
+    if concrete:
+        _check_concrete(robot, fluid, field)
     return _run_program(robot, fluid, field, dataclasses.replace(config, accuracy=None),
-                        n_transient, full=full, start=start)
+                        n_transient, full=full, start=start, guard=not concrete)
 
 
-@functools.partial(jax.jit, static_argnames=("config", "n_transient", "full"))
-def _run_program(robot, fluid, field, config, n_transient, full=True, start=None):
-    robot, fluid, field = _guarded(robot, fluid, field)
+def _check_concrete(robot, fluid, field):
+    """`_guarded`'s checks on concrete values: a ValueError naming the field."""
+    mods = {"Robot": robot, "Fluid": fluid, "field": field}
+    for owner, name, unit, lo in _TRACED_CHECKS:
+        v = getattr(mods[owner], name, None)
+        if v is None:
+            continue
+        v = np.asarray(v)
+        bad = ~np.isfinite(v) if lo is None else ~(np.isfinite(v) & (v > lo))
+        if np.any(bad):
+            label = type(field).__name__ if owner == "field" else owner
+            rng = "finite" if lo is None else f"in ({lo:g}, inf) {unit}"
+            raise ValueError(f"{label}.{name} = {v} is invalid: it must be {rng}")
+
+
+@functools.partial(jax.jit, static_argnames=("config", "n_transient", "full", "guard"))
+def _run_program(robot, fluid, field, config, n_transient, full=True, start=None, guard=True):
+    if guard:
+        robot, fluid, field = _guarded(robot, fluid, field)
     dtype = jnp.result_type(robot.tail_length, fluid.viscosity, field.frequency, float)
     s, grid, step = tail_setup(robot, fluid, field, config, dtype)
     n = config.n_nodes - 1

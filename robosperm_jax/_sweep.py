@@ -277,65 +277,32 @@ def sweep(
         out = runners[key](batch, jax.tree_util.tree_map(pad, starts))
         return jax.tree_util.tree_map(lambda a: np.asarray(a)[:k], out)
 
-    def stack(states):
-        return jax.tree_util.tree_map(lambda *a: jnp.stack(a), *states)
-
     def control(pts, m):
-        """Error control of a chunk's ok points (`_accuracy`): estimates from the two
-        companions of each point's resolution, batched by resolution; points above the
-        target refined (batched by their new resolution) and estimated again."""
-        target = config.accuracy_target
-        level = {p: config for p in pts}
-        state = {p: ravel.unravel(jnp.asarray(orbit_state[p])) for p in pts}
-        speed = {p: float(values["mean_speed"][p]) for p in pts}
-        for index in range(_accuracy.MAX_LEVELS + 1):
-            refine = {}
-            for cfg in dict.fromkeys(level[p] for p in pts):
-                group = [p for p in pts if level[p] == cfg]
-                vals = [point_values(p) for p in group]
-                comp = []
-                for c in _accuracy.companions(cfg):
-                    starts = _accuracy.regrid(stack([state[p] for p in group]), cfg, c)
-                    out = batched(c, m, False, vals, starts)
-                    comp.append(np.where(out["status"] == Status.ok, out["mean_speed"], np.nan))
-                for i, p in enumerate(group):
-                    e_t, e_s = _accuracy.split_error(cfg, speed[p], comp[0][i], comp[1][i])
-                    r, _, fl = _build(robot, fluid, fields[mode_names[m]], vals[i])
-                    tol = float(_accuracy.speed_scale(r, fl, speed[p])) * target
-                    est = _accuracy.Estimate(e_t, e_s, tol)
-                    values["speed_error"][p] = est.bound
-                    values["n_nodes"][p], values["steps_per_cycle"][p] = (
-                        cfg.n_nodes, cfg.steps_per_cycle)
-                    if est.ok:
-                        continue
-                    if not np.isfinite(est.bound):
-                        e_t = e_s = 4.0 * tol
-                    nxt = _accuracy.next_resolution(cfg, e_t, e_s, tol)
-                    if nxt is None or index == _accuracy.MAX_LEVELS:
-                        status[p] = Status.inaccurate
-                        if mask_failures:
-                            for d in computed:
-                                values[d][p] = np.nan
-                        continue
-                    refine[p] = _accuracy.at_resolution(config, *nxt)
-            pts = []
-            for cfg in dict.fromkeys(refine.values()):
-                group = [p for p in refine if refine[p] == cfg]
-                starts = stack([_accuracy.regrid(state[p], level[p], cfg) for p in group])
-                out = batched(cfg, m, full, [point_values(p) for p in group], starts)
-                for i, p in enumerate(group):
-                    code = Status(int(out["status"][i]))
-                    status[p], fail_t[p] = int(code), out["failure_time"][i]
-                    bad = code is not Status.ok if mask_failures else code is Status.diverged
-                    for d in computed:
-                        values[d][p] = np.nan if bad else out[d][i]
-                    if code is Status.ok:
-                        pts.append(p)
-                        level[p], speed[p] = cfg, float(out["mean_speed"][i])
-                        state[p] = jax.tree_util.tree_map(lambda a, i=i: jnp.asarray(a[i]),
-                                                          out["orbit_state"])
-            if not pts:
-                return
+        """Error control of a chunk's ok points (`_accuracy.control_batch`)."""
+        def run_batch(cfg, group, starts, full_run):
+            return batched(cfg, m, full_run and full, [point_values(p) for p in group], starts)
+
+        def scale(p, u):
+            r, _, fl = _build(robot, fluid, fields[mode_names[m]], point_values(p))
+            return _accuracy.speed_scale(r, fl, u)
+
+        decided = _accuracy.control_batch(
+            pts, config, {p: float(values["mean_speed"][p]) for p in pts},
+            {p: ravel.unravel(jnp.asarray(orbit_state[p])) for p in pts}, run_batch, scale)
+        for p, rec in decided.items():
+            values["speed_error"][p] = rec.bound
+            values["n_nodes"][p], values["steps_per_cycle"][p] = (
+                rec.level.n_nodes, rec.level.steps_per_cycle)
+            if rec.out is not None:  # a refined run: its numbers replace the first run's
+                fail_t[p] = rec.out["failure_time"]
+                for d in computed:
+                    values[d][p] = rec.out[d]
+            status[p] = int(rec.status)
+            bad = rec.status is not Status.ok if mask_failures else (
+                rec.status is Status.diverged)
+            if bad:
+                for d in computed:
+                    values[d][p] = np.nan
 
     # Continuation (the periodic-orbit engine, one process): along the longest grid axis the
     # first point of each line starts from rest, every later one from its predecessor's orbit,

@@ -16,6 +16,7 @@ swimmer with positive `mean_speed` does. `mean_torque` is the torque of the same
 the junction (lab frame), which the holder balances.
 """
 
+import dataclasses
 import functools
 
 import equinox as eqx
@@ -24,6 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array
 
+from . import _accuracy
 from ._diagnostics import wave_fit
 from ._fields import AbstractField, _arr
 from ._hydro import rft_coefficients
@@ -42,7 +44,7 @@ from ._simulate import (
     transient_cycles,
     uses_orbit,
 )
-from ._status import first_failure
+from ._status import Status, first_failure
 from ._validate import check_range
 
 
@@ -103,7 +105,11 @@ class TetheredResult(eqx.Module):
     status: Array  # int32 `Status` code
     failure_time: Array  # s (NaN when ok)
     max_slope: Array  # largest body-frame tail slope, -
+    orbit_state: object  # the periodic orbit's integrator state (a start for a nearby run)
+    thrust_error: Array  # N, error bound of mean_thrust (error control; NaN without)
     n_transient: int = eqx.field(static=True)
+    n_nodes: int = eqx.field(static=True, default=0)  # the resolution it was run at
+    steps_per_cycle: int = eqx.field(static=True, default=0)
 
 
 def tethered_transient(robot, fluid, drive, decay=10.0, max_cycles=400):
@@ -122,7 +128,7 @@ def tethered_transient(robot, fluid, drive, decay=10.0, max_cycles=400):
 
 
 @functools.partial(jax.jit, static_argnames=("config", "n_transient"))
-def _run_tethered(robot, fluid, drive, config, n_transient):
+def _run_tethered(robot, fluid, drive, config, n_transient, start=None):
     prescribed = isinstance(drive, PrescribedAngle)
     field = _NoField(frequency=drive.frequency) if prescribed else drive
     robot, fluid, field = _guarded(robot, fluid, field)
@@ -137,7 +143,7 @@ def _run_tethered(robot, fluid, drive, config, n_transient):
 
     monitor, saved, orbit = steady_run(step, initial_state(field, config.n_nodes - 1, dtype),
                                        config, n_transient, field, make_step,
-                                       (robot, fluid, field, drive))
+                                       (robot, fluid, field, drive), start)
     n_cycles = config.averaged_cycles(orbit is not None)
     n_save = n_cycles * config.shapes_per_cycle
     k = config.shapes_per_cycle
@@ -172,7 +178,10 @@ def _run_tethered(robot, fluid, drive, config, n_transient):
         tail_position=tail_lab, thrust=thrust, tail_thrust_series=tail_series, torque=net_t,
         mean_thrust=mean_thrust, tail_thrust=mean(tail_series), mean_torque=mean(net_t),
         tip_amplitude=amp, heading=heading, status=status, failure_time=failure_time,
-        max_slope=checks["max_slope"], n_transient=n_transient)
+        max_slope=checks["max_slope"],
+        orbit_state=jax.tree_util.tree_map(lambda a: jax.lax.stop_gradient(a[0]), saved),
+        thrust_error=jnp.asarray(jnp.nan, dtype), n_transient=n_transient,
+        n_nodes=config.n_nodes, steps_per_cycle=config.steps_per_cycle)
 
 
 def tethered(robot, fluid, drive, config=None, *, throw=True) -> TetheredResult:
@@ -187,6 +196,12 @@ def tethered(robot, fluid, drive, config=None, *, throw=True) -> TetheredResult:
 
     **Returns:** a `TetheredResult` with `mean_thrust`, `tail_thrust` (N), `mean_torque`
     (N m) and `tip_amplitude` (m), their time series and the tail's shapes.
+
+    Error control (`SimConfig.accuracy`, default "auto") acts on `mean_thrust` as `simulate`'s
+    on the mean speed: its error bound, from the two companion orbits, is brought under the
+    target, a fraction of max(|F|, 1e-3 C_n L^2 f) (the drag of a slow tail), by refining the
+    resolution; `thrust_error` (N) and `n_nodes` / `steps_per_cycle` report it, and a run
+    that cannot meet it is `Status.inaccurate`.
     """
     config = SimConfig() if config is None else config
     if not isinstance(drive, (AbstractField, PrescribedAngle)):
@@ -198,8 +213,32 @@ def tethered(robot, fluid, drive, config=None, *, throw=True) -> TetheredResult:
                 else max(MIN_WARMUP, -(-tethered_transient(robot, fluid, drive) // 20)))
     else:
         n_tr = tethered_transient(robot, fluid, drive)
-    res = _run_tethered(robot, fluid, drive, config, n_tr)
+    plain = dataclasses.replace(config, accuracy=None)  # one program for any target
+    res = _run_tethered(robot, fluid, drive, plain, n_tr)
+    if (config.accuracy_target is not None and uses_orbit(drive, config)
+            and _accuracy.concrete((robot, fluid, drive)) and int(res.status) == Status.ok):
+        res = _controlled(robot, fluid, drive, config, res)
     if throw:  # attached to the thrust, so that under jit the check is part of the output
         checked = _raise_or_flag(res.mean_thrust, res.status, res.failure_time)
         res = eqx.tree_at(lambda r: r.mean_thrust, res, checked)
     return res
+
+
+def _controlled(robot, fluid, drive, config, first):
+    """`_accuracy.control` of a concrete tethered run on its mean thrust."""
+    _, c_n = rft_coefficients(robot, fluid)
+    floor = 1e-3 * float(c_n) * float(robot.tail_length) ** 2 * float(drive.frequency)
+
+    def run(cfg, start, full):
+        out = _run_tethered(robot, fluid, drive, cfg, 0, start)
+        return out.mean_thrust, out.status, out.orbit_state, out
+
+    out, _, estimate, status = _accuracy.control(
+        run, robot, fluid, drive, config, (first.mean_thrust, first.status, first.orbit_state,
+                                           first),
+        scale=lambda f: max(abs(float(f)), floor))
+    res = out[3]
+    bound = float("nan") if estimate is None else estimate.bound
+    dtype = res.mean_thrust.dtype
+    return eqx.tree_at(lambda r: (r.thrust_error, r.status), res,
+                       (jnp.asarray(bound, dtype), jnp.asarray(int(status), jnp.int32)))

@@ -1,10 +1,25 @@
+import atexit
 import gc
+import os
+import shutil
+import tempfile
 
 import jax
 import pytest
 
 # Tests validate in float64 (SPEC 2); library code never touches jax.config.
 jax.config.update("jax_enable_x64", True)
+
+# The suite's cost is compiling (~10 s a program on this CPU): the test workers share JAX's
+# persistent compilation cache, so a program one worker compiled (or compiled before dropping
+# it, below) is loaded, not compiled again. The controller makes the folder before it starts
+# the workers, which inherit its environment; it is removed at the end of the session.
+# (Only programs without host callbacks are cached: see `_simulate._run`.)
+if "RSJ_TEST_COMPILATION_CACHE" not in os.environ:
+    os.environ["RSJ_TEST_COMPILATION_CACHE"] = tempfile.mkdtemp(prefix="rsj-jax-cache-")
+    atexit.register(shutil.rmtree, os.environ["RSJ_TEST_COMPILATION_CACHE"], True)
+jax.config.update("jax_compilation_cache_dir", os.environ["RSJ_TEST_COMPILATION_CACHE"])
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 
 try:  # property-test profiles (tests/test_properties.py): `ci` by default, `nightly` larger.
     from hypothesis import HealthCheck, settings

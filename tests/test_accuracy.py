@@ -14,6 +14,7 @@ with single runs.
 """
 
 import dataclasses
+import functools
 import os
 
 import jax
@@ -64,7 +65,7 @@ def test_the_estimate_equals_the_true_time_and_space_errors():
     large. The truths: time, U(16, 64) - U(16, 512) (whose own time error is 1/512 of it at
     third order); space, U(16, 64) - the Richardson limit of U(32, 64) and U(64, 64)."""
     robot, fluid, field = rsj.Robot(), rsj.Fluid(viscosity=5.0), rsj.PlanarField(frequency=4.0)
-    base = rsj.SimConfig(n_nodes=16, steps_per_cycle=64, accuracy=1e-3)
+    base = dataclasses.replace(ENTRY, accuracy=1e-3)  # ENTRY's programs (below)
 
     def speed(n, s):
         cfg = _accuracy.at_resolution(base, n, s)
@@ -91,7 +92,7 @@ def test_the_estimate_equals_the_true_time_and_space_errors():
 
 def test_a_target_out_of_reach_is_inaccurate_and_the_api_says_so(monkeypatch):
     robot, fluid, field = rsj.Robot(), rsj.Fluid(viscosity=5.0), rsj.PlanarField(frequency=4.0)
-    cfg = rsj.SimConfig(n_nodes=16, steps_per_cycle=64, accuracy=1e-3)
+    cfg = dataclasses.replace(ENTRY, accuracy=1e-3)
     monkeypatch.setattr(_accuracy, "MAX_LEVELS", 0)  # no refinement allowed
     res = rsj.simulate(robot, fluid, field, cfg, throw=False)
     assert res.status_name == "inaccurate"
@@ -114,11 +115,15 @@ def test_auto_accuracy_applies_at_the_default_resolution_only():
             rsj.SimConfig(accuracy=bad)
 
 
+# The entry points' tests (below) start here: at planar 5 Pa s, 4 Hz the bound is 6 % at
+# 16 x 64 and 3.3 % at 16 x 128, so the control refines once, in time.
+ENTRY = rsj.SimConfig(n_nodes=16, steps_per_cycle=64, shapes_per_cycle=16, accuracy=0.05)
+
 # CI: a coarse start and a 2 % target, so that the refinement ladder is exercised at most
-# points (4 draws: each new resolution compiles its programs); nightly
+# points (3 draws: each new resolution compiles its programs); nightly
 # (`--hypothesis-profile=nightly`): the default config, 100 draws (ACCURACY_DRAWS=K for K).
 NIGHTLY = settings.default.max_examples > 1000
-DRAWS = int(os.environ.get("ACCURACY_DRAWS", 100)) if NIGHTLY else 4
+DRAWS = int(os.environ.get("ACCURACY_DRAWS", 100)) if NIGHTLY else 3
 COARSE = rsj.SimConfig(n_nodes=12, steps_per_cycle=32, shapes_per_cycle=16, accuracy=0.02)
 PROPERTY_CFG = rsj.SimConfig(accuracy=0.005) if NIGHTLY else COARSE
 POINTS = st.fixed_dictionaries({
@@ -160,25 +165,96 @@ def test_a_controlled_speed_is_within_its_target_of_a_refined_run(p):
     assert float(res.speed_error) <= PROPERTY_CFG.accuracy * scale
 
 
+# The batched entry points against `simulate` at one point, from ENTRY (each resolution the
+# control visits compiles a batched program and a single one: the compiles are these tests'
+# cost). The single run is shared by the tests of this process.
+POINT = (rsj.Robot(), rsj.Fluid(viscosity=5.0), 4.0)
+
+
+@functools.cache
+def _single(frequency):
+    robot, fluid, _ = POINT
+    return rsj.simulate(robot, fluid, rsj.PlanarField(frequency=frequency), ENTRY)
+
+
+def _agrees(speed, error, n_nodes, steps, res):
+    """Batched and single orbit solves each stop at their own residual below 1e-8 (scaled
+    units): their speeds agree to ~1e-8 (2e-9 measured), the error estimates, differences of
+    such speeds ~1e-3 of U, to ~1e-5."""
+    assert (int(n_nodes), int(steps)) == (res.n_nodes, res.steps_per_cycle)
+    np.testing.assert_allclose(float(speed), float(res.mean_speed), rtol=5e-8)
+    np.testing.assert_allclose(float(error), float(res.speed_error), rtol=1e-4)
+    assert (res.n_nodes, res.steps_per_cycle) != (16, 64)  # the control refined it
+
+
+@pytest.mark.nightly
 def test_a_sweep_controls_each_point_as_simulate_does():
-    """One point (each resolution the control visits compiles a batched program and a single
-    one: the compiles are this test's cost), from the property test's coarse start."""
-    robot, fluid = rsj.Robot(), rsj.Fluid(viscosity=5.0)
-    cfg = COARSE
-    freqs = [4.0]
-    ds = rsj.sweep(robot, fluid, rsj.PlanarField(), cfg, grid={"frequency": freqs},
+    robot, fluid, f = POINT
+    ds = rsj.sweep(robot, fluid, rsj.PlanarField(), ENTRY, grid={"frequency": [f]},
                    diagnostics=("mean_speed", "wave_amplitude"))
-    # Batched and single orbit solves each stop at their own residual below 1e-8 (scaled
-    # units): their speeds agree to ~1e-8 (2e-9 measured), the error estimates, differences
-    # of such speeds ~1e-3 of U, to ~1e-5.
-    for i, f in enumerate(freqs):
-        res = rsj.simulate(robot, fluid, rsj.PlanarField(frequency=f), cfg)
-        assert int(ds["n_nodes"][i]) == res.n_nodes
-        assert int(ds["steps_per_cycle"][i]) == res.steps_per_cycle
-        np.testing.assert_allclose(float(ds["mean_speed"][i]), float(res.mean_speed),
-                                   rtol=5e-8)
-        np.testing.assert_allclose(float(ds["wave_amplitude"][i]), float(res.wave_amplitude),
-                                   rtol=5e-8)
-        np.testing.assert_allclose(float(ds["speed_error"][i]), float(res.speed_error),
-                                   rtol=1e-4)
-    assert (ds["n_nodes"] > 12).any() or (ds["steps_per_cycle"] > 32).any()  # refined
+    res = _single(f)
+    _agrees(ds["mean_speed"][0], ds["speed_error"][0], ds["n_nodes"][0],
+            ds["steps_per_cycle"][0], res)
+    np.testing.assert_allclose(float(ds["wave_amplitude"][0]), float(res.wave_amplitude),
+                               rtol=5e-8)
+
+
+def test_designs_are_controlled_as_simulate_does():
+    robot, fluid, f = POINT
+    out = rsj.evaluate_designs(robot, fluid, rsj.PlanarField(), ENTRY, {"frequency": [f]},
+                               details=True)
+    assert out["status"][0] == rsj.Status.ok
+    _agrees(out["values"][0], out["speed_error"][0], out["n_nodes"][0],
+            out["steps_per_cycle"][0], _single(f))
+    plain, _, _ = rsj.evaluate_designs(robot, fluid, rsj.PlanarField(), ENTRY,
+                                       {"frequency": [f]})
+    assert plain[0] == out["values"][0]
+
+
+@pytest.mark.nightly
+def test_an_optimiser_iterate_is_controlled_as_simulate_does():
+    """The first iterate is the point itself; the next starts at the resolution the first
+    reached and is controlled in turn."""
+    robot, fluid, f = POINT
+    res = rsj.optimize_design(robot, fluid, rsj.PlanarField(frequency=f), ENTRY,
+                              free=("frequency",), bounds={"frequency": (1.0, 10.0)}, steps=1,
+                              learning_rate=0.05)
+    first, second = res.history
+    assert first.status == second.status == "ok"
+    _agrees(first.objective, first.speed_error, first.n_nodes, first.steps_per_cycle,
+            _single(f))
+    assert (second.n_nodes, second.steps_per_cycle) >= (first.n_nodes, first.steps_per_cycle)
+    scale = float(_accuracy.speed_scale(robot, rsj.PlanarField(frequency=second.values[
+        "frequency"]), second.objective))
+    assert second.speed_error <= ENTRY.accuracy * scale
+
+
+@pytest.mark.nightly
+def test_a_tethered_thrust_is_within_its_target_of_a_refined_run():
+    robot, fluid, field = rsj.Robot(), rsj.Fluid(viscosity=5.0, gravity=0.0), rsj.PlanarField(
+        frequency=4.0)
+    res = rsj.tethered(robot, fluid, field, ENTRY)
+    ref_cfg = _accuracy.at_resolution(ENTRY, 2 * (res.n_nodes - 1) + 1,
+                                      2 * res.steps_per_cycle)
+    ref = rsj.tethered(robot, fluid, field, ref_cfg)
+    f, f_ref = float(res.mean_thrust), float(ref.mean_thrust)
+    print(f"thrust {f:.6e} N at {res.n_nodes} x {res.steps_per_cycle}, refined {f_ref:.6e} N, "
+          f"bound {float(res.thrust_error) / abs(f):.3%}")
+    assert float(res.thrust_error) <= ENTRY.accuracy * abs(f)
+    assert abs(f - f_ref) <= ENTRY.accuracy * abs(f)
+
+
+@pytest.mark.nightly
+def test_a_calibration_fits_at_the_resolution_its_predictions_need():
+    robot, fluid, f = POINT
+    truth = 0.6e-9
+    speed = float(rsj.mean_speed(dataclasses.replace(robot, magnetic_moment=truth), fluid,
+                                 rsj.PlanarField(frequency=f), _accuracy.at_resolution(
+                                     ENTRY, 33, 256)))
+    meas = [rsj.SpeedMeasurement("planar", 5.0, f, speed, 0.01 * abs(speed))]
+    fit = rsj.calibrate(meas, robot, config=ENTRY, free=("magnetic_moment",))
+    assert fit.status == ("ok",) and fit.resolution != (16, 64)
+    assert fit.speed_error[0] <= ENTRY.accuracy * abs(fit.predictions[0])
+    # The fit at its resolution recovers the moment behind a finer run's speed to about the
+    # resolution's error (within 5 %) over the speed's sensitivity to the moment.
+    assert fit.values["magnetic_moment"] == pytest.approx(truth, rel=0.05)

@@ -39,6 +39,7 @@ def test_block_tridiagonal_solve_matches_a_dense_solve(nb):
                                rtol=1e-11, atol=1e-12)
 
 
+@pytest.mark.nightly
 def test_block_tridiagonal_solve_is_accurate_for_the_stiff_beam():
     """The lateral rows of a step at the paper's 250 nodes and dt = 5e-5 s: the bending blocks
     dominate the drag (condition number ~3e9); cyclic reduction's Schur complements stay SPD
@@ -103,6 +104,7 @@ def test_banded_step_gradient_equals_the_dense_one():
     np.testing.assert_allclose(g_b, g_d, rtol=1e-9, atol=1e-9 * float(jnp.max(jnp.abs(g_d))))
 
 
+@pytest.mark.nightly
 def test_simulations_agree_across_solvers(n_nodes=24):  # the default: "auto" is the block solve
     robot, fluid, field = rsj.Robot(), rsj.Fluid(), rsj.PlanarField()
     # On the transient reference, whose three programs compile about three times faster than

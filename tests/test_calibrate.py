@@ -71,6 +71,7 @@ def test_fit_recovers_the_moment_and_cone_angle_and_scales_its_uncertainty(fit_a
         assert res2.std[n] == pytest.approx(2 * res.std[n], rel=1e-3)
 
 
+@pytest.mark.nightly
 def test_an_interrupted_calibration_resumes_to_the_same_fit(fit_a, tmp_path):
     meas, reference = fit_a  # the uninterrupted fit
     assert len(reference.history) >= 3
@@ -90,6 +91,7 @@ def test_an_interrupted_calibration_resumes_to_the_same_fit(fit_a, tmp_path):
     assert resumed.values == reference.values and resumed.chi2 == reference.chi2
 
 
+@pytest.mark.nightly
 def test_a_moment_beyond_its_bound_is_reported_at_the_bound():
     # The default engine's forward-mode Jacobian; one mode (one program to compile) and two
     # viscosities suffice for one parameter.

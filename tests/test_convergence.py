@@ -20,8 +20,8 @@ def _config(n_nodes, steps, time_order=3):
     # Order from three halvings of dt (Richardson): |u(h) - u(h/2)| / |u(h/2) - u(h/4)| = 2^p.
     # BDF2 is pre-asymptotic below ~512 steps per cycle; BDF3 (the default) from ~128 (its
     # error there is ~1e-3, ~1e-5 at 512). Measured: 1.98, 3.02, 3.20.
-    (2, FIELD, [512, 1024, 2048], 1.8),
-    (3, FIELD, [128, 256, 512], 2.7),
+    pytest.param(2, FIELD, [512, 1024, 2048], 1.8, marks=pytest.mark.nightly),
+    pytest.param(3, FIELD, [128, 256, 512], 2.7, marks=pytest.mark.nightly),
     # 3-D rotation: BDF3 needs the orientation two steps back carried to the new local
     # coordinates with its Baker-Campbell-Hausdorff term (without it the order is 2.5).
     (3, rsj.HelicalField(frequency=1.0), [128, 256, 512], 2.7),

@@ -34,7 +34,7 @@ def _release_design_programs():
     thousand memory mappings, see conftest.py)."""
     yield
     _design._value_and_grad.clear_cache()
-    _design._batched_objective.clear_cache()
+    _design._batched_runs.clear_cache()
 
 
 def test_reparameterisation_round_trips_and_never_leaves_the_box():
@@ -122,6 +122,7 @@ def test_bad_design_requests_raise(kwargs, match):
                             **kwargs)
 
 
+@pytest.mark.nightly
 def test_gradient_of_the_design_objective_matches_finite_differences():
     """The optimiser's gradient (through the sigmoid-log reparameterisation) is right: the
     program `optimize_design` runs, its gradient at u0 against central differences of its
@@ -147,6 +148,7 @@ def _u(h):
                                   SOFT_BOX)["tail_length"])
 
 
+@pytest.mark.nightly
 def test_an_iterate_outside_the_model_is_stepped_back_half_way():
     # A soft tail: lengths beyond ~150 um bend past the small-deflection range (slope > 1).
     res = rsj.optimize_design(rsj.Robot(youngs_modulus=1e8), rsj.Fluid(), rsj.PlanarField(),

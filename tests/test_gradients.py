@@ -57,7 +57,10 @@ def _release_programs():
     _log_speed_programs.cache_clear()
 
 
-@pytest.mark.parametrize("case", sorted(SETS))
+# CI: the paper's robot; the other two sets in the full run.
+@pytest.mark.parametrize("case", [
+    c if c == "planar_1Pas_1Hz" else pytest.param(c, marks=pytest.mark.nightly)
+    for c in sorted(SETS)])
 def test_every_parameter_gradient_matches_central_differences(case):
     """x dU/dx (um/s) by reverse mode against central differences in log x; `pytest -s`
     prints the table."""
@@ -94,6 +97,7 @@ def test_jitted_gradient_traces_once_across_parameter_values():
     assert float(values[0][0]) != float(values[1][0])
 
 
+@pytest.mark.nightly
 def test_gradient_across_tail_lengths_keeps_shapes_and_vmaps():
     """Changing tail_length changes no array shape: grad vmaps across lengths. (A property of
     the discretisation, checked on the transient reference, which compiles fastest; the

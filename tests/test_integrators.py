@@ -14,8 +14,9 @@ FLUID = rsj.Fluid(viscosity=1.0, gravity=0.0)
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("field", [rsj.PlanarField(frequency=1.0), rsj.HelicalField(frequency=2.0)],
-                         ids=["planar", "helical"])
+@pytest.mark.parametrize("field", [
+    pytest.param(rsj.PlanarField(frequency=1.0), id="planar"),
+    pytest.param(rsj.HelicalField(frequency=2.0), id="helical", marks=pytest.mark.nightly)])
 def test_scan_agrees_with_diffrax_kvaerno5(field):
     robot, n_nodes, n_tr, n_cyc = rsj.Robot(), 12, 3, 1
     cfg = rsj.SimConfig(n_nodes=n_nodes, steps_per_cycle=1024, shapes_per_cycle=16,

@@ -135,6 +135,7 @@ def straight_rod_resistance(slenderness, eps_over_radius=SQRT_E, per_blob=2):
     return float(r[0, 0]), float(r[1, 1])
 
 
+@pytest.mark.nightly
 def test_a_slender_rod_has_the_slender_body_drag():
     # eps = sqrt(e) r makes the regularized line Johnson's slender-body theory (_nonlocal), and
     # the paper's RFT coefficients (Eq 5) are that theory's local operator averaged along a

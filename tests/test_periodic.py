@@ -28,7 +28,7 @@ def _case(mode, mu, f):
     ("planar", 1.0, 1.0, "small_deflection", 60),
     ("helical", 5.0, 4.0, "small_deflection", 500),  # slow alignment: multiplier ~0.95
     ("planar", 5.0, 4.0, "rod", 500),
-    ("helical", 1.0, 2.0, "rod", 100),
+    pytest.param("helical", 1.0, 2.0, "rod", 100, marks=pytest.mark.nightly),
 ])
 def test_fixed_point_is_the_long_transients_limit(mode, mu, f, tail_model, n_transient):
     """The same discrete scheme integrated for hundreds of periods ends on the orbit the
@@ -108,7 +108,8 @@ def test_anderson_solves_a_linear_map_with_slow_modes():
     assert np.max(np.abs(np.asarray(out.z) - exact)) < 1e-7
 
 
-@pytest.mark.parametrize("mode,mu,f", [("planar", 5.0, 4.0), ("helical", 10.0, 2.0)])
+@pytest.mark.parametrize("mode,mu,f", [
+    ("planar", 5.0, 4.0), pytest.param("helical", 10.0, 2.0, marks=pytest.mark.nightly)])
 def test_implicit_gradient_matches_finite_differences_at_slow_alignment(mode, mu, f):
     """d U / d(log L, log E, log f) by the implicit function theorem against central
     differences of the converged orbit's speed (1e-4). The warm-up is fixed from the

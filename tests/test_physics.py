@@ -7,6 +7,7 @@ import sys
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 from helpers import COARSE, Mirrored, TimeShifted, speed
 
 import robosperm_jax as rsj
@@ -145,6 +146,7 @@ def test_implicit_step_satisfies_the_balance_at_the_new_state_to_second_order():
     assert np.all(np.log2(errors[:-1] / errors[1:]) > 1.8), errors
 
 
+@pytest.mark.nightly
 def test_float32_session_at_the_default_resolution():
     # A user who never enables x64 gets float32 throughout (SPEC 2: "float32 must also work").
     code = ("import robosperm_jax as rsj\n"

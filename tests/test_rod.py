@@ -212,7 +212,7 @@ def test_balance_of_every_subchain_and_of_the_whole_robot():
 
 # ---- dynamics: limits, invariants, symmetries ------------------------------------------------
 
-@pytest.mark.parametrize("mode", ["planar", "helical"])
+@pytest.mark.parametrize("mode", ["planar", pytest.param("helical", marks=pytest.mark.nightly)])
 def test_agrees_with_the_small_deflection_model_at_small_angles(mode):
     robot, fluid = rsj.Robot(), rsj.Fluid()
     field = (rsj.PlanarField(sweep=0.05) if mode == "planar"
@@ -238,6 +238,7 @@ def test_tail_length_is_conserved_and_the_graph_stretches():
     assert float(jnp.max(lengths(beam) - 1.0)) > 1e-2  # the graph model's chord stretch
 
 
+@pytest.mark.nightly
 def test_rod_symmetries_and_scallop_theorem():
     robot, fluid = rsj.Robot(), GRAVITY_OFF
     planar, helical = rsj.PlanarField(), rsj.HelicalField()
@@ -270,6 +271,7 @@ print(json.dumps({"space": [u(n, 256) for n in (9, 17, 33)],
 """
 
 
+@pytest.mark.nightly
 def test_rod_converges_at_second_order_in_space_and_time():
     # In a fresh process: inside a pytest-xdist worker that has compiled the engine's
     # gradient programs, XLA's CPU compile of the 33-node rod aborted (3 full runs of 3;
@@ -300,6 +302,7 @@ def test_rod_tethered_filament_agrees_with_the_beam_at_small_amplitude():
     np.testing.assert_allclose(rod.tip_amplitude, beam.tip_amplitude, rtol=0.01)
 
 
+@pytest.mark.nightly
 def test_rod_gradient_matches_finite_differences():
     robot, fluid = rsj.Robot(), GRAVITY_OFF
     # A tight orbit: central differences of h = 1e-4 see the solve's tolerance / h.

@@ -107,6 +107,7 @@ def test_a_head_that_loses_the_field_is_physics_not_a_failure():
     assert float(r.max_field_angle) < np.pi / 2 and r.status_name == "ok"
 
 
+@pytest.mark.nightly
 def test_an_unconverged_orbit_is_settled_by_the_long_transient():
     # Two engine periods cannot converge; the fallback's long transient and second solve
     # find the orbit that the full engine finds.

@@ -17,7 +17,8 @@ FLUID = rsj.Fluid(viscosity=1.0)
     ("planar", 1.0, "small_deflection"), ("helical", 2.0, "rod")])
 def test_a_simulated_period_swims_at_its_own_speed(mode, frequency, tail_model):
     field = (rsj.PlanarField if mode == "planar" else rsj.HelicalField)(frequency=frequency)
-    res = rsj.simulate(ROBOT, FLUID, field, rsj.SimConfig(tail_model=tail_model))
+    # The default resolution without error control: the stroke is what is compared.
+    res = rsj.simulate(ROBOT, FLUID, field, rsj.SimConfig(tail_model=tail_model, accuracy=None))
     assert res.status_name == "ok"
     stroke = rsj.stroke_speed(ROBOT, FLUID, res.time, res.tail_shape, res.orientation)
     # The default 32 samples per period (0.03-0.2 % measured here and at helical 1 Pa s, 1 Hz;

@@ -81,6 +81,7 @@ def test_sweep_keeps_outside_model_values_when_asked():
     np.testing.assert_allclose(float(kept.mean_speed[0]), float(single.speed), rtol=1e-10)
 
 
+@pytest.mark.nightly
 def test_sweep_killed_midway_resumes_to_the_same_numbers_bit_for_bit(reference, tmp_path):
     path = tmp_path / "sweep.nc"
     killed = _worker(f"""
@@ -108,6 +109,7 @@ run(path={str(path)!r}, callback=die)
     on_disk.close()
 
 
+@pytest.mark.nightly
 def test_sweep_sharded_over_four_host_devices_matches_one_device(reference, tmp_path):
     out = tmp_path / "sharded.nc"
     proc = _worker(f"""
@@ -145,6 +147,7 @@ def test_bad_sweep_requests_raise():
                   diagnostics=("speediness",))
 
 
+@pytest.mark.nightly
 def test_sweep_over_two_processes_under_jax_distributed_matches_one(reference, tmp_path):
     """Two processes on localhost (`jax.distributed`, CPU): chunks dealt between them, the
     results gathered to both and written once; the numbers equal the one-process sweep."""
