@@ -277,13 +277,13 @@ def calibrate(
             fit.resolution = getattr(fit, "resolution", None) or (config.n_nodes,
                                                                   config.steps_per_cycle)
 
-    def at(uv):  # the problem at the fit's current resolution
+    def at():  # the problem at the fit's current resolution
         return dataclasses.replace(problem, config=_accuracy.at_resolution(
             plain, *fit.resolution))
 
-    fun = lambda uv, n_tr: _residual_and_status(uv, *data, at(uv), n_tr)[0]  # noqa: E731
-    status_fn = lambda uv, n_tr: _residual_and_status(uv, *data, at(uv), n_tr)[1]  # noqa: E731
-    jac = lambda uv, n_tr: _residual_jacobian(uv, *data, at(uv), n_tr)  # noqa: E731
+    fun = lambda uv, n_tr: _residual_and_status(uv, *data, at(), n_tr)[0]  # noqa: E731
+    status_fn = lambda uv, n_tr: _residual_and_status(uv, *data, at(), n_tr)[1]  # noqa: E731
+    jac = lambda uv, n_tr: _residual_jacobian(uv, *data, at(), n_tr)  # noqa: E731
     history = fit.history
     if fit.n_tr is None:
         fit.n_tr = transients(u)

@@ -447,15 +447,12 @@ def evaluate_designs(
     cols = {n: np.asarray(designs[n], dtype=float) for n in names}
     m = len(next(iter(cols.values())))
 
-    def design(i):
-        return apply_design(robot, field, {n: cols[n][i] for n in names})
-
-    n_tr = np.array([transient_for(design(i)[0], fluid, design(i)[1], config)
-                     for i in range(m)], dtype=int)
+    built = [apply_design(robot, field, {n: cols[n][i] for n in names}) for i in range(m)]
+    n_tr = np.array([transient_for(r, fluid, f, config) for r, f in built], dtype=int)
     controlled = config.accuracy_target is not None and uses_orbit(field, config)
     pow2 = lambda k: min(chunk, 1 << (k - 1).bit_length())  # noqa: E731
 
-    def run_batch(cfg, idx, starts, n, full=False):
+    def run_batch(cfg, idx, starts, n):
         """The runs of designs `idx` at `cfg` (padded to a power of two), NumPy outputs."""
         k = len(idx)
         padded = list(idx) + [idx[-1]] * (pow2(k) - k)
@@ -483,7 +480,7 @@ def evaluate_designs(
                 {i: jax.tree_util.tree_map(lambda a, j=j: jnp.asarray(a[j]),
                                            out["orbit_state"]) for i, j in row.items()},
                 lambda cfg, idx, starts, full: run_batch(cfg, idx, starts, 0),
-                lambda i, u: _accuracy.speed_scale(design(i)[0], design(i)[1], u))
+                lambda i, u: _accuracy.speed_scale(*built[i], u))
             for i, rec in decided.items():
                 error[i], nodes[i], steps[i] = (rec.bound, rec.level.n_nodes,
                                                 rec.level.steps_per_cycle)
@@ -493,7 +490,7 @@ def evaluate_designs(
         done += len(part)
         if callback is not None:
             callback(done)
-    factor = np.array([float(_objective_factor(*design(i), objective)) for i in range(m)])
+    factor = np.array([float(_objective_factor(r, f, objective)) for r, f in built])
     values = np.where(status == Status.ok, speed * factor, np.nan)
     if not details:
         return values, n_tr, status
