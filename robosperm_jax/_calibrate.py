@@ -72,7 +72,7 @@ class CalibrationResult:
     residuals: np.ndarray  # (model - measured) / uncertainty, one per measurement
     prior_residuals: dict  # (value - prior mean) / prior std
     chi2: float  # sum of squares of all residuals (measurements and priors)
-    n_transient: tuple  # transient cycles used per measurement
+    n_transient: tuple  # transient cycles per measurement (with the engine: of its first run)
     history: list  # (step, chi2, values) per accepted step
     status: tuple  # `Status` name of the simulation at each measurement (all 'ok' when fitted)
     speed_error: np.ndarray | None = None  # error bound of each prediction, m/s (error control)
@@ -103,12 +103,15 @@ def _coordinate(kind, bounds):
 def model_speed(robot, planar, helical, m: SpeedMeasurement, config, n_transient):
     """The simulated mean speed (m/s) and its `Status` at the conditions of measurement `m`
     (traceable)."""
-    return _speed_at(robot, planar, helical, m.mode, m.viscosity, m.frequency, config,
-                     n_transient)
+    out = _speed_at(robot, planar, helical, m.mode, m.viscosity, m.frequency, config,
+                    n_transient)
+    return out.speed, out.status
 
 
-def _speed_at(robot, planar, helical, mode, viscosity, frequency, config, n_transient):
-    """`model_speed` in `mode` ('planar' or 'helical') at `viscosity` and `frequency`."""
+def _speed_at(robot, planar, helical, mode, viscosity, frequency, config, n_transient,
+              start=None):
+    """The `Outcome` of `model_speed` in `mode` ('planar' or 'helical') at `viscosity` and
+    `frequency`, started from `start` (an orbit state, continuation) when given."""
     fluid = Fluid(viscosity=viscosity)
     if mode == "planar":
         field = apply_design(robot, planar, {"frequency": frequency})[1]
@@ -116,8 +119,7 @@ def _speed_at(robot, planar, helical, mode, viscosity, frequency, config, n_tran
         field = apply_design(robot, helical, {"frequency": frequency})[1]
     else:
         raise ValueError(f"measurement mode must be 'planar' or 'helical', got {mode!r}")
-    out = _run(robot, fluid, field, config, n_transient, full=False)
-    return out.speed, out.status
+    return _run(robot, fluid, field, config, n_transient, full=False, start=start)
 
 
 def _split(values):
@@ -154,29 +156,35 @@ def _build(uv, robot, planar, helical, problem):
     return values, r, p, h
 
 
-def _residual_and_status_impl(uv, robot, planar, helical, target, sigma, problem, n_tr):
+def _residual_and_status_impl(uv, robot, planar, helical, target, sigma, starts, problem,
+                              n_tr):
+    """(residuals, statuses, orbit states) at `uv`; each measurement starts from its entry of
+    `starts` (continuation, with `n_tr` zeros) or, with `starts` None, from rest after its
+    transient."""
     values, r, p, h = _build(uv, robot, planar, helical, problem)
-    out = [_speed_at(r, p, h, *c, problem.config, n)
-           for c, n in zip(problem.conditions, n_tr, strict=True)]
-    status = jnp.stack([st for _, st in out])
+    starts = (None,) * len(n_tr) if starts is None else starts
+    out = [_speed_at(r, p, h, *c, problem.config, n, st)
+           for c, n, st in zip(problem.conditions, n_tr, starts, strict=True)]
+    status = jnp.stack([o.status for o in out])
     # A point that is not `ok` (outside the model, diverged) has no residual: NaN, which
     # the Levenberg-Marquardt step rejects like a rise of chi^2.
-    speeds = jnp.where(status == Status.ok, jnp.stack([sp for sp, _ in out]), jnp.nan)
+    speeds = jnp.where(status == Status.ok, jnp.stack([o.speed for o in out]), jnp.nan)
     prior = [(values[n] - mu) / sd for n, mu, sd in problem.priors]
     res = jnp.concatenate([(speeds - target) / sigma, jnp.asarray(prior).reshape(-1)])
-    return res, status
+    return res, status, tuple(o.orbit_state for o in out)
 
 
 # Compiled once per static problem (`_Problem`, the transients `n_tr`) and reused by every
 # call of `calibrate` with it (a resumed fit, a refit to other data or from another start).
-# One program gives both the residuals and the statuses; the Jacobian is forward mode.
+# One program gives the residuals, the statuses and the orbits; the Jacobian is forward mode
+# (the orbits' starts are constants: the implicit gradient does not depend on them).
 _residual_and_status = jax.jit(_residual_and_status_impl, static_argnames=("problem", "n_tr"))
 
 
 @functools.partial(jax.jit, static_argnames=("problem", "n_tr"))
-def _residual_jacobian(uv, robot, planar, helical, target, sigma, problem, n_tr):
+def _residual_jacobian(uv, robot, planar, helical, target, sigma, starts, problem, n_tr):
     return jax.jacfwd(lambda u: _residual_and_status_impl(
-        u, robot, planar, helical, target, sigma, problem, n_tr)[0])(uv)
+        u, robot, planar, helical, target, sigma, starts, problem, n_tr)[0])(uv)
 
 
 def calibrate(
@@ -200,8 +208,11 @@ def calibrate(
     - `robot`, `planar`, `helical`: the starting values and everything held fixed; each
       measurement runs `planar` or `helical` at its frequency in a `Fluid(viscosity=...)`.
     - `config`: resolution; its `n_transient=None` picks each measurement's transient from
-      `transient_cycles` (rounded up to a bucket) at the start and again at the solution,
-      refitting until it no longer grows.
+      `transient_cycles` (rounded up to a bucket). With the periodic-orbit engine (the
+      default) that is the warm-up of each measurement's first run only: every later
+      evaluation (the Levenberg-Marquardt trials, the Jacobian, the error control) starts
+      from the orbits of the fit's current iterate (continuation). With `Transient()` the
+      transients are chosen again at the solution, refitting until they no longer grow.
     - `priors`: {name: (mean, std)} Gaussian priors, added as residuals
       (default: `MODULUS_PRIOR` on youngs_modulus when it is free).
     - `bounds`: {name: (lo, hi)} for positive parameters (default: the physical bound on the
@@ -263,8 +274,10 @@ def calibrate(
             for m in meas)
 
     plain = dataclasses.replace(config, accuracy=None)
-    controlled = config.accuracy_target is not None and all(
-        uses_orbit(f, config) for f in (planar, helical))
+    # With the periodic-orbit engine every evaluation after the first starts from the orbits
+    # of the fit's current iterate (continuation); the transient reference starts from rest.
+    orbits = all(uses_orbit(f, config) for f in (planar, helical))
+    controlled = config.accuracy_target is not None and orbits
     fit = _Fit(u=u, n_tr=None, lam=1e-2, steps=0, history=[], finished=False,
                resolution=(config.n_nodes, config.steps_per_cycle))
     key = _fingerprint(robot, planar, helical, config, meas, free, priors, bounds, max_steps,
@@ -281,13 +294,24 @@ def calibrate(
         return dataclasses.replace(problem, config=_accuracy.at_resolution(
             plain, *fit.resolution))
 
-    fun = lambda uv, n_tr: _residual_and_status(uv, *data, at(), n_tr)[0]  # noqa: E731
-    status_fn = lambda uv, n_tr: _residual_and_status(uv, *data, at(), n_tr)[1]  # noqa: E731
-    jac = lambda uv, n_tr: _residual_jacobian(uv, *data, at(), n_tr)  # noqa: E731
+    def n_tr_now():  # the transients the residual program runs: none from the fit's orbits
+        return (0,) * len(meas) if fit.starts is not None else fit.n_tr
+
+    def fun(uv):  # (residuals, statuses, orbit states or None)
+        res, codes, states = _residual_and_status(jnp.asarray(uv), *data, fit.starts, at(),
+                                                  n_tr_now())
+        return res, codes, (_host(states) if orbits else None)
+
+    def jac(uv):
+        return _residual_jacobian(jnp.asarray(uv), *data, fit.starts, at(), n_tr_now())
+
     history = fit.history
     if fit.n_tr is None:
         fit.n_tr = transients(u)
-        start = np.asarray(status_fn(jnp.asarray(u), fit.n_tr))
+        if orbits:
+            start, fit.starts = _warm_starts(build(jnp.asarray(u)), meas, at().config, fit.n_tr)
+        else:
+            start = np.asarray(fun(u)[1])
         if np.any(start != Status.ok):
             bad = {f"{m.mode} {m.viscosity:g} Pa s {m.frequency:g} Hz": Status(int(c)).name
                    for m, c in zip(meas, start, strict=True) if c != Status.ok}
@@ -309,12 +333,13 @@ def calibrate(
     while not fit.finished or errors is None:
         if not fit.finished:
             _levenberg_marquardt(fun, jac, fit, max_steps, tol, build, callback, save)
-            longer = tuple(max(a, b) for a, b in zip(fit.n_tr, transients(fit.u),
-                                                     strict=True))
-            if longer != fit.n_tr:  # a new round at the longer transients
-                fit.n_tr, fit.lam, fit.steps = longer, 1e-2, 0
-                save(fit)
-                continue
+            if not orbits:  # the transient reference: its value depends on the transient
+                longer = tuple(max(a, b) for a, b in zip(fit.n_tr, transients(fit.u),
+                                                         strict=True))
+                if longer != fit.n_tr:  # a new round at the longer transients
+                    fit.n_tr, fit.lam, fit.steps, fit.residuals = longer, 1e-2, 0, None
+                    save(fit)
+                    continue
         if not controlled:
             fit.finished, errors = True, (np.full(len(meas), np.nan), None)
             break
@@ -322,17 +347,21 @@ def calibrate(
         finest = errors[2]
         fit.finished = finest == fit.resolution
         if not fit.finished:  # a new round at the resolution every prediction needs
-            fit.resolution, fit.lam, fit.steps = finest, 1e-2, 0
+            coarse = at().config
+            fit.resolution, fit.lam, fit.steps, fit.residuals = finest, 1e-2, 0, None
+            fit.starts = tuple(_host(_accuracy.regrid(st, coarse, at().config))
+                               for st in fit.starts)
             errors = None
         save(fit)
     u, n_tr = fit.u, fit.n_tr
     u_j = jnp.asarray(u)
-    res = np.asarray(fun(u_j, n_tr))
+    res, final_status, _ = fun(u_j)
+    res = np.asarray(res)
     # Gauss-Newton covariance in u, (J_u^T J_u)^-1, mapped to x by the diagonal dx/du;
     # parameters pinned at a bound are held fixed.
     dx_du = np.array([float(jax.grad(lambda ui, c=c: c[0](ui))(u_j[i]))
                       for i, c in enumerate(coords)])
-    j_u = np.asarray(jac(u_j, n_tr))
+    j_u = np.asarray(jac(u_j))
     values = {n: float(v) for n, v in build(u_j)[0].items()}
     bounded = [CALIBRATION_PARAMETERS[n][1] == "angle" or n in bounds for n in free]
     at_bound = tuple(n for i, n in enumerate(free) if bounded[i] and abs(u[i]) > AT_BOUND)
@@ -352,23 +381,23 @@ def calibrate(
                                                       res[n_m:], strict=True)},
         chi2=float(np.sum(res**2)), n_transient=n_tr, history=history,
         status=tuple(Status(int(c)).name if e is None or Status(int(c)) is not Status.ok
-                     else e.name for c, e in zip(np.asarray(status_fn(u_j, n_tr)),
+                     else e.name for c, e in zip(np.asarray(final_status),
                                                  errors[1] or [None] * n_m, strict=True)),
         speed_error=errors[0], resolution=fit.resolution)
 
 
 def _prediction_errors(built, meas, config, fit):
     """Error control of each measurement's prediction at the fit's values, from the fit's
-    resolution (`_accuracy.control`, single runs): (bounds (M,) m/s, the statuses it ends
+    resolution and orbits (`_accuracy.control`, single runs): (bounds (M,) m/s, the statuses it ends
     with, the finest (n_nodes, steps_per_cycle) any prediction was accepted at)."""
     _, r, p, h = built
     level = _accuracy.at_resolution(config, *fit.resolution)
     target = dataclasses.replace(level, accuracy=config.accuracy_target)
     bounds, codes, finest = [], [], fit.resolution
-    for m, n_tr in zip(meas, fit.n_tr, strict=True):
+    for m, start in zip(meas, fit.starts, strict=True):
         fluid = Fluid(viscosity=m.viscosity)
         field = apply_design(r, p if m.mode == "planar" else h, {"frequency": m.frequency})[1]
-        first = _run(r, fluid, field, level, n_tr, full=False)
+        first = _run(r, fluid, field, level, 0, full=False, start=start)
         decided = _error_control(r, fluid, field, target, first, full=False)
         if decided is None:  # the prediction is not ok: its status says so already
             bounds.append(float("nan"))
@@ -382,10 +411,26 @@ def _prediction_errors(built, meas, config, fit):
     return np.array(bounds), codes, finest
 
 
+def _host(tree):
+    """`tree` with numpy leaves (a fit's orbits are checkpointed with it)."""
+    return jax.tree_util.tree_map(np.asarray, tree)
+
+
+def _warm_starts(built, meas, config, n_tr):
+    """(statuses, orbit states) of each measurement at the fit's start, from rest after its
+    transient: the orbits the fit's later evaluations continue from."""
+    _, r, p, h = built
+    outs = [_speed_at(r, p, h, m.mode, m.viscosity, m.frequency, config, n)
+            for m, n in zip(meas, n_tr, strict=True)]
+    return (np.array([int(o.status) for o in outs]),
+            tuple(_host(o.orbit_state) for o in outs))
+
+
 @dataclasses.dataclass
 class _Fit:
     """The resumable state of a calibration: the iterate, its round's transients, the damping,
-    the accepted steps of this round, the history, and whether it has converged."""
+    the accepted steps of this round, the history, whether it has converged, and (with the
+    periodic-orbit engine) the iterate's orbits, which the next evaluations start from."""
 
     u: np.ndarray
     n_tr: tuple | None
@@ -394,23 +439,29 @@ class _Fit:
     history: list
     finished: bool
     resolution: tuple = ()  # (n_nodes, steps_per_cycle) of this round
+    starts: tuple | None = None  # per measurement, the orbit state at `u` (numpy leaves)
+    residuals: np.ndarray | None = None  # at `u`, as evaluated when it was accepted
 
 
 def _levenberg_marquardt(fun, jac, fit, max_steps, tol, build, callback, save):
     """Levenberg-Marquardt steps from `fit` (updated in place; `save(fit)` after each accepted
     step) until chi^2 falls by less than `tol` relatively or `max_steps` steps this round."""
-    n_tr, history = fit.n_tr, fit.history
-    r = np.asarray(fun(jnp.asarray(fit.u), n_tr))
+    history = fit.history
+    # The residuals of the accepted iterate as it was evaluated (with continuation they
+    # depend on the orbits it started from, to the orbit's tolerance): a resumed fit goes on
+    # from the same numbers.
+    r = np.asarray(fun(fit.u)[0]) if fit.residuals is None else fit.residuals
     chi2 = float(r @ r)
     while fit.steps < max_steps:
-        j = np.asarray(jac(jnp.asarray(fit.u), n_tr))
+        j = np.asarray(jac(fit.u))
         jtj, g = j.T @ j, j.T @ r
         improved = False
         lam = fit.lam
         for _ in range(12):
             step = -np.linalg.solve(jtj + lam * np.diag(np.diag(jtj) + 1e-12), g)
             u_new = fit.u + step
-            r_new = np.asarray(fun(jnp.asarray(u_new), n_tr))
+            r_new, _, orbits = fun(u_new)
+            r_new = np.asarray(r_new)
             chi2_new = float(r_new @ r_new)
             if np.isfinite(chi2_new) and chi2_new < chi2:
                 improved = True
@@ -420,6 +471,9 @@ def _levenberg_marquardt(fun, jac, fit, max_steps, tol, build, callback, save):
             return
         done = chi2 - chi2_new <= tol * chi2
         fit.u, r, chi2 = u_new, r_new, chi2_new
+        fit.residuals = r
+        if orbits is not None:  # the next evaluations continue from the new iterate's
+            fit.starts = orbits
         fit.lam, fit.steps = max(lam / 4.0, 1e-6), fit.steps + 1
         values = {n: float(v) for n, v in build(jnp.asarray(fit.u))[0].items()}
         history.append((len(history) + 1, chi2, values))

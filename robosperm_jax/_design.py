@@ -188,7 +188,9 @@ def optimize_design(
 
     With the periodic-orbit engine every iterate after the first ok one starts from that
     iterate's orbit (continuation, no warm-up: `DesignStep.n_transient` 0); the checkpoint
-    keeps that orbit, so a resumed run continues from the same one.
+    keeps that orbit, so a resumed run continues from the same one. The first iterate's
+    warm-up from rest runs forward only, and its gradient starts from the orbit it reaches,
+    so every iterate runs one compiled gradient program.
 
     With an accuracy target (`SimConfig.accuracy`, default "auto") every ok iterate is
     error-controlled as in `simulate`: where its mean speed's error bound exceeds the target,
@@ -250,7 +252,18 @@ def optimize_design(
                 last = run.history[-1].n_transient
                 n_tr = n_tr if 4 * n_tr <= last else last
         level = _accuracy.at_resolution(plain, *run.resolution) if controlled else plain
-        (val, (status, orbit_state)), grad = value_and_grad(u, n_tr, orbit, level)
+        if continued and orbit is None:
+            # The warm-up from rest runs forward only; the gradient program, shared by every
+            # iterate, starts from its orbit (one gradient compile per run, not two).
+            r, f = apply_design(robot, field, design)
+            warm = _run(r, fluid, f, level, n_tr, full=False)
+            orbit = warm.orbit_state if Status(int(warm.status)) is Status.ok else None
+        if continued and orbit is None:  # the warm-up failed: its status is the iterate's
+            val, status, orbit_state = jnp.nan, warm.status, None
+            grad = jax.tree_util.tree_map(jnp.zeros_like, u)
+        else:
+            (val, (status, orbit_state)), grad = value_and_grad(
+                u, 0 if continued else n_tr, orbit, level)
         estimate = None
         if controlled and Status(int(status)) is Status.ok and np.isfinite(float(val)):
             (val, status, orbit_state, grad), level, estimate, status = _controlled_iterate(

@@ -1,4 +1,4 @@
-"""Calibration recovers known parameters from synthetic measurements (issue 3)."""
+"""Calibration recovers known parameters from synthetic measurements."""
 
 import dataclasses
 
@@ -15,8 +15,9 @@ TINY = rsj.SimConfig(n_nodes=12, steps_per_cycle=64, shapes_per_cycle=16, n_cycl
 # compiles and runs its forward-mode Jacobian faster; the bound test runs the default engine.
 TINY_TRANSIENT = rsj.SimConfig(n_nodes=12, steps_per_cycle=64, shapes_per_cycle=16,
                                n_cycles=1, n_transient=8, steady_state=rsj.Transient())
-CONDITIONS = [("planar", 1.0, 1.0), ("helical", 1.0, 1.0), ("planar", 5.0, 1.0),
-              ("helical", 5.0, 2.0)]
+# Two speeds for two parameters (the moment drives both modes, the cone angle the helical
+# one): the fit is exact, and its programs compile half the simulations of four.
+CONDITIONS = [("planar", 1.0, 1.0), ("helical", 5.0, 2.0)]
 
 
 def synthetic(robot, planar, helical, rel_sigma=0.02, conditions=CONDITIONS, config=TINY):
@@ -71,10 +72,27 @@ def test_fit_recovers_the_moment_and_cone_angle_and_scales_its_uncertainty(fit_a
         assert res2.std[n] == pytest.approx(2 * res.std[n], rel=1e-3)
 
 
+# The same fit with the default periodic-orbit engine, whose evaluations continue from the
+# current iterate's orbits (so they depend on them, to the orbit's tolerance).
+FIT_B = dict(FIT_A, config=TINY)
+
+
+@pytest.fixture(scope="module")
+def fit_b():
+    meas = synthetic(rsj.Robot(magnetic_moment=TRUTH_A[0]), rsj.PlanarField(),
+                     rsj.HelicalField(cone_angle=TRUTH_A[1]), config=TINY)
+    return meas, rsj.calibrate(meas, **FIT_B)
+
+
 @pytest.mark.nightly
-def test_an_interrupted_calibration_resumes_to_the_same_fit(fit_a, tmp_path):
-    meas, reference = fit_a  # the uninterrupted fit
+@pytest.mark.parametrize("engine", ["transient", "orbit"])
+def test_an_interrupted_calibration_resumes_to_the_same_fit(engine, request, tmp_path):
+    meas, reference = request.getfixturevalue("fit_a" if engine == "transient" else "fit_b")
+    kwargs = FIT_A if engine == "transient" else FIT_B
     assert len(reference.history) >= 3
+    if engine == "orbit":
+        assert reference.values["magnetic_moment"] == pytest.approx(TRUTH_A[0], rel=1e-5)
+        assert reference.values["cone_angle"] == pytest.approx(TRUTH_A[1], rel=1e-5)
     path = tmp_path / "fit.ckpt"
 
     def interrupt(step, chi2, values):
@@ -82,9 +100,9 @@ def test_an_interrupted_calibration_resumes_to_the_same_fit(fit_a, tmp_path):
             raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
-        rsj.calibrate(meas, **FIT_A, checkpoint=path, callback=interrupt)
+        rsj.calibrate(meas, **kwargs, checkpoint=path, callback=interrupt)
     seen = []
-    resumed = rsj.calibrate(meas, **FIT_A, checkpoint=path,
+    resumed = rsj.calibrate(meas, **kwargs, checkpoint=path,
                             callback=lambda step, chi2, values: seen.append(step))
     assert seen[0] == 3  # continued after the two saved steps
     assert resumed.history == reference.history

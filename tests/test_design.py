@@ -98,16 +98,13 @@ def test_optimiser_climbs_and_stays_in_bounds():
     # Continuation: every iterate after the first starts from its predecessor's orbit (no
     # warm-up), and lands on the orbit a cold start finds.
     assert [h.n_transient for h in res.history[1:]] == [0] * (len(res.history) - 1)
-    # The cold start: the program of the run's first iterate (warm-up from rest, then the
-    # orbit's solve; no second compile), at the last iterate's design.
+    # The cold start: the program of the run's first iterate's warm-up (from rest, then the
+    # orbit's solve, forward; no further compile), at the last iterate's design.
     last = res.history[-1]
-    box = {"frequency": (0.2, 3.0)}
-    u = to_unconstrained({"frequency": jnp.asarray(last.values["frequency"])}, box)
-    (cold, (status, _)), _ = _value_and_grad(u, None, robot, fluid, field, n_tr=2,
-                                             config=TINY, objective="speed",
-                                             bounds=tuple(box.items()))
-    assert int(status) == rsj.Status.ok
-    assert last.objective == pytest.approx(float(cold), rel=1e-6)
+    cold = _run(robot, fluid, rsj.PlanarField(frequency=last.values["frequency"]), TINY, 2,
+                full=False)
+    assert int(cold.status) == rsj.Status.ok
+    assert last.objective == pytest.approx(float(cold.speed), rel=1e-6)
 
 
 @pytest.mark.parametrize("kwargs, match", [
@@ -125,18 +122,21 @@ def test_bad_design_requests_raise(kwargs, match):
 @pytest.mark.nightly
 def test_gradient_of_the_design_objective_matches_finite_differences():
     """The optimiser's gradient (through the sigmoid-log reparameterisation) is right: the
-    program `optimize_design` runs, its gradient at u0 against central differences of its
-    value (one compile; the same program as the next tests' first iterate)."""
+    program `optimize_design` runs (from the orbit of its warm-up at u0), its gradient at u0
+    against central differences of its value (one compile; the program of the next tests'
+    iterates)."""
     fluid, field = rsj.Fluid(), rsj.PlanarField()
     box = tuple((n, b) for n, b in SOFT_BOX.items())
+    u0, h = -1.9, 1e-5  # a 135 um tail
+    length = from_unconstrained({"tail_length": jnp.asarray(u0)}, SOFT_BOX)["tail_length"]
+    warm = _run(rsj.Robot(tail_length=length), fluid, field, TINY, 2, full=False)
 
     def f(u):
-        (value, _), grad = _value_and_grad({"tail_length": jnp.asarray(u, jnp.float64)}, None,
-                                           rsj.Robot(), fluid, field, n_tr=2, config=TINY,
-                                           objective="speed", bounds=box)
+        (value, _), grad = _value_and_grad({"tail_length": jnp.asarray(u, jnp.float64)},
+                                           warm.orbit_state, rsj.Robot(), fluid, field, n_tr=0,
+                                           config=TINY, objective="speed", bounds=box)
         return float(value) * 1e6, float(grad["tail_length"]) * 1e6
 
-    u0, h = -1.9, 1e-5  # a 135 um tail
     g = f(u0)[1]
     fd = (f(u0 + h)[0] - f(u0 - h)[0]) / (2 * h)
     assert g != 0

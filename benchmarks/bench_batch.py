@@ -1,0 +1,121 @@
+"""Where a batched step's time goes: the cost per simulation-step against the batch size.
+
+One period (`--steps` BDF steps) of the default robot in the planar field, at the default 24
+nodes, jitted as one `lax.scan`, `jax.vmap`-ed over B frequencies (0.5-8 Hz) at 1 Pa s, for
+B in `--batches`; the cost per simulation-step is the median time / (B steps). Tail models and
+step solves:
+- the beam with its block tridiagonal solve (`solver="banded"`, the default from 20 nodes):
+  elementwise and small-matrix work only, no LAPACK call;
+- the beam with one dense Cholesky of the (2n + 6) system per step (`solver="dense"`);
+- the rod (one dense LU per step, `jnp.linalg.solve`).
+Then the linear solve alone, the same sizes, batched: `jnp.linalg.solve` (LU) and
+`jax.scipy.linalg.cho_factor` + `cho_solve` on (B, 2n + 6, 2n + 6), to show what a LAPACK call
+costs per matrix under `vmap` (XLA's CPU backend loops over the batch).
+Printed: a markdown table per part, with the ratio B / 1 of the cost per simulation-step.
+Run: `.venv/bin/python benchmarks/bench_batch.py [--batches 1,8,64,512] [--steps 128]`.
+"""
+
+import argparse
+import platform
+import statistics
+import time
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+import robosperm_jax as rsj  # noqa: E402
+from robosperm_jax._integrate import initial_state  # noqa: E402
+from robosperm_jax._simulate import tail_setup  # noqa: E402
+
+CASES = {
+    "beam, banded solve": dict(tail_model="small_deflection", solver="banded"),
+    "beam, dense Cholesky": dict(tail_model="small_deflection", solver="dense"),
+    "rod, dense LU": dict(tail_model="rod"),
+}
+
+
+def _median_time(fn, args, repeats):
+    jax.block_until_ready(fn(*args))  # compile and warm
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def period_program(config, n_steps):
+    """f (B,) -> the states after `n_steps` steps from rest (one jitted, vmapped scan)."""
+    robot, fluid = rsj.Robot(), rsj.Fluid(viscosity=1.0)
+
+    def one(f):
+        field = rsj.PlanarField(frequency=f)
+        _, _, step = tail_setup(robot, fluid, field, config, jnp.float64)
+        state = initial_state(field, config.n_nodes - 1, jnp.float64)
+        # From step 3 on: every step is full order (the start-up steps are not what a long
+        # run costs).
+        end, _ = jax.lax.scan(lambda c, k: (step(c, k), None), state, 3 + jnp.arange(n_steps))
+        return end.phi
+
+    return jax.jit(jax.vmap(one))
+
+
+def step_table(batches, n_steps, repeats):
+    print(f"Per simulation-step, one scan of {n_steps} steps, vmapped over B points:\n")
+    print("| tail, solve | " + " | ".join(f"B = {b}" for b in batches) + " | B = "
+          f"{batches[-1]} / B = {batches[0]} |")
+    print("|---|" + "---:|" * (len(batches) + 1))
+    for name, kw in CASES.items():
+        config = rsj.SimConfig(**kw, accuracy=None)
+        fn = period_program(config, n_steps)
+        per = []
+        for b in batches:
+            freqs = jnp.asarray(np.linspace(0.5, 8.0, b))
+            per.append(_median_time(fn, (freqs,), repeats) / (b * n_steps))
+        cells = " | ".join(f"{p * 1e6:.1f} us" for p in per)
+        print(f"| {name} | {cells} | {per[-1] / per[0]:.2f} |", flush=True)
+
+
+def solve_table(batches, size, repeats):
+    print(f"\nThe linear solve alone, ({size} x {size}) matrices, vmapped, per matrix:\n")
+    print("| solve | " + " | ".join(f"B = {b}" for b in batches) + " | B = "
+          f"{batches[-1]} / B = {batches[0]} |")
+    print("|---|" + "---:|" * (len(batches) + 1))
+    rng = np.random.default_rng(0)
+    lu = jax.jit(jax.vmap(jnp.linalg.solve))
+    cho = jax.jit(jax.vmap(lambda a, b: jax.scipy.linalg.cho_solve(
+        jax.scipy.linalg.cho_factor(a), b)))
+    for name, fn in (("LU (jnp.linalg.solve)", lu), ("Cholesky (cho_factor + cho_solve)", cho)):
+        per = []
+        for b in batches:
+            g = rng.standard_normal((b, size, size))
+            a = jnp.asarray(g @ np.swapaxes(g, 1, 2) + size * np.eye(size))
+            rhs = jnp.asarray(rng.standard_normal((b, size)))
+            per.append(_median_time(fn, (a, rhs), repeats) / b)
+        cells = " | ".join(f"{p * 1e6:.1f} us" for p in per)
+        print(f"| {name} | {cells} | {per[-1] / per[0]:.2f} |", flush=True)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--batches", default="1,8,64,512", help="batch sizes (comma-separated)")
+    ap.add_argument("--steps", type=int, default=128, help="steps per timed scan")
+    ap.add_argument("--repeats", type=int, default=5)
+    args = ap.parse_args()
+    batches = [int(b) for b in args.batches.split(",")]
+    print(f"`.venv/bin/python benchmarks/bench_batch.py --batches {args.batches} --steps "
+          f"{args.steps}` ({time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, "
+          f"{platform.machine()}, {jax.device_count()} {jax.devices()[0].platform} device(s), "
+          f"float64, 24 nodes, planar field, 1 Pa s; times after compilation, medians of "
+          f"{args.repeats})\n")
+    step_table(batches, args.steps, args.repeats)
+    n = rsj.SimConfig().n_nodes - 1
+    solve_table(batches, 2 * n + 6, args.repeats)
+
+
+if __name__ == "__main__":
+    main()
