@@ -1,4 +1,4 @@
-"""Reverse-mode gradients through the scan agree with central finite differences (issue 3)."""
+"""Reverse-mode gradients through the scan agree with central finite differences."""
 
 import dataclasses
 import functools
@@ -37,9 +37,16 @@ def _speed_um(mode, p, config=CFG):
     return rsj.mean_speed(robot, fluid, field, config) * 1e6
 
 
+TRACES = {"planar": 0, "helical": 0}  # how often each mode's speed has been traced
+
+
 def _log_speed_fn(mode):
     """Speed (um/s) as a function of the logs of the parameters: every derivative is x dU/dx."""
-    return lambda logp: _speed_um(mode, jax.tree_util.tree_map(jnp.exp, logp))
+    def speed(logp):
+        TRACES[mode] += 1
+        return _speed_um(mode, jax.tree_util.tree_map(jnp.exp, logp))
+
+    return speed
 
 
 @functools.cache
@@ -83,18 +90,22 @@ def test_every_parameter_gradient_matches_central_differences(case):
 
 
 def test_jitted_gradient_traces_once_across_parameter_values():
-    traces = []
+    # The gradient program of the test above (compiled once for both, or read from the
+    # compilation cache): traced at most once here, and never again for new values.
+    g = _log_speed_programs("planar")[1]
 
-    def speed(log_e, freq):
-        traces.append(None)
-        return _speed_um("planar", {**BASE, "youngs_modulus": jnp.exp(log_e), "frequency": freq,
-                                    "viscosity": 1.0})
+    def at(e, f):
+        p = {**BASE, "youngs_modulus": e, "frequency": f, "viscosity": 1.0}
+        return g({k: jnp.log(jnp.asarray(p[k], jnp.float64)) for k in NAMES})
 
-    g = jax.jit(jax.grad(speed, argnums=(0, 1)))
-    values = [g(jnp.log(e), f) for e, f in [(0.58e9, 1.0), (1e8, 2.5), (3e9, 7.0)]]
-    assert len(traces) == 1
-    assert all(np.isfinite(float(v)) for pair in values for v in pair)
-    assert float(values[0][0]) != float(values[1][0])
+    before = TRACES["planar"]
+    first = at(0.58e9, 1.0)
+    traced = TRACES["planar"]
+    assert traced - before <= 1
+    values = [first, at(1e8, 2.5), at(3e9, 7.0)]
+    assert TRACES["planar"] == traced
+    assert all(np.isfinite(float(v)) for grads in values for v in grads.values())
+    assert float(values[0]["youngs_modulus"]) != float(values[1]["youngs_modulus"])
 
 
 @pytest.mark.nightly
