@@ -199,6 +199,73 @@ def test_a_sweep_controls_each_point_as_simulate_does():
                                rtol=5e-8)
 
 
+# A synthetic solver whose speed has exactly the asymptotic error model the control assumes,
+# U(n, s) = U* + a / (n - 1)^2 + b / s^2 (second order in the links and in the steps): the
+# estimate must equal the true error, and the single and the batched control must take the
+# same decisions. No simulation runs: CI's check of the control's logic, the nightly tests'
+# sibling (their real runs check its wiring into each entry point).
+U_STAR = 10e-6  # m/s
+SYNTHETIC = {  # point -> (a, b): an error in space, in time, in both, none, and one too large
+    "space": (4.5e-5, 0.0), "time": (0.0, 4.1e-4), "both": (-3e-5, 2e-4),
+    "within": (2e-6, 1e-5), "hopeless": (3.0, 0.0)}
+CONTROL_CFG = rsj.SimConfig(n_nodes=16, steps_per_cycle=64, shapes_per_cycle=16,
+                            accuracy=0.005)
+
+
+def _synthetic_speed(p, cfg):
+    a, b = SYNTHETIC[p]
+    return U_STAR + a / (cfg.n_nodes - 1) ** 2 + b / cfg.steps_per_cycle**2
+
+
+def _synthetic_state(cfg):
+    return initial_state(rsj.PlanarField(), cfg.n_nodes - 1, jnp.float64)
+
+
+def test_the_control_logic_on_a_solver_with_exactly_the_assumed_errors():
+    def batch(cfg, group, starts, full):
+        assert starts.phi.shape[0] == len(group)
+        n = len(group)
+        return {"mean_speed": np.array([_synthetic_speed(p, cfg) for p in group]),
+                "status": np.zeros(n, np.int32),
+                "orbit_state": jax.tree_util.tree_map(
+                    lambda a: np.repeat(np.asarray(a)[None], n, 0), _synthetic_state(cfg))}
+
+    points = list(SYNTHETIC)
+    first = _accuracy.at_resolution(CONTROL_CFG, 16, 64)
+    batched = _accuracy.control_batch(
+        points, CONTROL_CFG, {p: _synthetic_speed(p, first) for p in points},
+        {p: _synthetic_state(first) for p in points}, batch, lambda p, u: abs(u))
+    for p in points:
+        def run(cfg, start, full, p=p):
+            return _synthetic_speed(p, cfg), jnp.asarray(0), _synthetic_state(cfg), None
+
+        out, level, est, code = _accuracy.control(
+            run, rsj.Robot(), rsj.Fluid(), rsj.PlanarField(), CONTROL_CFG,
+            run(first, None, True), level=first, scale=abs)
+        rec = batched[p]
+        assert (rec.level.n_nodes, rec.level.steps_per_cycle) == (level.n_nodes,
+                                                                  level.steps_per_cycle), p
+        assert rec.status is code and rec.bound == pytest.approx(est.bound, rel=1e-12), p
+        # The companions' Richardson estimate is exact for this model.
+        a, b = SYNTHETIC[p]
+        assert est.space == pytest.approx(a / (level.n_nodes - 1) ** 2, rel=1e-6, abs=1e-20)
+        assert est.time == pytest.approx(b / level.steps_per_cycle**2, rel=1e-6, abs=1e-20)
+        tol = 0.005 * abs(float(out[0]))
+        if p == "hopeless":  # beyond the ladder's reach: said so, not passed off as ok
+            assert code is rsj.Status.inaccurate
+            continue
+        assert code is rsj.Status.ok, p
+        assert abs(float(out[0]) - U_STAR) <= tol, p
+        if p == "within":
+            assert (level.n_nodes, level.steps_per_cycle) == (16, 64)  # not refined
+        else:
+            assert (level.n_nodes, level.steps_per_cycle) != (16, 64), p
+    # Each part refined only in its own direction.
+    assert batched["space"].level.steps_per_cycle == 64
+    assert batched["time"].level.n_nodes == 16
+
+
+@pytest.mark.nightly  # CI's sibling: the synthetic solver above
 def test_designs_are_controlled_as_simulate_does():
     robot, fluid, f = POINT
     out = rsj.evaluate_designs(robot, fluid, rsj.PlanarField(), ENTRY, {"frequency": [f]},

@@ -1,6 +1,7 @@
 """The examples in examples/ (and `robosperm animate`) run at their quick setting and say
 something that could be wrong: a finite speed, a recovered moment, a figure on disk."""
 
+import os
 import pathlib
 import re
 import subprocess
@@ -14,8 +15,12 @@ EXAMPLES = sorted(p.stem for p in (ROOT / "examples").glob("*.py"))
 
 
 def run(args, cwd):
+    # The scripts share the test workers' compilation cache (conftest.py): the examples
+    # that run the same programs compile them once.
+    env = dict(os.environ, JAX_COMPILATION_CACHE_DIR=os.environ["RSJ_TEST_COMPILATION_CACHE"],
+               JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="1")
     r = subprocess.run([sys.executable, *args], capture_output=True, text=True, cwd=cwd,
-                       timeout=600, check=False)
+                       timeout=600, check=False, env=env)
     assert r.returncode == 0, r.stdout + r.stderr
     return r.stdout
 

@@ -108,8 +108,10 @@ def test_anderson_solves_a_linear_map_with_slow_modes():
     assert np.max(np.abs(np.asarray(out.z) - exact)) < 1e-7
 
 
-@pytest.mark.parametrize("mode,mu,f", [
-    ("planar", 5.0, 4.0), pytest.param("helical", 10.0, 2.0, marks=pytest.mark.nightly)])
+# Nightly: CI's sibling is the implicit gradient of every parameter at 1 Pa s
+# (test_gradients.py), the same machinery at a faster alignment.
+@pytest.mark.nightly
+@pytest.mark.parametrize("mode,mu,f", [("planar", 5.0, 4.0), ("helical", 10.0, 2.0)])
 def test_implicit_gradient_matches_finite_differences_at_slow_alignment(mode, mu, f):
     """d U / d(log L, log E, log f) by the implicit function theorem against central
     differences of the converged orbit's speed (1e-4). The warm-up is fixed from the

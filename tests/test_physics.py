@@ -108,6 +108,7 @@ def test_no_nan_over_the_parameter_box():
     assert float(jnp.max(jnp.abs(out) / (300e-6 * grid[1][:, None]))) < 1.0
 
 
+@pytest.mark.nightly  # CI's sibling: test_periodic.py::test_float32_orbit_matches_float64
 def test_float32_agrees_with_float64():
     f32 = jnp.float32
     robot = jax.tree_util.tree_map(lambda x: jnp.asarray(x, f32), rsj.Robot())

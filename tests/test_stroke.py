@@ -14,7 +14,8 @@ FLUID = rsj.Fluid(viscosity=1.0)
 
 
 @pytest.mark.parametrize("mode, frequency, tail_model", [
-    ("planar", 1.0, "small_deflection"), ("helical", 2.0, "rod")])
+    pytest.param("planar", 1.0, "small_deflection", marks=pytest.mark.nightly),
+    ("helical", 2.0, "rod")])  # CI: the rod, the tail model of the paper's amplitudes
 def test_a_simulated_period_swims_at_its_own_speed(mode, frequency, tail_model):
     field = (rsj.PlanarField if mode == "planar" else rsj.HelicalField)(frequency=frequency)
     # The default resolution without error control: the stroke is what is compared.
