@@ -8,9 +8,10 @@ step solves:
   elementwise and small-matrix work only, no LAPACK call;
 - the beam with one dense Cholesky of the (2n + 6) system per step (`solver="dense"`);
 - the rod (one dense LU per step, `jnp.linalg.solve`).
-Then the linear solve alone, the same sizes, batched: `jnp.linalg.solve` (LU) and
-`jax.scipy.linalg.cho_factor` + `cho_solve` on (B, 2n + 6, 2n + 6), to show what a LAPACK call
-costs per matrix under `vmap` (XLA's CPU backend loops over the batch).
+Then the dense solve alone, the same size, as the step's scan runs it (`--steps` dependent
+solves per point), batched: `jnp.linalg.solve` (LU) and `jax.scipy.linalg.cho_factor` +
+`cho_solve` on (B, 2n + 6, 2n + 6): what a LAPACK call costs per matrix under `vmap` (XLA's
+CPU backend calls LAPACK once per matrix of the batch).
 Printed: a markdown table per part, with the ratio B / 1 of the cost per simulation-step.
 Run: `.venv/bin/python benchmarks/bench_batch.py [--batches 1,8,64,512] [--steps 128]`.
 """
@@ -69,6 +70,7 @@ def step_table(batches, n_steps, repeats):
     print("| tail, solve | " + " | ".join(f"B = {b}" for b in batches) + " | B = "
           f"{batches[-1]} / B = {batches[0]} |")
     print("|---|" + "---:|" * (len(batches) + 1))
+    table = {}
     for name, kw in CASES.items():
         config = rsj.SimConfig(**kw, accuracy=None)
         fn = period_program(config, n_steps)
@@ -78,26 +80,48 @@ def step_table(batches, n_steps, repeats):
             per.append(_median_time(fn, (freqs,), repeats) / (b * n_steps))
         cells = " | ".join(f"{p * 1e6:.1f} us" for p in per)
         print(f"| {name} | {cells} | {per[-1] / per[0]:.2f} |", flush=True)
+        table[name] = per
+    return table
 
 
-def solve_table(batches, size, repeats):
-    print(f"\nThe linear solve alone, ({size} x {size}) matrices, vmapped, per matrix:\n")
+def _repeated(solve, n_steps):
+    """One point's `n_steps` dependent solves, as the step's scan runs them (each matrix and
+    right-hand side takes the last solution, so that no factorisation is hoisted out of the
+    loop); vmapped and jitted."""
+    def one(a, b):
+        eye = jnp.eye(a.shape[0], dtype=a.dtype)
+
+        def body(x, _):
+            return solve(a + 1e-6 * jnp.sum(x) * eye, b + 1e-3 * x), None
+
+        x, _ = jax.lax.scan(body, jnp.zeros_like(b), None, length=n_steps)
+        return x
+
+    return jax.jit(jax.vmap(one))
+
+
+def solve_table(batches, size, n_steps, repeats):
+    print(f"\nThe step's linear solve alone, ({size} x {size}) matrices, {n_steps} dependent "
+          f"solves in one scan, vmapped, per matrix-solve:\n")
     print("| solve | " + " | ".join(f"B = {b}" for b in batches) + " | B = "
           f"{batches[-1]} / B = {batches[0]} |")
     print("|---|" + "---:|" * (len(batches) + 1))
     rng = np.random.default_rng(0)
-    lu = jax.jit(jax.vmap(jnp.linalg.solve))
-    cho = jax.jit(jax.vmap(lambda a, b: jax.scipy.linalg.cho_solve(
-        jax.scipy.linalg.cho_factor(a), b)))
-    for name, fn in (("LU (jnp.linalg.solve)", lu), ("Cholesky (cho_factor + cho_solve)", cho)):
+    cho = lambda a, b: jax.scipy.linalg.cho_solve(jax.scipy.linalg.cho_factor(a), b)  # noqa: E731
+    table = {}
+    for name, solve in (("LU (jnp.linalg.solve)", jnp.linalg.solve),
+                        ("Cholesky (cho_factor + cho_solve)", cho)):
+        fn = _repeated(solve, n_steps)
         per = []
         for b in batches:
             g = rng.standard_normal((b, size, size))
             a = jnp.asarray(g @ np.swapaxes(g, 1, 2) + size * np.eye(size))
             rhs = jnp.asarray(rng.standard_normal((b, size)))
-            per.append(_median_time(fn, (a, rhs), repeats) / b)
+            per.append(_median_time(fn, (a, rhs), repeats) / (b * n_steps))
         cells = " | ".join(f"{p * 1e6:.1f} us" for p in per)
         print(f"| {name} | {cells} | {per[-1] / per[0]:.2f} |", flush=True)
+        table[name] = per
+    return table
 
 
 def main():
@@ -112,9 +136,23 @@ def main():
           f"{platform.machine()}, {jax.device_count()} {jax.devices()[0].platform} device(s), "
           f"float64, 24 nodes, planar field, 1 Pa s; times after compilation, medians of "
           f"{args.repeats})\n")
-    step_table(batches, args.steps, args.repeats)
+    steps = step_table(batches, args.steps, args.repeats)
     n = rsj.SimConfig().n_nodes - 1
-    solve_table(batches, 2 * n + 6, args.repeats)
+    solves = solve_table(batches, 2 * n + 6, args.steps, args.repeats)
+    b = batches[-1]
+    banded, dense = steps["beam, banded solve"], steps["beam, dense Cholesky"]
+    cho = solves["Cholesky (cho_factor + cho_solve)"]
+    print(f"\nReading (from the numbers above): at B = {b}, batching changes the cost per "
+          f"simulation-step by {100 * (banded[-1] / banded[0] - 1):+.0f} % for the banded "
+          f"beam, {100 * (dense[-1] / dense[0] - 1):+.0f} % for the dense one and "
+          f"{100 * (steps['rod, dense LU'][-1] / steps['rod, dense LU'][0] - 1):+.0f} % for "
+          f"the rod. A dense solve costs {cho[-1] / cho[0]:.2f} x per matrix at B = {b} what "
+          f"it costs alone: LAPACK runs once per matrix, so it does not amortise, and at "
+          f"B = {b} the Cholesky alone is {100 * cho[-1] / dense[-1]:.0f} % of the dense "
+          f"beam's step. The banded beam has no LAPACK call, yet gains no more: its batched "
+          f"step costs {banded[-1] * 1e6:.1f} us per simulation, which is its elementwise and "
+          f"small-block work itself (4 x 4 blocks, the batch on the leading axis), not "
+          f"per-kernel overhead.")
 
 
 if __name__ == "__main__":

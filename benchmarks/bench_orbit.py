@@ -55,6 +55,9 @@ def single_points(repeats):
           "speed difference | forward with error control (resolution, bound) |")
     print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for mode, (mu, f) in [(m, p) for p in POINTS for m in FIELDS]:
+        # Each row compiles about ten programs: drop them first, or the process runs out of
+        # memory mappings (robosperm_jax._memory).
+        jax.clear_caches()
         fluid = rsj.Fluid(viscosity=mu)
         out = {}
         for name, steady in (("orbit", rsj.PeriodicOrbit()), ("transient", rsj.Transient())):
@@ -102,6 +105,7 @@ def grid(with_transient=True):
             ("PeriodicOrbit(), fixed 24 x 128 (accuracy=None)", rsj.SimConfig(accuracy=None)),
             ("Transient()", rsj.SimConfig(steady_state=rsj.Transient())))
     for name, config in ways[:3 if with_transient else 2]:
+        jax.clear_caches()  # each way compiles its own programs (see single_points)
         t0 = time.perf_counter()
         ds = rsj.sweep(rsj.Robot(), rsj.Fluid(), fields, config,
                        grid={"viscosity": list(VISCOSITIES), "frequency": FREQUENCIES})

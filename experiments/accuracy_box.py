@@ -8,6 +8,11 @@ the rod (`--tail`). For each ok draw the reference runs at 2x the links and 2x t
 period of the resolution the control accepted (its own error is ~1/4 of the accepted one's).
 The error is |U - U_ref| / max(|U|, 1e-3 L f), the scale the target is a fraction of.
 
+Each draw runs in a child process with a wall-clock budget (`--draw-timeout`, s): a draw that
+does not finish in it is recorded with the status "timeout" (this script's, not a library
+status) and the run goes on; how many draws that is, and where, is part of the result. The
+children share a persistent compilation cache under `--out`.
+
 Writes `accuracy_box.csv` (one row per draw, appended as it goes: an interrupted run resumes)
 and `accuracy_box.md` (statuses, worst error, bounds, resolutions) into `--out`.
 
@@ -16,7 +21,9 @@ and `accuracy_box.md` (statuses, worst error, bounds, resolutions) into `--out`.
 
 import argparse
 import csv
+import json
 import os
+import subprocess
 import sys
 from collections import Counter
 from pathlib import Path
@@ -99,6 +106,12 @@ def summary(rows, target):
             "Resolutions accepted (nodes x steps per period): "
             + ", ".join(f"{k}: {v}" for k, v in sorted(res.items())) + ".",
         ]
+    for r in rows:
+        if r["status"] == "timeout":
+            lines.append(f"- not finished within the draw's budget: {r['mode']} {r['tail']} "
+                         f"{float(r['viscosity']):.3g} Pa s {float(r['frequency']):.3g} Hz E "
+                         f"{float(r['youngs_modulus']):.3g} L "
+                         f"{float(r['tail_length']) * 1e6:.0f} um")
     off = [r for r in ok if float(r["error"]) > target]
     for r in off:
         lines.append(f"- beyond the target: {r['mode']} {r['tail']} {float(r['viscosity']):.3g} "
@@ -114,7 +127,13 @@ def main(argv=None):
     ap.add_argument("--target", type=float, default=0.005)
     ap.add_argument("--seed", type=int, default=2026)
     ap.add_argument("--out", default="results")
+    ap.add_argument("--draw-timeout", type=float, default=900.0,
+                    help="wall-clock budget of one draw, s (default 900)")
+    ap.add_argument("--one", default=None, help=argparse.SUPPRESS)  # a child: one draw (JSON)
     args = ap.parse_args(argv)
+    if args.one is not None:
+        print(json.dumps(evaluate(json.loads(args.one), args.target)))
+        return
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     tails = ("beam", "rod") if args.tail == "both" else (args.tail,)
@@ -124,8 +143,18 @@ def main(argv=None):
         with open(path) as fh:
             rows = list(csv.DictReader(fh))
     todo = list(draws(args.draws, tails, args.seed))[len(rows):]
+    env = dict(os.environ, JAX_COMPILATION_CACHE_DIR=str((out / "jax-cache").resolve()),
+               JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="1")
     for p in tqdm(todo, desc="draws"):
-        rows.append(evaluate(p, args.target))
+        cmd = [sys.executable, __file__, "--target", str(args.target), "--one", json.dumps(p)]
+        try:
+            child = subprocess.run(cmd, capture_output=True, text=True, env=env, check=True,
+                                   timeout=args.draw_timeout)
+            rows.append(json.loads(child.stdout.strip().splitlines()[-1]))
+        except subprocess.TimeoutExpired:
+            rows.append({**p, "status": "timeout", "n_nodes": "", "steps_per_cycle": "",
+                         "speed": float("nan"), "reference": float("nan"),
+                         "error": float("nan"), "bound": float("nan")})
         text = ",".join(FIELDS) + "\n" + "".join(
             ",".join(str(r[k]) for k in FIELDS) + "\n" for r in rows)
         atomic_write(path, text)

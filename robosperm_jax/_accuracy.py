@@ -38,6 +38,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._integrate import State
+from ._memory import relieve
 from ._status import SPEED_FLOOR, Status
 
 NODE_LADDER = (16, 24, 32, 48, 64, 96, 128, 192, 256)  # n_nodes a refinement may take
@@ -165,6 +166,7 @@ def control(run, robot, fluid, field, config, first, level=None, scale=None):
     level, out = (config if level is None else level), first
     estimate = None
     for level_index in range(MAX_LEVELS + 1):
+        relieve()  # each level compiles its own programs (`_memory`)
         speed, status, state = out[0], out[1], out[2]
         if Status(int(status)) is not Status.ok:
             return out, level, estimate, Status(int(status))
@@ -230,6 +232,7 @@ def control_batch(points, config, speed, state, run_batch, scale):
     final = {}
     pts = list(points)
     for index in range(MAX_LEVELS + 1):
+        relieve()  # each level compiles its own programs (`_memory`)
         refine = {}
         for cfg in dict.fromkeys(level[p] for p in pts):
             group = [p for p in pts if level[p] == cfg]

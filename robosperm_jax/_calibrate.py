@@ -317,6 +317,8 @@ def calibrate(
                    for m, c in zip(meas, start, strict=True) if c != Status.ok}
             raise ValueError(f"calibration cannot start: the starting values are not "
                              f"simulated ok at {bad}")
+    elif orbits and fit.starts is None:  # a checkpoint written before continuation
+        _, fit.starts = _warm_starts(build(jnp.asarray(fit.u)), meas, at().config, fit.n_tr)
 
     def save(f):
         if checkpoint is None:
