@@ -149,10 +149,11 @@ def main():
           f"the rod. A dense solve costs {cho[-1] / cho[0]:.2f} x per matrix at B = {b} what "
           f"it costs alone: LAPACK runs once per matrix, so it does not amortise, and at "
           f"B = {b} the Cholesky alone is {100 * cho[-1] / dense[-1]:.0f} % of the dense "
-          f"beam's step. The banded beam has no LAPACK call, yet gains no more: its batched "
-          f"step costs {banded[-1] * 1e6:.1f} us per simulation, which is its elementwise and "
-          f"small-block work itself (4 x 4 blocks, the batch on the leading axis), not "
-          f"per-kernel overhead.")
+          f"beam's step. The banded beam has no LAPACK call; at B = {b} its step costs "
+          f"{banded[-1] * 1e6:.1f} us per simulation against {banded[0] * 1e6:.1f} us alone: "
+          f"what stays is its elementwise and small-block work (4 x 4 blocks, the batch on "
+          f"the leading axis), which grows with the batch, not a per-kernel overhead that "
+          f"batching would spread.")
 
 
 if __name__ == "__main__":
