@@ -18,7 +18,6 @@ Run: `.venv/bin/python benchmarks/bench_batch.py [--batches 1,8,64,512] [--steps
 
 import argparse
 import platform
-import statistics
 import time
 
 import jax
@@ -27,6 +26,7 @@ jax.config.update("jax_enable_x64", True)
 
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
+from bench_orbit import _timed as _median_time  # noqa: E402  (compile, then the median)
 
 import robosperm_jax as rsj  # noqa: E402
 from robosperm_jax._integrate import initial_state  # noqa: E402
@@ -37,16 +37,6 @@ CASES = {
     "beam, dense Cholesky": dict(tail_model="small_deflection", solver="dense"),
     "rod, dense LU": dict(tail_model="rod"),
 }
-
-
-def _median_time(fn, args, repeats):
-    jax.block_until_ready(fn(*args))  # compile and warm
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
 
 
 def period_program(config, n_steps):
@@ -147,7 +137,8 @@ def main():
           f"beam, {100 * (dense[-1] / dense[0] - 1):+.0f} % for the dense one and "
           f"{100 * (steps['rod, dense LU'][-1] / steps['rod, dense LU'][0] - 1):+.0f} % for "
           f"the rod. A dense solve costs {cho[-1] / cho[0]:.2f} x per matrix at B = {b} what "
-          f"it costs alone: LAPACK runs once per matrix, so it does not amortise, and at "
+          f"it costs alone (LAPACK runs once per matrix of the batch"
+          f"{': it does not amortise' if cho[-1] / cho[0] > 0.8 else ''}), and at "
           f"B = {b} the Cholesky alone is {100 * cho[-1] / dense[-1]:.0f} % of the dense "
           f"beam's step. The banded beam has no LAPACK call; at B = {b} its step costs "
           f"{banded[-1] * 1e6:.1f} us per simulation against {banded[0] * 1e6:.1f} us alone: "
