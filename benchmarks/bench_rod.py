@@ -1,4 +1,4 @@
-"""Cost of the large-deflection rod tail against the small-deflection beam (issue 7), float64.
+"""Cost of the large-deflection rod tail against the small-deflection beam, float64.
 
 The paper's robot, 1 Pa s, 1 Hz, planar and helical fields at the default resolution
 (`SimConfig()`, transient from the physics), both models compiled and timed in this one run:

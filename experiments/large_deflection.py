@@ -1,4 +1,4 @@
-"""Where the paper's small-deflection tail stops being trustworthy (issue 7).
+"""Where the paper's small-deflection tail stops being trustworthy.
 
 Mean speed against the field's angle (planar sweep, helical cone angle) from 0.05 to 1.2 rad,
 for the small-deflection beam (`tail_model="small_deflection"`, Eqs 1-3) and the inextensible

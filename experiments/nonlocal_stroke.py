@@ -1,6 +1,6 @@
 """The same stroke under three hydrodynamic models: how much faster the nonlocal Stokes flow
 (regularized Stokeslets on the head's surface and along the tail, `rsj.Nonlocal`) swims than
-resistive-force theory (issue 15).
+resistive-force theory.
 
 One period of `rsj.simulate` at the paper's robot, 1 Pa s, 1 Hz (planar and helical fields,
 both tail models; the rod is the one that matters at the paper's +/-45 degree fields) gives the

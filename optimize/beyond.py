@@ -1,4 +1,4 @@
-"""Designs beyond the paper (issue 3, part 5), by gradient ascent of the mean speed with optax.
+"""Designs beyond the paper, by gradient ascent of the mean speed with optax.
 
 (a) A bending stiffness that varies along the tail at the same mean: E I(q) = E I g / mean(g),
     g = exp(sum_k c_k cos(k pi q / L)), k = 1..K (`Robot.stiffness_profile`).

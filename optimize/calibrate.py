@@ -1,4 +1,4 @@
-"""Calibrate the unknown parameters to the paper's four measured 1-Hz speeds (issue 3).
+"""Calibrate the unknown parameters to the paper's four measured 1-Hz speeds.
 
 Weighted least-squares fits (`rsj.calibrate`, Levenberg-Marquardt, forward-mode Jacobian), the
 field at the coils' largest strength (70 mT; only the product m B0 acts, so this is a choice of

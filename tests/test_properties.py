@@ -1,4 +1,4 @@
-"""Property tests over the SPEC parameter box (issue 6), with hypothesis.
+"""Property tests over the SPEC parameter box, with hypothesis.
 
 Every drawn robot / fluid / field is simulated at a coarse, fixed resolution; the properties:
 - a run whose status is ok has only finite outputs and swims slower than one tail length per

@@ -1,4 +1,4 @@
-"""The large-deflection tail (issue 7): the Kirchhoff rod of `_rod` against the elastica, an
+"""The large-deflection tail: the Kirchhoff rod of `_rod` against the elastica, an
 independent assembly of its balance, the small-deflection model's limit, and the symmetries."""
 
 import dataclasses

@@ -1,4 +1,4 @@
-"""Failure status (issue 6): every run reports ok / diverged / outside the model, and a
+"""Failure status: every run reports ok / diverged / outside the model, and a
 failure never passes as a number unless asked."""
 
 import dataclasses

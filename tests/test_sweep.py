@@ -1,4 +1,4 @@
-"""Batched sweeps: values, resume after SIGKILL, sharding over 4 host devices (issue 4)."""
+"""Batched sweeps: values, resume after SIGKILL, sharding over 4 host devices."""
 
 import dataclasses
 import os

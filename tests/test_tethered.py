@@ -1,4 +1,4 @@
-"""Tethered mode (issue 5): the junction held, thrust on the holder, the clamped filament."""
+"""Tethered mode: the junction held, thrust on the holder, the clamped filament."""
 
 import jax.numpy as jnp
 import numpy as np
