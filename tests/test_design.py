@@ -1,4 +1,4 @@
-"""Design optimisation: reparameterisation, batched evaluation, optimiser (issue 3)."""
+"""Design optimisation: reparameterisation, batched evaluation, optimiser."""
 
 import dataclasses
 
