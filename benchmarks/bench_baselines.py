@@ -1,4 +1,4 @@
-"""Ours against what a researcher would write instead, at equal accuracy (issue 5).
+"""Ours against what a researcher would write instead, at equal accuracy.
 
 The problem (the classic clamped-filament benchmark): a filament clamped at one end whose clamp
 angle oscillates as theta0 sin(2 pi f t), theta0 = 0.1 rad, f = 1 Hz, L = 300 um, r = 1.5 um,
@@ -52,8 +52,11 @@ DRIVE = rsj.PrescribedAngle(frequency=FREQ, amplitude=THETA0)
 
 
 def ours(n_nodes, steps):
+    # The same 5 cycles from rest as the other tools (the transient reference, BDF3), at a
+    # fixed resolution (no error control).
     cfg = rsj.SimConfig(n_nodes=n_nodes, steps_per_cycle=steps, shapes_per_cycle=min(steps, 64),
-                        n_cycles=AVERAGED, n_transient=CYCLES - AVERAGED)
+                        n_cycles=AVERAGED, n_transient=CYCLES - AVERAGED,
+                        steady_state=rsj.Transient(), accuracy=None)
     run = lambda: rsj.tethered(ROBOT, FLUID, DRIVE, cfg)  # noqa: E731
     t0 = time.perf_counter()
     res = jax.block_until_ready(run())
@@ -209,7 +212,7 @@ def main():
     chosen = {}
     for nodes, steps in ladders["ours"]:
         t, a, wall, comp = ours(nodes, steps)
-        rows.append(("ours (rsj.tethered, BDF2, jit)", f"{nodes} nodes, {steps} steps/cycle",
+        rows.append(("ours (rsj.tethered, BDF3, jit)", f"{nodes} nodes, {steps} steps/cycle",
                      err(t, a), wall, comp))
         print(f"ours {nodes:4d} nodes {steps:5d} steps: error {err(t, a):.2e}, {wall * 1e3:.1f} ms "
               f"(compile {comp:.1f} s)", flush=True)

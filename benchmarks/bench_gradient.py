@@ -1,12 +1,13 @@
-"""Cost of one reverse-mode gradient of `rsj.mean_speed` against the forward pass (issue 3).
+"""Cost of one reverse-mode gradient of `rsj.mean_speed` against the forward pass.
 
-The paper's robot, 1 Pa s, 1 Hz, planar field, SimConfig() with the transient fixed to
-`rsj.transient_cycles` (what n_transient=None resolves to), float64. Prints, measured in this run:
+The paper's robot, 1 Pa s, 1 Hz, planar field, the default resolution without error control,
+float64, by the periodic-orbit engine (the default) and by the transient reference
+(`rsj.transient_cycles` periods, then 5 averaged). Prints, measured in this run, for each:
 - time: best-of-N (and median) wall time, calls interleaved, of the jitted forward pass and
   of the jitted value-and-gradient with respect to tail_length, youngs_modulus and frequency,
-  and their ratio (target <= 5);
+  and their ratio;
 - memory: XLA's compiled memory plan of each (arguments + outputs + temporaries, bytes; this is
-  the peak the executable allocates), and their ratio (target <= 4).
+  the peak the executable allocates), and their ratio.
 Run: `make bench-grad` or `.venv/bin/python benchmarks/bench_gradient.py`.
 """
 
@@ -21,8 +22,7 @@ jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp  # noqa: E402
 
 import robosperm_jax as rsj  # noqa: E402
-
-TARGETS = {"time": 5.0, "memory": 4.0}
+from robosperm_jax._simulate import orbit_warmup  # noqa: E402
 
 
 def speed(params, fluid, config):
@@ -57,28 +57,44 @@ def main():
     args = ap.parse_args()
     fluid = rsj.Fluid(viscosity=1.0)
     n_tr = rsj.transient_cycles(rsj.Robot(), fluid, rsj.PlanarField(frequency=1.0))
-    config = rsj.SimConfig(n_transient=n_tr, solver=args.solver)
+    # Under jit the warm-up must be given: the one the engine picks at this point.
+    warmup = orbit_warmup(rsj.Robot(), fluid, rsj.PlanarField(frequency=1.0), rsj.PeriodicOrbit())
+    configs = {  # what each steady state costs at the default resolution
+        f"PeriodicOrbit() (the default; {warmup} periods of warm-up; implicit gradient)":
+            rsj.SimConfig(n_transient=warmup, solver=args.solver, accuracy=None),
+        "PeriodicOrbit(store_period=False) (the period rematerialised)":
+            rsj.SimConfig(n_transient=warmup, solver=args.solver, accuracy=None,
+                          steady_state=rsj.PeriodicOrbit(store_period=False)),
+        f"Transient(), {n_tr} + 5 cycles (reverse mode through the scan)":
+            rsj.SimConfig(n_transient=n_tr, solver=args.solver, steady_state=rsj.Transient()),
+    }
     params = (jnp.asarray(300e-6), jnp.asarray(0.58e9), jnp.asarray(1.0))
-    fwd = jax.jit(speed, static_argnums=2)
-    grad = jax.jit(jax.value_and_grad(speed), static_argnums=2)
-    fwd_c = fwd.lower(params, fluid, config).compile()
-    grad_c = grad.lower(params, fluid, config).compile()
-    (t_f, med_f), (t_g, med_g) = best_times([fwd_c, grad_c], (params, fluid), args.repeats)
-    m_f, m_g = planned_bytes(fwd_c), planned_bytes(grad_c)
     dev = jax.devices()[0]
-    print(f"robosperm_jax {rsj.__version__}, jax {jax.__version__}, {dev.platform}, float64")
-    print(f"SimConfig(n_nodes={config.n_nodes}, steps_per_cycle={config.steps_per_cycle}, "
-          f"{n_tr}+{config.averaged_cycles(config.orbit)} cycles): "
-          f"{(n_tr + config.averaged_cycles(config.orbit)) * config.steps_per_cycle}"
-          " steps; gradient w.r.t. (tail_length, youngs_modulus, frequency)")
-    print("| quantity | forward | value+grad | ratio | target |")
-    print("|---|---|---|---|---|")
-    print(f"| time (best of {args.repeats}) | {t_f * 1e3:.1f} ms | {t_g * 1e3:.1f} ms | "
-          f"{t_g / t_f:.2f} | <= {TARGETS['time']:.0f} |")
-    print(f"| time (median of {args.repeats}) | {med_f * 1e3:.1f} ms | {med_g * 1e3:.1f} ms | "
-          f"{med_g / med_f:.2f} | |")
-    print(f"| memory (XLA plan) | {m_f / 2**10:.1f} KiB | {m_g / 2**10:.1f} KiB | "
-          f"{m_g / m_f:.2f} | <= {TARGETS['memory']:.0f} |")
+    print(f"robosperm_jax {rsj.__version__}, jax {jax.__version__}, {dev.platform}, float64; "
+          f"SimConfig(n_nodes=24, steps_per_cycle=128), solver {args.solver!r}, no error "
+          "control; planar, 1 Pa s, 1 Hz; gradient w.r.t. (tail_length, youngs_modulus, "
+          "frequency)")
+    print()
+    print(f"| steady state | forward (best of {args.repeats}) | value+grad | ratio | "
+          "ratio of medians | memory forward (XLA plan) | memory value+grad | ratio |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|")
+    for name, config in configs.items():
+        fwd = jax.jit(speed, static_argnums=2)
+        grad = jax.jit(jax.value_and_grad(speed), static_argnums=2)
+        fwd_c = fwd.lower(params, fluid, config).compile()
+        grad_c = grad.lower(params, fluid, config).compile()
+        (t_f, med_f), (t_g, med_g) = best_times([fwd_c, grad_c], (params, fluid), args.repeats)
+        m_f, m_g = planned_bytes(fwd_c), planned_bytes(grad_c)
+        print(f"| {name} | {t_f * 1e3:.1f} ms | {t_g * 1e3:.1f} ms | {t_g / t_f:.2f} | "
+              f"{med_g / med_f:.2f} | {m_f / 2**10:.1f} KiB | {m_g / 2**10:.1f} KiB | "
+              f"{m_g / m_f:.1f} |")
+    print()
+    print("The engine's gradient solves the adjoint of one period with VJPs through it; by "
+          "default it keeps that period's linearisation (every step's residuals: its memory "
+          "does not grow with the transient, but with the steps of a period), and with "
+          "store_period=False it recomputes the period at each Krylov step from checkpoints; "
+          "the transient's gradient keeps the scan's checkpoints. Gradients at slow-alignment "
+          "points: bench_orbit.py.")
 
 
 if __name__ == "__main__":

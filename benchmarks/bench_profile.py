@@ -1,4 +1,4 @@
-"""Where a time step's cost goes, and the floor set by its own linear algebra (issue 5).
+"""Where a time step's cost goes, and the floor set by its own linear algebra.
 
 Measured in one run, per time step, at the default resolution (float64, 24 nodes: a
 (2n + 6) = 52 unknown system per step):
@@ -45,10 +45,11 @@ def best_of(fn, *args):
 
 def main():
     robot, fluid, field = rsj.Robot(), rsj.Fluid(), rsj.PlanarField()
-    cfg = rsj.SimConfig()
+    # The transient reference at the default resolution: a known number of steps.
     n_tr = rsj.transient_cycles(robot, fluid, field)
-    steps = (n_tr + cfg.n_cycles) * cfg.steps_per_cycle
-    run = jax.jit(lambda r: rsj.mean_speed(r, fluid, field, rsj.SimConfig(n_transient=n_tr)))
+    cfg = rsj.SimConfig(n_transient=n_tr, steady_state=rsj.Transient())
+    steps = (n_tr + cfg.averaged_cycles(orbit=False)) * cfg.steps_per_cycle
+    run = jax.jit(lambda r: rsj.mean_speed(r, fluid, field, cfg))
     t_sim = best_of(run, robot) / steps
 
     n = cfg.n_nodes - 1

@@ -105,9 +105,12 @@ def _timed(fn):
 
 
 def ours(n_nodes, steps, repeats):
+    # The same cycles from rest as PyElastica (the transient reference), at a fixed
+    # resolution (no error control).
     cfg = rsj.SimConfig(n_nodes=n_nodes, steps_per_cycle=steps,
                         shapes_per_cycle=min(steps, SAMPLES_PER_CYCLE),
-                        n_cycles=AVERAGED, n_transient=CYCLES - AVERAGED)
+                        n_cycles=AVERAGED, n_transient=CYCLES - AVERAGED,
+                        steady_state=rsj.Transient(), accuracy=None)
     run = lambda: rsj.tethered(ROBOT, FLUID, DRIVE, cfg)  # noqa: E731
     compile_s, res = _timed(run)
     best = min(_timed(run)[0] for _ in range(repeats))

@@ -1,7 +1,9 @@
 """Throughput of batched sweeps: 2 modes x 4 viscosities x 64 frequencies = 512 simulations.
 
-At the default resolution (SimConfig(): 24 nodes, 128 steps per cycle, 5 averaged cycles) with
-a fixed transient (`--transient`, default 8 cycles: under vmap the scan length is static), in
+At the default resolution (24 nodes, 128 steps per cycle, 5 averaged cycles) by the transient
+reference (`SimConfig(steady_state=rsj.Transient())`) with a fixed transient (`--transient`,
+default 8 cycles: under vmap the scan length is static): the cost of the time steps alone; the
+periodic-orbit engine's grid is `bench_orbit.py --grid`'s. In
 float64 (`--float32`: in float32). Measured in one run:
 - batched: one jitted `jax.vmap` of `rsj.mean_speed` per mode over its 256 points (compiled
   first, then timed), total for the 512;
@@ -53,20 +55,22 @@ def main():
                          "(default dense,banded)")
     args = ap.parse_args()
     for solver in args.solvers.split(","):
-        run(args, rsj.SimConfig(n_transient=args.transient, solver=solver))
+        run(args, rsj.SimConfig(n_transient=args.transient, solver=solver,
+                                steady_state=rsj.Transient()))
 
 
 def run(args, config):
     mu, f = (a.ravel() for a in np.meshgrid(VISCOSITIES, FREQUENCIES, indexing="ij"))
     mu, f = jnp.asarray(mu), jnp.asarray(f)
     dev = jax.devices()[0]
-    steps = (args.transient + config.n_cycles) * config.steps_per_cycle
+    cycles = config.averaged_cycles(orbit=False)
+    steps = (args.transient + cycles) * config.steps_per_cycle
     print(f"robosperm_jax {rsj.__version__}, jax {jax.__version__}, {dev.platform} "
           f"({dev.device_kind}), {jax.device_count()} device(s), python "
           f"{platform.python_version()}, {'float32' if FLOAT32 else 'float64'}")
     print(f"grid: 2 modes x {len(VISCOSITIES)} viscosities x {len(FREQUENCIES)} frequencies = "
           f"{2 * mu.size} simulations of {steps} steps (N={config.n_nodes}, "
-          f"{config.steps_per_cycle} steps/cycle, {args.transient}+{config.n_cycles} cycles), "
+          f"{config.steps_per_cycle} steps/cycle, {args.transient}+{cycles} cycles), "
           f"solver {config.solver!r}")
     batched_s, single_s, compile_s = 0.0, 0.0, 0.0
     statuses = []
