@@ -60,6 +60,9 @@ def test_the_start_carries_a_linear_shape_and_rates_per_period(rod):
         np.testing.assert_allclose(np.asarray(x), np.asarray(y), atol=1e-15)
 
 
+# CI's siblings: the property test below (every ok speed against a refined run) and the
+# synthetic solver's exact estimate (test_the_control_logic_on_a_solver_with_exactly_...).
+@pytest.mark.nightly
 def test_the_estimate_equals_the_true_time_and_space_errors():
     """At planar 5 Pa s, 4 Hz from 16 nodes and 64 steps per cycle, where both parts are
     large. The truths: time, U(16, 64) - U(16, 512) (whose own time error is 1/512 of it at

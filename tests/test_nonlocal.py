@@ -2,6 +2,8 @@
 exact Stokes resistances, slender-body theory, an independent whole-robot solve, positive
 dissipation, convergence, and the Stokes invariances of `stroke_speed(hydrodynamics=...)`."""
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -214,6 +216,13 @@ def test_the_default_resolution_is_within_one_percent_of_converged():
     assert abs(tail[0] / tail[2] - 1) > 2 * abs(tail_error)
 
 
+@functools.cache
+def _jitted(fn):
+    """`fn` compiled once for this module's shapes (op by op, the dense solves' small ops
+    cost more than the compile)."""
+    return jax.jit(fn)
+
+
 def test_the_dissipation_is_positive():
     # For random shapes and random rigid + deformation velocities, the power the points put into
     # the fluid, F . u with M F = u, is positive; the eliminated (6, 6) resistance too; and the
@@ -224,7 +233,7 @@ def test_the_dissipation_is_positive():
     for _ in range(3):
         bend = rng.normal(size=(2, 3)) @ np.stack([q**2, q**3, q**4]) * 0.2
         shape = np.stack([-q, bend[0], bend[1]], axis=1) * 300e-6
-        m, points = robot_mobility(ROBOT, FLUID, jnp.asarray(shape), method)
+        m, points = _jitted(robot_mobility)(ROBOT, FLUID, jnp.asarray(shape), method)
         m = np.asarray(m)
         np.testing.assert_allclose(m, m.T, rtol=0, atol=1e-12 * np.abs(m).max())
         assert np.linalg.eigvalsh(m).min() > 0
@@ -236,8 +245,8 @@ def test_the_dissipation_is_positive():
             force = np.linalg.solve(m, u)
             assert force @ u > 0
         rate = rng.normal(size=shape.shape) * 1e-5
-        resist, load = nonlocal_resistance(ROBOT, FLUID, jnp.asarray(shape[None]),
-                                           jnp.asarray(rate[None]), method)
+        resist, load = _jitted(nonlocal_resistance)(ROBOT, FLUID, jnp.asarray(shape[None]),
+                                                    jnp.asarray(rate[None]), method)
         assert np.linalg.eigvalsh(np.asarray(resist[0])).min() > 0
         modes = np.asarray(rigid_modes(points))
         u_def = np.zeros(len(points) * 3)

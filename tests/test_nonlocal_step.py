@@ -13,6 +13,7 @@ import pytest
 import robosperm_jax as rsj
 from robosperm_jax import _nonlocal, _rod
 from robosperm_jax._simulate import tail_setup
+from robosperm_jax._stroke import time_derivative_matrix
 
 ROBOT = rsj.Robot()
 FLUID = rsj.Fluid(viscosity=1.0)
@@ -125,6 +126,50 @@ def test_a_simulated_nonlocal_stroke_swims_at_its_own_speed():
         assert abs(float(res.mean_speed) / float(stroke.mean_speed) - 1) < 0.01
         rft = rsj.simulate(ROBOT, FLUID, field, rsj.SimConfig(tail_model="rod"))
         assert float(res.mean_speed) / float(rft.mean_speed) > 1.08
+
+
+def _held_force(result, k):
+    """The fluid's mean force along the heading on the held robot of a `TetheredResult`, by
+    `stroke_speed`'s surface-and-line solve of its first period (k + 1 samples): with the
+    junction pinned (V = 0) the force is the stroke's own load minus the drag of the head's
+    rotation about the pin, F = load - R_FOmega Omega (body frame)."""
+    times, shapes, rot = (np.asarray(a)[:k + 1] for a in (result.time, result.tail_shape,
+                                                            result.orientation))
+    deriv = time_derivative_matrix(k + 1) / (times[1] - times[0])
+    rates = np.einsum("st,tnk->snk", deriv, shapes)
+    resist, load = _nonlocal.nonlocal_resistance(ROBOT, FLUID, jnp.asarray(shapes),
+                                                 jnp.asarray(rates), rsj.Nonlocal())
+    skew = np.einsum("sji,sjk->sik", rot, np.einsum("st,tij->sij", deriv, rot))  # [Omega]x
+    omega = 0.5 * np.stack([skew[:, 2, 1] - skew[:, 1, 2], skew[:, 0, 2] - skew[:, 2, 0],
+                            skew[:, 1, 0] - skew[:, 0, 1]], axis=1)
+    force = np.asarray(load)[:, :3] - np.einsum("sab,sb->sa", np.asarray(resist)[:, :3, 3:],
+                                                omega)
+    along = np.einsum("sab,sb->sa", rot, force) @ np.asarray(result.heading)
+    weights = np.r_[0.5, np.ones(k - 1), 0.5] / k  # the periodic trapezoid
+    return float(weights @ along)
+
+
+@pytest.mark.parametrize("mode", ["planar", pytest.param("helical", marks=pytest.mark.nightly)])
+def test_a_held_nonlocal_robot_pushes_with_the_stroke_models_force(mode):
+    # `tethered` with the nonlocal step: its mean thrust (the holder's load) against the
+    # force `stroke_speed`'s discretisation (the head's full surface operator at 400 points,
+    # 160 Stokeslets on the tail's spline) finds for the same held stroke. Measured at 16
+    # nodes (the head at 200 points): 1.5 % apart planar, 1.4 % helical; at 24 nodes 1.0 %
+    # and 1.0 %: the links' first-order convergence (test_the_instantaneous_resistance_...).
+    field = rsj.PlanarField() if mode == "planar" else rsj.HelicalField()
+    config = rsj.SimConfig(tail_model="rod", n_nodes=16, hydrodynamics=rsj.Nonlocal(200))
+    held = rsj.tethered(ROBOT, FLUID, field, config)
+    assert rsj.Status(int(held.status)) is rsj.Status.ok
+    thrust = float(held.mean_thrust)
+    assert abs(thrust / _held_force(held, config.shapes_per_cycle) - 1) < 0.025
+    # The head shields: the tail's flow pulls the held head back, so the whole robot pushes
+    # less than its tail (9 % here). Under RFT the pinned head, turning about the pin, adds
+    # almost nothing (1e-4), and the tail pushes 9 % harder than the nonlocal one.
+    assert 0.05 < 1 - thrust / float(held.tail_thrust) < 0.15
+    rft = rsj.tethered(ROBOT, FLUID, field, rsj.SimConfig(tail_model="rod", n_nodes=16,
+                                                          accuracy=None))
+    assert abs(float(rft.mean_thrust) / float(rft.tail_thrust) - 1) < 2e-3
+    assert float(rft.mean_thrust) / thrust - 1 > 0.05
 
 
 @pytest.mark.nightly
