@@ -68,6 +68,13 @@ class PeriodicOrbit(eqx.Module):
     - `memory`: Anderson's history length. Default 6.
     - `gmres_tol`, `gmres_restart`, `gmres_maxiter`: the implicit gradient's Krylov solve
       (relative tolerance, Krylov size, restarts). Defaults 1e-8, 20, 3.
+    - `store_period`: how the implicit gradient applies the period's linearisation at each
+      Krylov step. True (default): linearised once, every step's residuals stored (memory
+      ~ steps x the step's factorisations, ~100x the forward pass's at the default
+      resolution, `benchmarks/bench_gradient.py`; a vmapped gradient multiplies it by the
+      batch). False: rematerialised (`jax.checkpoint`, as the transient's gradient), memory
+      ~2 sqrt(steps) states, at the cost of recomputing the period at every Krylov step.
+      The two give the same gradient (`tests/test_periodic.py`).
     - `fallback`: settle a concrete run that does not converge by a long transient and a
       second solve from its end (`_simulate.asynchronous_fallback`: ok, or
       `Status.asynchronous` for a motion that is not period-T). Default True; False leaves
@@ -82,6 +89,7 @@ class PeriodicOrbit(eqx.Module):
     gmres_tol: float = eqx.field(default=1e-8, static=True)
     gmres_restart: int = eqx.field(default=20, static=True)
     gmres_maxiter: int = eqx.field(default=3, static=True)
+    store_period: bool = eqx.field(default=True, static=True)
     fallback: bool = eqx.field(default=True, static=True)
 
     def tolerance(self, dtype):
@@ -184,15 +192,16 @@ def unpack(z, rot_ref, steps, like):
                  tail_force=like.tail_force)
 
 
-def period_map(step, steps, shapes, rot_ref, like):
+def period_map(step, steps, shapes, rot_ref, like, remat=False):
     """z -> (Phi(z), the period's roll angle a (rad), its end state before the roll is
     removed): one period of the full-order scheme (step indices from `steps` on, so that
-    every step is BDF of the configured order and the field's phase starts at 0)."""
+    every step is BDF of the configured order and the field's phase starts at 0); `remat`:
+    differentiated with `scan_steps`' checkpoints instead of every step's residuals."""
     inner = steps // shapes
 
     def phi_map(z):
         start = unpack(z, rot_ref, steps, like)
-        end, _ = scan_steps(step, start, steps, shapes, inner, save=False, remat=False)
+        end, _ = scan_steps(step, start, steps, shapes, inner, save=False, remat=remat)
         canon, angle = canonical(end, rot_ref)
         return pack(canon, rot_ref, steps), angle, end
 
@@ -312,7 +321,8 @@ def _fixed_point_jvp(phi, orbit, primals, tangents):
     rhs = jax.jvp(lambda th: phi(z_star, th, frame), (theta,), (dtheta,))[1]
 
     # Linearised once: every Krylov step then costs a tangent (or, transposed, a cotangent)
-    # pass through the period's stored residuals, not a recomputation of the period.
+    # pass through the period's stored residuals, not a recomputation of the period (with
+    # `PeriodicOrbit(store_period=False)` `phi` is checkpointed: a recomputation, no store).
     _, phi_z = jax.linearize(lambda z: phi(z, theta, frame), z_star)
 
     def matvec(v):
@@ -353,9 +363,12 @@ def solve_orbit(make_step, theta, warm_state, steps, shapes, orbit: PeriodicOrbi
     z0 = pack(warm, rot_ref, steps)  # the warm state is canonical for R_ref = its rotation
     tol = orbit.tolerance(z0.dtype)
 
-    def phi(z, th, frame):
+    def phi(z, th, frame, remat=False):
         ref, shapes_like = frame
-        return period_map(make_step(th), steps, shapes, ref, shapes_like)(z)[0]
+        return period_map(make_step(th), steps, shapes, ref, shapes_like, remat)(z)[0]
+
+    def phi_differentiated(z, th, frame):
+        return phi(z, th, frame, remat=not orbit.store_period)
 
     const = jax.lax.stop_gradient(theta)
     frame = (rot_ref, like)
@@ -363,5 +376,5 @@ def solve_orbit(make_step, theta, warm_state, steps, shapes, orbit: PeriodicOrbi
     out = anderson(lambda z: phi(z, const, frame), z0, tol, orbit.max_iterations, orbit.memory,
                    weights)
     out = jax.lax.stop_gradient(out)
-    z_star = attach_implicit_gradient(phi, orbit, out.z, theta, frame)
+    z_star = attach_implicit_gradient(phi_differentiated, orbit, out.z, theta, frame)
     return unpack(z_star, rot_ref, steps, like), out, rot_ref

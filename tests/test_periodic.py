@@ -136,6 +136,33 @@ def test_implicit_gradient_matches_finite_differences_at_slow_alignment(mode, mu
             i, grad[i], fd)
 
 
+@pytest.mark.nightly  # the checkpointed scan itself is CI's (the transient's gradients)
+def test_a_rematerialised_period_gives_the_same_gradient_in_less_memory():
+    """PeriodicOrbit(store_period=False): the implicit gradient through a checkpointed period
+    equals the stored one's (measured 4e-13 apart) with a far smaller memory plan (measured
+    119 KiB against 3.2 MiB here; 298 KiB against 12 MiB at the default resolution,
+    benchmarks/bench_gradient.py)."""
+    fluid = rsj.Fluid(viscosity=1.0)
+    logp = jnp.log(jnp.array([300e-6, 0.58e9, 1.0]))
+    grads, plans = [], []
+    for store in (True, False):
+        cfg = rsj.SimConfig(**BASE, n_transient=4,
+                            steady_state=rsj.PeriodicOrbit(store_period=store))
+
+        def speed(logp, cfg=cfg):
+            p = jnp.exp(logp)
+            robot = rsj.Robot(tail_length=p[0], youngs_modulus=p[1])
+            return rsj.mean_speed(robot, fluid, rsj.PlanarField(frequency=p[2]), cfg) * 1e6
+
+        program = jax.jit(jax.grad(speed)).lower(logp).compile()
+        grads.append(np.asarray(program(logp)))
+        plan = program.memory_analysis()
+        plans.append(plan.argument_size_in_bytes + plan.output_size_in_bytes
+                     + plan.temp_size_in_bytes)
+    np.testing.assert_allclose(grads[1], grads[0], rtol=1e-9)
+    assert plans[1] < plans[0] / 5
+
+
 def test_vmap_converges_per_point():
     """A batch over frequencies equals the points run one by one (each stops on its own; the
     batched arithmetic takes other Anderson paths, so they agree to the tolerance's effect)."""
