@@ -137,19 +137,30 @@ def gen_large_deflection(quick, tmp):
           + demote((pathlib.Path(tmp) / "large_deflection.md").read_text()))
 
 
-def gen_sperm_number_map(quick, tmp):
-    for model in ("small_deflection", "rod"):
-        sub = pathlib.Path(tmp) / model
-        sub.mkdir()
-        run(["experiments/sperm_number_map.py", "--out", sub, "--tail-model", model]
-            + (["--quick"] if quick else []))
-        stem = "sperm_number_map" if model == "small_deflection" else "sperm_number_map_rod"
-        copy(sub / "sperm_number_map.png", f"{stem}.png")
-        copy(sub / "sperm_number_map.csv", f"{stem}.csv")
-        if model == "small_deflection":
-            copy(sub / "fig7_sperm_number.png", "fig7_sperm_number.png")
-        write(f"{stem}.md", header("sperm_number_map", quick)
-              + demote((sub / "sperm_number_map.md").read_text()))
+def sperm_number_fragments(name, runs):
+    """experiments/sperm_number_map.py once per (extra arguments, output stem) of `runs`."""
+
+    def gen(quick, tmp):
+        for extra, stem in runs:
+            sub = pathlib.Path(tmp) / stem
+            sub.mkdir()
+            run(["experiments/sperm_number_map.py", "--out", sub, *extra]
+                + (["--quick"] if quick else []))
+            copy(sub / "sperm_number_map.png", f"{stem}.png")
+            copy(sub / "sperm_number_map.csv", f"{stem}.csv")
+            if stem == "sperm_number_map":
+                copy(sub / "fig7_sperm_number.png", "fig7_sperm_number.png")
+            write(f"{stem}.md", header(name, quick)
+                  + demote((sub / "sperm_number_map.md").read_text()))
+
+    return gen
+
+
+gen_sperm_number_map = sperm_number_fragments("sperm_number_map", [
+    (["--tail-model", "small_deflection"], "sperm_number_map"),
+    (["--tail-model", "rod"], "sperm_number_map_rod")])
+gen_sperm_number_map_nonlocal = sperm_number_fragments("sperm_number_map_nonlocal", [
+    (["--tail-model", "rod", "--hydrodynamics", "nonlocal"], "sperm_number_map_rod_nonlocal")])
 
 
 def gen_reproduce(quick, tmp):
@@ -226,6 +237,48 @@ def gen_beyond(quick, tmp):
     write("beyond.md", header("beyond", quick) + text)
 
 
+DESIGN_MODELS = (  # (label, design.py arguments, output stem)
+    ("small-deflection beam, RFT (the paper's model)", ["--tail-model", "small_deflection"],
+     "design"),
+    ("rod, RFT", ["--tail-model", "rod"], "design_rod"),
+    ("rod, nonlocal", ["--tail-model", "rod", "--hydrodynamics", "nonlocal"],
+     "design_rod_nonlocal"))
+
+
+def gen_design_models(quick, tmp):
+    """The tail-length design study (planar, 2 Pa s, 2 Hz, tail length free) under each
+    tail model and hydrodynamics: optimize/design.py's optima and its grid's best."""
+    import json
+
+    study = ["--free", "tail_length", "--viscosity", "2", "--frequency", "2"]
+    study += ["--quick", "--steps", "15"] if quick else ["--steps", "30", "--grid", "16"]
+    rows = ["| model | resolution | optimum tail length (um), each start | speed (um/s) | "
+            "grid best (um) | grid best speed (um/s) | optimum / grid best | wall (s) |",
+            "|---|---|---|---:|---:|---:|---:|---:|"]
+    for label, extra, stem in DESIGN_MODELS:
+        t0 = time.perf_counter()
+        run(["optimize/design.py", "--out", tmp, *study, *extra])
+        wall = time.perf_counter() - t0
+        d = json.loads((pathlib.Path(tmp) / f"{stem}.json").read_text())
+        if stem == "design_rod_nonlocal":
+            copy(pathlib.Path(tmp) / f"{stem}_map.png", "design_rod_nonlocal_map.png")
+        runs = d["runs"]
+        best = max(runs, key=lambda r: r["objective_regrid"])
+        lengths = ", ".join(f"{r['optimum']['tail_length'] * 1e6:.1f}" for r in runs)
+        cfg = d["config"]
+        rows.append(f"| {label} | {cfg['n_nodes']} x {cfg['steps_per_cycle']} | {lengths} | "
+                    f"{best['objective_regrid'] * 1e6:.3f} | "
+                    f"{d['grid']['best']['tail_length'] * 1e6:.1f} | "
+                    f"{d['grid']['best_value'] * 1e6:.3f} | {d['optimum_over_grid_best']:.4f} "
+                    f"| {wall:.0f} |")
+    text = ("Planar field, 2 Pa s, 2 Hz, the paper's robot with its tail length free in "
+            "50-1000 um: `optimize/design.py " + " ".join(study) + "` with each model's "
+            "arguments (three starts; the grid is log-spaced over the same bounds).\n\n"
+            + "\n".join(rows) + "\n\n![Design map, rod with nonlocal hydrodynamics]"
+            "(generated/design_rod_nonlocal_map.png)\n")
+    write("design_models.md", header("design_models", quick) + text)
+
+
 def experiment_fragment(name):
     """An experiment script that writes `<name>.md` into a folder: the fragment is that file
     (demoted headings), written atomically (a killed run leaves the old fragment whole)."""
@@ -292,9 +345,11 @@ GENERATORS = {
     "accuracy_box": (gen_accuracy_box, "60 min / 12 min quick"),
     "large_deflection": (gen_large_deflection, "15 min / 4 min quick"),
     "sperm_number_map": (gen_sperm_number_map, "20 min / 5 min quick"),
+    "sperm_number_map_nonlocal": (gen_sperm_number_map_nonlocal, "60 min / 10 min quick"),
     "calibration": (gen_calibration, "25 min / 5 min quick"),
     "calibration_nonlocal": (gen_calibration_nonlocal, "60 min / 15 min quick"),
     "beyond": (gen_beyond, "10 min / 2 min quick"),
+    "design_models": (gen_design_models, "40 min / 10 min quick"),
     "nonlocal_stroke": (experiment_fragment("nonlocal_stroke"), "13 min / 3 min quick"),
     "nonlocal_dynamics": (experiment_fragment("nonlocal_dynamics"), "25 min / 4 min quick"),
     "bench_simulate": (bench("bench_simulate", []), "2 min (the paper's preset included)"),
@@ -306,6 +361,8 @@ GENERATORS = {
     "bench_batch": (bench("bench_batch", [], ["--batches", "1,8,64", "--repeats", "3"]),
                     "4 min / 2 min quick"),
     "bench_baselines": (bench("bench_baselines", [], ["--quick"]), "15 min / 3 min quick"),
+    "bench_pyelastica": (bench("bench_pyelastica", []),
+                         "3 min; needs the `bench` extra: pip install -e '.[bench]'"),
     "bench_scipy_orbit": (bench("bench_scipy_orbit", [], ["--quick"]), "3 min / 1 min quick"),
 }
 

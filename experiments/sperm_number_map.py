@@ -162,11 +162,15 @@ def main():
     ap.add_argument("--tail-model", choices=("small_deflection", "rod"),
                     default="small_deflection",
                     help="tail model (SimConfig.tail_model; default small_deflection)")
+    ap.add_argument("--hydrodynamics", choices=("rft", "nonlocal"), default="rft",
+                    help="SimConfig.hydrodynamics; 'nonlocal' needs --tail-model rod")
     args = ap.parse_args()
+    if args.hydrodynamics == "nonlocal" and args.tail_model != "rod":
+        ap.error("--hydrodynamics nonlocal needs --tail-model rod")
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     res = dict(n_nodes=16, steps_per_cycle=128) if args.quick else {}
-    config = rsj.SimConfig(tail_model=args.tail_model, **res)
+    config = rsj.SimConfig(tail_model=args.tail_model, hydrodynamics=args.hydrodynamics, **res)
     ds = run_map(config, args.quick, out)
     stats = {m: collapse(ds, m) for m in MODES}
     plot_map(ds, stats, out / "sperm_number_map.png")
@@ -180,9 +184,11 @@ def main():
     md = ["# Sperm-number map", "",
           "Command: `.venv/bin/python experiments/sperm_number_map.py"
           f"{' --quick' if args.quick else ''}"
-          f"{' --tail-model rod' if args.tail_model == 'rod' else ''}`"
+          f"{' --tail-model rod' if args.tail_model == 'rod' else ''}"
+          f"{' --hydrodynamics nonlocal' if args.hydrodynamics == 'nonlocal' else ''}`"
           f" (SimConfig(n_nodes={config.n_nodes}, steps_per_cycle={config.steps_per_cycle}), "
-          f"{args.tail_model.replace('_', '-')} tail model)", "",
+          f"{args.tail_model.replace('_', '-')} tail model, "
+          f"{'nonlocal hydrodynamics' if args.hydrodynamics == 'nonlocal' else 'RFT'})", "",
           "Maximum of U/(L f) along each series (frequency varied at one viscosity and "
           "modulus): its Sp, or 'edge' where it lies at an end of the frequency range or "
           "beside a point outside the model. "

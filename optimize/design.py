@@ -1,4 +1,4 @@
-"""Design the fastest robot: gradient ascent of the mean speed with optax (issue 3).
+"""Design the fastest robot: gradient ascent of the mean speed with optax.
 
 A thin script over `rsj.optimize_design`: maximises the objective (speed, body lengths per
 cycle, or speed per unit field strength) over any of tail length, Young's modulus and field
@@ -6,7 +6,8 @@ frequency within bounds, for a given fluid and mode, from several starts; then e
 dense vmapped grid over the same box (`rsj.evaluate_designs`) and checks that the optimum is
 within 2 % of the grid's best point.
 
-Writes <out>/design.json, design_history.png and design_map.png (atomically).
+Writes <out>/design.json, design_history.png and design_map.png (atomically); with `--tail-model
+rod` design_rod.*, and with `--hydrodynamics nonlocal` design_rod_nonlocal.*.
 Run: `.venv/bin/python optimize/design.py` (the defaults: planar, 1 Pa s, 1 Hz, tail length
 and modulus free); `--help` lists the options.
 """
@@ -67,8 +68,17 @@ def parse():
                     help="adam step in the unconstrained coordinates (cosine-decayed)")
     ap.add_argument("--grid", type=int, default=20, help="grid points per free axis")
     ap.add_argument("--quick", action="store_true", help="coarse resolution, small grid")
+    ap.add_argument("--tail-model", choices=("small_deflection", "rod"),
+                    default="small_deflection",
+                    help="tail model (SimConfig.tail_model); 'rod' writes design_rod.*")
+    ap.add_argument("--hydrodynamics", choices=("rft", "nonlocal"), default="rft",
+                    help="SimConfig.hydrodynamics; 'nonlocal' needs --tail-model rod and "
+                         "writes design_rod_nonlocal.*")
     ap.add_argument("--out", default=str(ROOT / "results"), help="output folder")
-    return ap.parse_args()
+    args = ap.parse_args()
+    if args.hydrodynamics == "nonlocal" and args.tail_model != "rod":
+        ap.error("--hydrodynamics nonlocal needs --tail-model rod")
+    return args
 
 
 def starts(free, bounds):
@@ -146,7 +156,10 @@ def main():
     free = tuple(n.strip() for n in args.free.split(",") if n.strip())
     bounds = {"tail_length": tuple(v * 1e-6 for v in args.length_um),
               "youngs_modulus": args.modulus_pa, "frequency": args.frequency_hz}
-    config = rsj.SimConfig(n_nodes=16, steps_per_cycle=128) if args.quick else rsj.SimConfig()
+    res = dict(n_nodes=16, steps_per_cycle=128) if args.quick else {}
+    config = rsj.SimConfig(tail_model=args.tail_model, hydrodynamics=args.hydrodynamics, **res)
+    stem = "design" if args.tail_model == "small_deflection" else "design_rod"
+    stem += "_nonlocal" if args.hydrodynamics == "nonlocal" else ""
     n_grid = min(args.grid, 8) if args.quick else args.grid
     fluid = rsj.Fluid(viscosity=args.viscosity)
     field_cls = rsj.PlanarField if args.mode == "planar" else rsj.HelicalField
@@ -165,7 +178,7 @@ def main():
         runs.append(rsj.optimize_design(robot, fluid, field, config, free=free, bounds=bounds,
                                         objective=args.objective, start=start, steps=args.steps,
                                         learning_rate=args.learning_rate, callback=progress,
-                                        checkpoint=out / f".design_start{i + 1}.ckpt"))
+                                        checkpoint=out / f".{stem}_start{i + 1}.ckpt"))
         bar.close()
     t_opt = time.perf_counter() - t0
     # Dense grid over the same box, log-spaced.
@@ -215,11 +228,13 @@ def main():
         "log_spread_of_optima": spread,
         "seconds": {"optimisation": t_opt, "grid": t_grid},
     }
-    atomic_write(out / "design.json", json.dumps(record, indent=2))
-    plot_history(runs, args.objective, out / "design_history.png")
+    atomic_write(out / f"{stem}.json", json.dumps(record, indent=2))
+    plot_history(runs, args.objective, out / f"{stem}_history.png")
     plot_map(axes, values.reshape([n_grid] * len(free)), runs, free, args.objective,
-             out / "design_map.png")
-    print(f"{args.mode}, {args.viscosity:g} Pa s, objective {args.objective}, free {free}")
+             out / f"{stem}_map.png")
+    print(f"{args.mode}, {args.viscosity:g} Pa s, objective {args.objective}, free {free}, "
+          f"tail model {args.tail_model}, hydrodynamics {args.hydrodynamics}, "
+          f"SimConfig(n_nodes={config.n_nodes}, steps_per_cycle={config.steps_per_cycle})")
     for i, (r, v) in enumerate(zip(runs, opt_values, strict=True)):
         vals = ", ".join(f"{n} = {r.values[n] / UNITS[n][0]:.4g} {UNITS[n][1]}" for n in free)
         print(f"start {i + 1}: {vals}: {v / scale:.4g} {unit}")
@@ -231,8 +246,8 @@ def main():
         print(f"grid points not simulated ok (NaN, blank on the map): {failed}")
     print(f"optimum / grid best = {ratio:.4f}; spread of the optima (log): "
           + ", ".join(f"{n} {s:.3g}" for n, s in spread.items()))
-    print(f"optimisation {t_opt:.0f} s, grid {t_grid:.0f} s; wrote {out / 'design.json'}, "
-          f"{out / 'design_history.png'}, {out / 'design_map.png'}")
+    print(f"optimisation {t_opt:.0f} s, grid {t_grid:.0f} s; wrote {out / (stem + '.json')}, "
+          f"{out / (stem + '_history.png')}, {out / (stem + '_map.png')}")
 
 
 if __name__ == "__main__":
