@@ -164,7 +164,7 @@ def test_a_held_nonlocal_robot_pushes_with_the_stroke_models_force(mode):
     assert abs(thrust / _held_force(held, config.shapes_per_cycle) - 1) < 0.025
     # The head shields: the tail's flow pulls the held head back, so the whole robot pushes
     # less than its tail (9 % here). Under RFT the pinned head, turning about the pin, adds
-    # almost nothing (1e-4), and the tail pushes 9 % harder than the nonlocal one.
+    # almost nothing (1e-4), and the RFT robot pushes 9 % harder than the nonlocal one.
     assert 0.05 < 1 - thrust / float(held.tail_thrust) < 0.15
     rft = rsj.tethered(ROBOT, FLUID, field, rsj.SimConfig(tail_model="rod", n_nodes=16,
                                                           accuracy=None))
