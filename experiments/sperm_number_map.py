@@ -25,7 +25,13 @@ import matplotlib  # noqa: E402
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-from _common import ROOT, atomic_write, paper_rows  # noqa: E402
+from _common import (  # noqa: E402
+    ROOT,
+    add_model_arguments,
+    atomic_write,
+    model_arguments,
+    paper_rows,
+)
 from tqdm import tqdm  # noqa: E402
 
 import robosperm_jax as rsj  # noqa: E402
@@ -159,18 +165,13 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="coarse resolution and grid")
     ap.add_argument("--out", default=str(ROOT / "results"), help="output folder")
-    ap.add_argument("--tail-model", choices=("small_deflection", "rod"),
-                    default="small_deflection",
-                    help="tail model (SimConfig.tail_model; default small_deflection)")
-    ap.add_argument("--hydrodynamics", choices=("rft", "nonlocal"), default="rft",
-                    help="SimConfig.hydrodynamics; 'nonlocal' needs --tail-model rod")
+    add_model_arguments(ap)  # the output names stay sperm_number_map.*
     args = ap.parse_args()
-    if args.hydrodynamics == "nonlocal" and args.tail_model != "rod":
-        ap.error("--hydrodynamics nonlocal needs --tail-model rod")
+    model, _, model_suffix = model_arguments(ap, args, "sperm_number_map")
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     res = dict(n_nodes=16, steps_per_cycle=128) if args.quick else {}
-    config = rsj.SimConfig(tail_model=args.tail_model, hydrodynamics=args.hydrodynamics, **res)
+    config = rsj.SimConfig(**model, **res)
     ds = run_map(config, args.quick, out)
     stats = {m: collapse(ds, m) for m in MODES}
     plot_map(ds, stats, out / "sperm_number_map.png")
@@ -183,9 +184,7 @@ def main():
     atomic_write(out / "sperm_number_map.csv", df.to_csv())
     md = ["# Sperm-number map", "",
           "Command: `.venv/bin/python experiments/sperm_number_map.py"
-          f"{' --quick' if args.quick else ''}"
-          f"{' --tail-model rod' if args.tail_model == 'rod' else ''}"
-          f"{' --hydrodynamics nonlocal' if args.hydrodynamics == 'nonlocal' else ''}`"
+          f"{' --quick' if args.quick else ''}{model_suffix}`"
           f" (SimConfig(n_nodes={config.n_nodes}, steps_per_cycle={config.steps_per_cycle}), "
           f"{args.tail_model.replace('_', '-')} tail model, "
           f"{'nonlocal hydrodynamics' if args.hydrodynamics == 'nonlocal' else 'RFT'})", "",

@@ -42,7 +42,14 @@ import robosperm_jax as rsj  # noqa: E402
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "experiments"))
-from _common import atomic_write, crossover, paper_rows, paper_value  # noqa: E402
+from _common import (  # noqa: E402
+    add_model_arguments,
+    atomic_write,
+    crossover,
+    model_arguments,
+    paper_rows,
+    paper_value,
+)
 
 FITS = {
     "A": ("magnetic_moment",),
@@ -190,28 +197,19 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", default=str(ROOT / "results"), help="output folder")
     ap.add_argument("--quick", action="store_true", help="coarse grid (16 nodes, 128 steps)")
-    ap.add_argument("--tail-model", choices=("small_deflection", "rod"),
-                    default="small_deflection",
-                    help="tail model (SimConfig.tail_model); 'rod' writes calibration_rod.*")
-    ap.add_argument("--hydrodynamics", choices=("rft", "nonlocal"), default="rft",
-                    help="SimConfig.hydrodynamics; 'nonlocal' needs --tail-model rod and "
-                         "writes calibration_rod_nonlocal.*")
+    add_model_arguments(ap)  # calibration_rod.*, calibration_rod_nonlocal.*
     args = ap.parse_args()
-    if args.hydrodynamics == "nonlocal" and args.tail_model != "rod":
-        ap.error("--hydrodynamics nonlocal needs --tail-model rod")
+    model, stem, model_suffix = model_arguments(ap, args, "calibration")
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     res = dict(n_nodes=16, steps_per_cycle=128) if args.quick else {}
-    config = rsj.SimConfig(tail_model=args.tail_model, hydrodynamics=args.hydrodynamics, **res)
-    stem = "calibration" if args.tail_model == "small_deflection" else "calibration_rod"
-    stem += "_nonlocal" if args.hydrodynamics == "nonlocal" else ""
+    config = rsj.SimConfig(**model, **res)
     meas = measurements()
     fits = {name: run_fit(name, meas, config) for name in FITS}
     pred = predictions(fits["A"], config)
     md = ["# Calibration to the paper's 1-Hz speeds", "",
           f"Command: `.venv/bin/python optimize/calibrate.py{' --quick' if args.quick else ''}"
-          f"{' --tail-model rod' if args.tail_model == 'rod' else ''}"
-          f"{' --hydrodynamics nonlocal' if args.hydrodynamics == 'nonlocal' else ''}`; "
+          f"{model_suffix}`; "
           f"SimConfig(n_nodes={config.n_nodes}, steps_per_cycle={config.steps_per_cycle}), "
           f"{args.tail_model.replace('_', '-')} tail model, {args.hydrodynamics} "
           "hydrodynamics, float64.", ""]

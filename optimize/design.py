@@ -34,7 +34,7 @@ import robosperm_jax as rsj  # noqa: E402
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "experiments"))
-from _common import atomic_write  # noqa: E402
+from _common import add_model_arguments, atomic_write, model_arguments  # noqa: E402
 
 # Display units of the design parameters.
 UNITS = {"tail_length": (1e-6, "um"), "youngs_modulus": (1e9, "GPa"), "frequency": (1.0, "Hz")}
@@ -68,16 +68,10 @@ def parse():
                     help="adam step in the unconstrained coordinates (cosine-decayed)")
     ap.add_argument("--grid", type=int, default=20, help="grid points per free axis")
     ap.add_argument("--quick", action="store_true", help="coarse resolution, small grid")
-    ap.add_argument("--tail-model", choices=("small_deflection", "rod"),
-                    default="small_deflection",
-                    help="tail model (SimConfig.tail_model); 'rod' writes design_rod.*")
-    ap.add_argument("--hydrodynamics", choices=("rft", "nonlocal"), default="rft",
-                    help="SimConfig.hydrodynamics; 'nonlocal' needs --tail-model rod and "
-                         "writes design_rod_nonlocal.*")
+    add_model_arguments(ap)  # design_rod.*, design_rod_nonlocal.*
     ap.add_argument("--out", default=str(ROOT / "results"), help="output folder")
     args = ap.parse_args()
-    if args.hydrodynamics == "nonlocal" and args.tail_model != "rod":
-        ap.error("--hydrodynamics nonlocal needs --tail-model rod")
+    args.model, args.stem, _ = model_arguments(ap, args, "design")
     return args
 
 
@@ -157,9 +151,8 @@ def main():
     bounds = {"tail_length": tuple(v * 1e-6 for v in args.length_um),
               "youngs_modulus": args.modulus_pa, "frequency": args.frequency_hz}
     res = dict(n_nodes=16, steps_per_cycle=128) if args.quick else {}
-    config = rsj.SimConfig(tail_model=args.tail_model, hydrodynamics=args.hydrodynamics, **res)
-    stem = "design" if args.tail_model == "small_deflection" else "design_rod"
-    stem += "_nonlocal" if args.hydrodynamics == "nonlocal" else ""
+    config = rsj.SimConfig(**args.model, **res)
+    stem = args.stem
     n_grid = min(args.grid, 8) if args.quick else args.grid
     fluid = rsj.Fluid(viscosity=args.viscosity)
     field_cls = rsj.PlanarField if args.mode == "planar" else rsj.HelicalField
