@@ -58,20 +58,17 @@ def crossover(freqs, helical, planar):
 
 def add_model_arguments(ap):
     """`--tail-model` and `--hydrodynamics` (SimConfig.tail_model / .hydrodynamics) on an
-    argparse parser; `model_arguments` checks and reads them."""
+    argparse parser; `model_arguments` reads them."""
     ap.add_argument("--tail-model", choices=("small_deflection", "rod"),
                     default="small_deflection",
                     help="tail model (SimConfig.tail_model); 'rod' adds _rod to the outputs")
     ap.add_argument("--hydrodynamics", choices=("rft", "nonlocal"), default="rft",
-                    help="SimConfig.hydrodynamics; 'nonlocal' needs --tail-model rod and adds "
-                         "_nonlocal to the outputs")
+                    help="SimConfig.hydrodynamics; 'nonlocal' adds _nonlocal to the outputs")
 
 
-def model_arguments(ap, args, stem):
+def model_arguments(args, stem):
     """(SimConfig keywords, output stem, command-line suffix) of `add_model_arguments`' options:
     `stem`, then _rod for the rod, then _nonlocal for nonlocal hydrodynamics."""
-    if args.hydrodynamics == "nonlocal" and args.tail_model != "rod":
-        ap.error("--hydrodynamics nonlocal needs --tail-model rod")
     rod, nonlocal_ = args.tail_model == "rod", args.hydrodynamics == "nonlocal"
     suffix = (" --tail-model rod" if rod else "") + (" --hydrodynamics nonlocal" if nonlocal_
                                                       else "")

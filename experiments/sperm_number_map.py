@@ -167,7 +167,7 @@ def main():
     ap.add_argument("--out", default=str(ROOT / "results"), help="output folder")
     add_model_arguments(ap)  # the output names stay sperm_number_map.*
     args = ap.parse_args()
-    model, _, model_suffix = model_arguments(ap, args, "sperm_number_map")
+    model, _, model_suffix = model_arguments(args, "sperm_number_map")
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     res = dict(n_nodes=16, steps_per_cycle=128) if args.quick else {}

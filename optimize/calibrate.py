@@ -199,7 +199,7 @@ def main():
     ap.add_argument("--quick", action="store_true", help="coarse grid (16 nodes, 128 steps)")
     add_model_arguments(ap)  # calibration_rod.*, calibration_rod_nonlocal.*
     args = ap.parse_args()
-    model, stem, model_suffix = model_arguments(ap, args, "calibration")
+    model, stem, model_suffix = model_arguments(args, "calibration")
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     res = dict(n_nodes=16, steps_per_cycle=128) if args.quick else {}

@@ -71,7 +71,7 @@ def parse():
     add_model_arguments(ap)  # design_rod.*, design_rod_nonlocal.*
     ap.add_argument("--out", default=str(ROOT / "results"), help="output folder")
     args = ap.parse_args()
-    args.model, args.stem, _ = model_arguments(ap, args, "design")
+    args.model, args.stem, _ = model_arguments(args, "design")
     return args
 
 

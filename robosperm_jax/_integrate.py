@@ -121,7 +121,7 @@ def make_step(s, field, grid, elastic, dt, inertia=False, hold=False, angle=None
     With `rod` the tail is the Kirchhoff rod of `_rod` (its link angles psi in place of phi;
     `elastic` is unused): the same BDF formulas advance it. `banded` picks the beam's O(n)
     step solve (`_banded`); None: from `BANDED_FROM` nodes unless `inertia` (whose elastic
-    operator is dense).
+    operator is dense) or nonlocal hydrodynamics (whose drag is).
     """
     if rod:
         def solve(beta, t, rot, hist_phi, hist_th, th_ex, x_ex, phi_ex, acc, hold, omega):
@@ -129,7 +129,8 @@ def make_step(s, field, grid, elastic, dt, inertia=False, hold=False, angle=None
                                        x_ex, phi_ex, hold=hold, omega=omega)
     else:
         if banded is None:
-            banded = grid.q.shape[0] >= BANDED_FROM and not inertia  # O(n) at high resolution
+            # O(n) at high resolution; the nonlocal drag couples every node (dense).
+            banded = grid.q.shape[0] >= BANDED_FROM and not inertia and s.head_modes is None
         if banded:
             elastic2 = BandedElastic.from_dense(elastic)
         else:

@@ -26,7 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array
 
-from . import _elastic
+from . import _elastic, _nonlocal
 from ._banded import BandedElastic, small_spd_solve, spd_block_solve
 from ._hydro import head_resistance, rft_coefficients
 from ._rotation import dexp_inv_matrix, expm_so3, hat, right_jacobian
@@ -373,6 +373,52 @@ def constrain(mat, rhs, hold=False, omega=None):
     return mat * keep[:, None] * keep[None, :] + jnp.diag(1.0 - keep), rhs
 
 
+def nonlocal_resistance(s: Scaled, grid: Grid, phi):
+    """The beam's (2n + 6) dissipation matrix on xi = [dphi/dt (component-major), V, Omega]
+    under nonlocal hydrodynamics, and the (3, 2n + 6) map from xi to the fluid's force on the
+    tail (`_nonlocal.rod_resistance`).
+
+    The tail is the polyline through the graph's nodes p_j = [-q_j, phi_j] (Eq 1), a constant
+    force on each chord, the velocity collocated at the chords' midpoints: there it is the
+    mean of the end nodes' V + Omega x p_j + [0, dphi_j/dt] (node 0, the junction, has no
+    deformation rate). It is the rod's nonlocal discretisation on the beam's geometry; each
+    chord's rotation about its midpoint, which the collocation does not see, is left out (a
+    local term of relative size h^2 / 12, the rod's `_rotation_terms`)."""
+    geom = geometry(grid, phi)
+    p = geom.p
+    n = p.shape[0] - 1
+    dtype = phi.dtype
+    # (N, 3, 2n): node j's velocity per unit dphi_k/dt, component c at column c n + k - 1.
+    lateral = jnp.zeros((n + 1, 3, 2, n), dtype)
+    idx = jnp.arange(n)
+    lateral = lateral.at[idx + 1, 1, 0, idx].set(1.0).at[idx + 1, 2, 1, idx].set(1.0)
+    rigid = jnp.concatenate([jnp.broadcast_to(jnp.eye(3, dtype=dtype), (n + 1, 3, 3)),
+                             -jax.vmap(hat)(p)], axis=2)
+    node_map = jnp.concatenate([lateral.reshape(n + 1, 3, 2 * n), rigid], axis=2)
+    link_map = (0.5 * (node_map[:-1] + node_map[1:])).reshape(3 * n, 2 * n + 6)
+    rigid_map = jnp.concatenate([jnp.zeros((6, 2 * n), dtype), jnp.eye(6, dtype=dtype)], 1)
+    return _nonlocal.rod_resistance(s.head_modes, p, link_map, rigid_map)
+
+
+def _nonlocal_system(s, grid, elastic2, beta, phi_ex, hist_c, rhs_l, loads):
+    """The step's symmetric system of `implicit_solve` with nonlocal hydrodynamics: the drag
+    rows from the dense dissipation R of [dphi/dt, V, Omega] (`nonlocal_resistance`) in place
+    of RFT's node-local K, with dphi/dt = (phi - hist) / beta:
+        [(E + R_pp / beta) / beta, R_pr / beta; R_rp / beta, R_rr] [phi; V, Omega]
+            = [(R_pp hist / beta - inertia) / beta; R_rp hist / beta + loads],
+    the RFT system's form (its K_ll is R_pp's diagonal there). `rhs_l` holds the inertia's
+    explicit load (negated) or zeros. Returns the matrix, the right-hand side, the coupling
+    R_rp / beta, the rigid block R_rr and the map to the fluid's force on the tail."""
+    n2 = hist_c.shape[0]
+    full, on_tail = nonlocal_resistance(s, grid, phi_ex)
+    r_pp, r_rp, r_rr = full[:n2, :n2], full[n2:, :n2], full[n2:, n2:]
+    r_xp = r_rp / beta
+    sym = jnp.concatenate([jnp.concatenate([(elastic2 + r_pp / beta) / beta, r_xp.T], axis=1),
+                           jnp.concatenate([r_xp, r_rr], axis=1)], axis=0)
+    rhs = jnp.concatenate([(r_pp @ hist_c / beta + rhs_l) / beta, r_xp @ hist_c + loads])
+    return sym, rhs, r_xp, r_rr, on_tail
+
+
 def _woodbury_solve(sym, rhs, g, solve=spd_solve):
     """z with (sym + E G E^T) z = rhs: `sym` symmetric positive definite, G (3, 3) acting on
     the last three unknowns (Omega), by Cholesky (`solve`) and a rank-3 Woodbury correction."""
@@ -432,54 +478,63 @@ def implicit_solve(s: Scaled, field, grid: Grid, elastic2, beta, t, rot_n, hist_
     dtype = hist_phi.dtype
     geom = geometry(grid, phi_ex)
     rot = rot_n @ expm_so3(theta_ex)
-    tt, p = geom.tangent, geom.p
-    eye3 = jnp.eye(3, dtype=dtype)
-    # RFT drag per unit length, C_t t t^T + C_n (I - t t^T) (Eqs 4-5, SPEC 1.3).
-    k = s.c_n * eye3 + (s.c_t - s.c_n) * tt[:, :, None] * tt[:, None, :]  # (N, 3, 3)
-    weight = grid.w * geom.stretch  # dl = |dp/dq| dq (SPEC 1.3)
-    # K_j P_j = [K_j, -K_j [p_j]x]; row a of K [p]x is k_a x p.
-    kp = jnp.concatenate([k, -jnp.cross(k, p[:, None, :])], axis=2)  # (N, 3, 6)
-    # P_j^T K_j P_j = [K P; [p]x K P].
-    pkp = jnp.concatenate([kp, jnp.cross(p[:, None, :], kp.transpose(0, 2, 1)).transpose(0, 2, 1)],
-                          axis=1)  # (N, 6, 6)
-    w1 = weight[1:]
-    wb = w1 / beta
-    # Lateral rows (nodes 1..N-1), component-major: elastic diag(E, E) + W K_ll / beta.
-    k_ll = k[1:, 1:, 1:] * wb[:, None, None]  # (n, 2, 2): the drag's four diagonals
     hist_c = hist_phi.T.reshape(-1)  # component-major
-    rhs_l = jnp.einsum("jab,jb->aj", k_ll, hist_phi).reshape(-1)  # the drag of hist
+    rhs_l = jnp.zeros_like(hist_c)
     if phi_acc is not None:  # Eq 3's inertia at first order (SPEC 1.4): an explicit load
         load = grid.w[1:, None] * (s.inertia * phi_acc - s.rotary * (grid.second @ phi_acc))
         rhs_l = rhs_l - load.T.reshape(-1)
-    # Rigid rows: sum_j W_j P_j^T K_j P_j + head, and the coupling to the new deformation rate.
-    r_xx = jnp.einsum("j,jab->ab", weight, pkp)
-    r_xx = r_xx + head_resistance_matrix(s)
-    # Columns 1, 2 (y, z) of P^T K P are P^T K_{., l}: the drag of the deformation rate.
-    r_xp = (wb[:, None, None] * pkp[1:, :, 1:3]).transpose(1, 2, 0).reshape(6, 2 * n)
     ext = external_loads(s, field, geom.p, grid.w, rot, x_ex, t)
     # Magnetic torque m e_x x B_body at theta_{n+1}, linearised about theta_ex (`magnetic_
     # linearisation`): the torque's stiffness (the head's alignment) is thereby implicit.
     m_theta, g_full = magnetic_linearisation(s, ext.b_body, theta_ex, beta)
     dexp = dexp_inv_matrix(theta_ex)
-    rhs_r = r_xp @ hist_c + jnp.concatenate(
-        [ext.force, ext.torque + m_theta @ (hist_theta - theta_ex)])
+    loads = jnp.concatenate([ext.force, ext.torque + m_theta @ (hist_theta - theta_ex)])
     # With the lateral rows divided by beta the matrix is the symmetric positive definite
     # dissipation form of [dphi/dt, V, Omega] (drag + elastic / beta + head), except for the
     # magnetic stiffness G in the Omega block (non-symmetric when the head is off the field).
     # Cholesky of the symmetric part and a rank-3 Woodbury update for G.
     g = jnp.zeros_like(g_full) if omega is not None else g_full  # no torque balance, no G
-    if isinstance(elastic2, BandedElastic):
-        z = _banded_solve(elastic2, k_ll, beta, rhs_l, r_xp, r_xx, rhs_r, g, hold, omega)
-    else:
-        drag = jnp.concatenate([
-            jnp.concatenate([jnp.diag(k_ll[:, 0, 0]), jnp.diag(k_ll[:, 0, 1])], axis=1),
-            jnp.concatenate([jnp.diag(k_ll[:, 1, 0]), jnp.diag(k_ll[:, 1, 1])], axis=1)], axis=0)
-        l_pp = elastic2 + drag
-        sym = jnp.concatenate([jnp.concatenate([l_pp / beta, r_xp.T], axis=1),
-                               jnp.concatenate([r_xp, r_xx], axis=1)], axis=0)
-        rhs = jnp.concatenate([rhs_l / beta, rhs_r])
+    if s.head_modes is not None:  # nonlocal hydrodynamics: a dense dissipation, dense solve
+        sym, rhs, r_xp, r_xx, on_tail = _nonlocal_system(s, grid, elastic2, beta, phi_ex,
+                                                         hist_c, rhs_l, loads)
+        rhs_r = rhs[2 * n:]
         sym, rhs = constrain(sym, rhs, hold, omega)
         z = _woodbury_solve(sym, rhs, g)
+    else:
+        tt, p = geom.tangent, geom.p
+        eye3 = jnp.eye(3, dtype=dtype)
+        # RFT drag per unit length, C_t t t^T + C_n (I - t t^T) (Eqs 4-5, SPEC 1.3).
+        k = s.c_n * eye3 + (s.c_t - s.c_n) * tt[:, :, None] * tt[:, None, :]  # (N, 3, 3)
+        weight = grid.w * geom.stretch  # dl = |dp/dq| dq (SPEC 1.3)
+        # K_j P_j = [K_j, -K_j [p_j]x]; row a of K [p]x is k_a x p.
+        kp = jnp.concatenate([k, -jnp.cross(k, p[:, None, :])], axis=2)  # (N, 3, 6)
+        # P_j^T K_j P_j = [K P; [p]x K P].
+        pkp = jnp.concatenate(
+            [kp, jnp.cross(p[:, None, :], kp.transpose(0, 2, 1)).transpose(0, 2, 1)],
+            axis=1)  # (N, 6, 6)
+        wb = weight[1:] / beta
+        # Lateral rows (nodes 1..N-1), component-major: elastic diag(E, E) + W K_ll / beta.
+        k_ll = k[1:, 1:, 1:] * wb[:, None, None]  # (n, 2, 2): the drag's four diagonals
+        rhs_l = rhs_l + jnp.einsum("jab,jb->aj", k_ll, hist_phi).reshape(-1)  # hist's drag
+        # Rigid rows: sum_j W_j P_j^T K_j P_j + head, and the coupling to the deformation rate.
+        r_tail = jnp.einsum("j,jab->ab", weight, pkp)
+        r_xx = r_tail + head_resistance_matrix(s)
+        # Columns 1, 2 (y, z) of P^T K P are P^T K_{., l}: the drag of the deformation rate.
+        r_xp = (wb[:, None, None] * pkp[1:, :, 1:3]).transpose(1, 2, 0).reshape(6, 2 * n)
+        rhs_r = r_xp @ hist_c + loads
+        if isinstance(elastic2, BandedElastic):
+            z = _banded_solve(elastic2, k_ll, beta, rhs_l, r_xp, r_xx, rhs_r, g, hold, omega)
+        else:
+            drag = jnp.concatenate([
+                jnp.concatenate([jnp.diag(k_ll[:, 0, 0]), jnp.diag(k_ll[:, 0, 1])], axis=1),
+                jnp.concatenate([jnp.diag(k_ll[:, 1, 0]), jnp.diag(k_ll[:, 1, 1])], axis=1)],
+                axis=0)
+            l_pp = elastic2 + drag
+            sym = jnp.concatenate([jnp.concatenate([l_pp / beta, r_xp.T], axis=1),
+                                   jnp.concatenate([r_xp, r_xx], axis=1)], axis=0)
+            rhs = jnp.concatenate([rhs_l / beta, rhs_r])
+            sym, rhs = constrain(sym, rhs, hold, omega)
+            z = _woodbury_solve(sym, rhs, g)
     phi = z[:2 * n].reshape(2, n).T
     v, om = z[2 * n:2 * n + 3], z[2 * n + 3:]
     theta = hist_theta + beta * dexp @ om
@@ -490,6 +545,8 @@ def implicit_solve(s: Scaled, field, grid: Grid, elastic2, beta, t, rot_n, hist_
     holder = r_xp @ z[:2 * n] + r_xx @ z[2 * n:] - rhs_r
     holder = holder.at[3:].add(g_full @ om)
     # The tail's drag force on the robot: -(deformation-rate drag + rigid-motion drag).
-    r_tail = jnp.einsum("j,jab->ab", weight, pkp)[:3]
-    tail_force = -(r_xp[:3] @ (z[:2 * n] - hist_c) + r_tail @ z[2 * n:])
+    if s.head_modes is not None:
+        tail_force = on_tail @ jnp.concatenate([(z[:2 * n] - hist_c) / beta, z[2 * n:]])
+    else:
+        tail_force = -(r_xp[:3] @ (z[:2 * n] - hist_c) + r_tail[:3] @ z[2 * n:])
     return phi, v, om, theta, holder, tail_force

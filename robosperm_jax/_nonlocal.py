@@ -74,8 +74,8 @@ _NEWTON_ITERATIONS = 12  # of the equal-area band positions, from a guess within
 class Nonlocal(eqx.Module):
     """Nonlocal hydrodynamics: regularized Stokeslets on the head's surface and along the
     tail's centreline, with the head-tail interaction both ways: `stroke_speed`'s
-    `hydrodynamics`, and the time step's (`SimConfig(hydrodynamics=...)`, the rod tail; there
-    the tail is resolved by the rod's links and `tail_points` is not used, and the head's
+    `hydrodynamics`, and the time step's (`SimConfig(hydrodynamics=...)`, either tail; there
+    the tail is resolved by its links and `tail_points` is not used, and the head's
     surface enters through its rigid-motion modes, module comment before `segment_stokeslet`).
 
     **Fields:**
@@ -297,10 +297,11 @@ def head_surface_resistance(robot, fluid, head_points):
                        jnp.asarray(scale, dtype))[0]
 
 
-# --- The nonlocal step of the rod tail (`SimConfig(hydrodynamics="nonlocal")`) -------------
+# --- The nonlocal step (`SimConfig(hydrodynamics="nonlocal")`) ------------------------------
 #
-# The dynamics solve the Stokes problem at every step, so their discretisation is the rod's own:
-# - the tail: a constant force density on each of the rod's straight links, whose regularized
+# The dynamics solve the Stokes problem at every step, so their discretisation is the tail's own:
+# - the tail: a constant force density on each straight link (the rod's links; the chords
+#   between the beam's nodes, `_model.nonlocal_resistance`), whose regularized
 #   Stokeslet (eps = sqrt(e) r, as above) is integrated exactly along the link
 #   (`segment_stokeslet`), the velocity collocated at the link midpoints. On a straight tail the
 #   sum over the links is the line integral of the slender-body theory above at any number of
@@ -368,9 +369,10 @@ def head_modes(robot, dtype, head_points) -> HeadModes:
 
 
 def link_mobility(nodes_, eps):
-    """(3M, 3M) velocities at the M link midpoints per unit force density on each link (the
-    exact segment integrals), symmetrised: collocation makes it symmetric only to O(h^2), and
-    the dissipation needs the symmetric part."""
+    """(3M, 3M) velocities at the M link midpoints per unit total force on each link (a
+    constant force density over the link, the exact segment integrals divided by the link's
+    length), symmetrised: collocation makes it symmetric only to O(h^2), and the dissipation
+    needs the symmetric part. The links may differ in length (the beam's graph stretches)."""
     starts, ends = nodes_[:-1], nodes_[1:]
     seg = ends - starts
     length = jnp.linalg.norm(seg, axis=1)
@@ -379,7 +381,7 @@ def link_mobility(nodes_, eps):
     per = jax.vmap(jax.vmap(segment_stokeslet, in_axes=(None, 0, 0, 0, None)),
                    in_axes=(0, None, None, None, None))(mid, starts, tangent, length, eps)
     m = mid.shape[0]
-    g = per.transpose(0, 2, 1, 3).reshape(3 * m, 3 * m)
+    g = per.transpose(0, 2, 1, 3).reshape(3 * m, 3 * m) / jnp.repeat(length, 3)[None, :]
     return 0.5 * (g + g.T), mid
 
 
@@ -422,18 +424,18 @@ def rod_resistance(modes: HeadModes, nodes_, link_map, rigid_map):
     """The robot's (D, D) dissipation matrix for nonlocal hydrodynamics, D = link_map's columns,
     and the (3, D) map from the unknowns to the force of the fluid on the tail.
 
+    `nodes_` (M + 1, 3): the tail's polyline, junction first (the rod's nodes, or the beam's);
     `link_map` (3M, D): the link midpoints' velocities per unit unknown; `rigid_map` (6, D):
-    the body's [V; Omega] per unit unknown. With G the links' mobility (`link_mobility`), h the
-    link length, K the head's flow at the midpoints (`head_flow`) and W = link_map - K
+    the body's [V; Omega] per unit unknown. With G the links' mobility per unit link force
+    (`link_mobility`), K the head's flow at the midpoints (`head_flow`) and W = link_map - K
     rigid_map, eliminating the head's mode amplitudes leaves the links' Schur complement
-    S = G / h - K R_h^-1 K^T, the link forces F = S^-1 W xi and
+    S = G - K R_h^-1 K^T, the link forces F = S^-1 W xi and
         R = W^T S^-1 W + rigid_map^T R_h rigid_map
     (the tail's forces move the head by R_h^-1 K^T F: Faxen, module comment above)."""
     g, mid = link_mobility(nodes_, modes.eps_tail)
     m = mid.shape[0]
-    h = 1.0 / m  # the rod's equal links, in tail lengths
     k = head_flow(modes, mid)  # (3M, 6)
-    schur = g / h - k @ modes.mobility @ k.T
+    schur = g - k @ modes.mobility @ k.T
     w = link_map - k @ rigid_map
     factor = jnp.linalg.cholesky(schur)
     half = jax.scipy.linalg.solve_triangular(factor, w, lower=True)  # L^-1 W

@@ -175,10 +175,11 @@ class SimConfig(eqx.Module):
     - `hydrodynamics`: `"rft"`, the paper's resistive-force theory on the tail (Eqs 4-5)
       beside the head's resistance (`head_model`); `"nonlocal"`, the Stokes flow of the whole
       robot with the head-tail interaction both ways (`_nonlocal`: exact regularized-Stokeslet
-      segments on the rod's links, the head's surface flow in its rigid modes at
-      `Nonlocal().head_points` points), or a `Nonlocal` that sets the head's points (its
-      `tail_points` are not used: the tail is resolved by its links, `n_nodes`). Needs
-      `tail_model="rod"`. The error control (`accuracy`) is not available with it: its
+      segments on the tail's links, the rod's or the chords between the beam's nodes, the
+      head's surface flow in its rigid modes at `Nonlocal().head_points` points), or a
+      `Nonlocal` that sets the head's points (its `tail_points` are not used: the tail is
+      resolved by its links, `n_nodes`). Either tail model; at the paper's amplitudes the
+      rod, as under RFT. The error control (`accuracy`) is not available with it: its
       space estimate assumes second order, and the tail's nonlocal operator has no limit of
       that kind: at links longer than the blob sqrt(e) r (the default's) it is Johnson's
       slender-body theory, and below it it resolves the regularized line's end layers, whose
@@ -295,17 +296,14 @@ class SimConfig(eqx.Module):
             raise ValueError("SimConfig.accuracy must be 'auto' or None with nonlocal "
                              "hydrodynamics (no error control for it yet; see "
                              "`hydrodynamics`)")
-        if self.nonlocal_model is not None and self.tail_model != "rod":
-            raise ValueError("SimConfig.hydrodynamics = 'nonlocal' needs tail_model = 'rod' "
-                             "(the nonlocal step integrates the Stokeslets along the rod's "
-                             "straight links)")
         if self.solver not in SOLVERS:
             raise ValueError(f"SimConfig.solver = {self.solver!r} is invalid: valid values are "
                              f"{', '.join(map(repr, SOLVERS))}")
-        if self.solver == "banded" and (self.timoshenko or self.tail_model != "small_deflection"):
+        if self.solver == "banded" and (self.timoshenko or self.tail_model != "small_deflection"
+                                        or self.nonlocal_model is not None):
             raise ValueError("SimConfig.solver = 'banded' needs the small-deflection beam without "
-                             "Timoshenko terms (their elastic operator is dense; the rod's "
-                             "system is dense)")
+                             "Timoshenko terms, under RFT (their elastic operator is dense; the "
+                             "rod's system and the nonlocal drag are dense)")
         if self.timoshenko and self.tail_model != "small_deflection":
             raise ValueError("SimConfig.timoshenko = True needs tail_model = 'small_deflection' "
                              "(Eq 3's Timoshenko-Rayleigh terms belong to the beam model)")

@@ -89,7 +89,7 @@ def _add_model_flags(p, many=False):
                         "slender-body Eqs 12-13 (default exact)")
     p.add_argument("--hydrodynamics", choices=("rft", "nonlocal"), default="rft",
                    help="the fluid's forces: the paper's resistive-force theory, or the nonlocal "
-                        "Stokes flow of the whole robot (needs --tail-model rod; default rft)")
+                        "Stokes flow of the whole robot (default rft)")
     p.add_argument("--float32", action="store_true", help="single precision (default float64)")
 
 

@@ -29,7 +29,7 @@ def test_help_lists_every_command_and_flag_units():
     ["simulate", "--viscosity", "-1"],
     ["simulate", "--frequency", "abc"],
     ["simulate", "--mode", "spiral"],
-    ["simulate", "--hydrodynamics", "nonlocal"],  # needs --tail-model rod
+    ["simulate", "--hydrodynamics", "stokes"],
     ["sweep", "--frequency", "1:2"],
     ["sweep"],
     ["teleport"],

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import robosperm_jax as rsj
-from robosperm_jax import _nonlocal, _rod
+from robosperm_jax import _model, _nonlocal, _rod
 from robosperm_jax._simulate import tail_setup
 from robosperm_jax._stroke import time_derivative_matrix
 
@@ -101,9 +101,68 @@ def test_the_instantaneous_resistance_is_the_surface_and_line_solves():
     assert np.all(np.abs(np.diag(rft)[:3] / np.diag(reference)[:3] - 1) > 0.1)
 
 
+def beam_setup(n_nodes, head_points=200):
+    config = rsj.SimConfig(n_nodes=n_nodes, hydrodynamics=rsj.Nonlocal(head_points=head_points))
+    s, grid, _ = tail_setup(ROBOT, FLUID, rsj.PlanarField(), config, jnp.float64)
+    return s, grid
+
+
+beam_resistance = jax.jit(_model.nonlocal_resistance)
+
+
+def test_the_beams_nonlocal_drag_is_the_surface_and_line_solves():
+    # The beam's nonlocal step (the chords between its graph's nodes, `_model.
+    # nonlocal_resistance`) against `stroke_speed`'s discretisation of the same shape and
+    # deformation rate (the head's full surface operator at 400 points, 256 Stokeslets on
+    # the nodes' spline): the rigid block's diagonal, and the load of the deformation rate.
+    # Measured at 24 / 48 nodes: the diagonal within 2.1 % / 1.0 % (as the rod's), the load
+    # 2.8 % / 1.8 % of its largest component: the links' first order.
+    errors = []
+    for n in (24, 48):
+        s, grid = beam_setup(n)
+        q = np.asarray(grid.q[1:])
+        phi = jnp.asarray(np.stack([0.2 * np.sin(2 * np.pi * q) * q, 0.06 * q**2], 1))
+        rate = np.stack([q**3, 0.3 * q**2], 1)  # per period, tail lengths
+        full, on_tail = beam_resistance(s, grid, phi)
+        full = np.asarray(full)
+        np.testing.assert_allclose(full, full.T, rtol=0, atol=1e-12 * np.abs(full).max())
+        assert np.linalg.eigvalsh(full).min() > 0  # the dissipation of every motion
+        m = n - 1
+        load = -full[2 * m:, :2 * m] @ rate.T.reshape(-1)
+        shape = _model.geometry(grid, phi).p * ROBOT.tail_length
+        rates = np.zeros((n, 3))
+        rates[1:, 1:] = rate * ROBOT.tail_length  # m/s at 1 Hz
+        reference, ref_load = _nonlocal.nonlocal_resistance(
+            ROBOT, FLUID, shape[None], jnp.asarray(rates[None]), rsj.Nonlocal())
+        units = np.r_[np.ones(3), np.full(3, ROBOT.tail_length)]
+        reference = np.asarray(reference[0]) / ROBOT.tail_length / np.outer(units, units)
+        ref_load = np.asarray(ref_load[0]) / ROBOT.tail_length**2 / units
+        diag = np.abs(np.diag(full[2 * m:, 2 * m:]) / np.diag(reference) - 1).max()
+        errors.append((diag, np.abs(load - ref_load).max() / np.abs(ref_load).max()))
+        # The fluid's force on the tail of a rigid translation opposes it.
+        assert float(on_tail[0, -6]) < 0
+    errors = np.array(errors)
+    assert np.all(errors[1] < [0.012, 0.022]), errors
+    assert np.all(errors[1] < 0.7 * errors[0]), errors  # first order at least
+
+
+def test_the_nonlocal_beam_is_the_nonlocal_rod_at_small_angles():
+    # At a 0.05 rad sweep both tail models are the same filament (O(angle^2) apart, as under
+    # RFT, tests/test_rod.py), and under nonlocal forces they are the same flow: the same
+    # Stokeslet links, the rod's and the beam's chords. Measured 0.15 % apart at 16 nodes and
+    # 0.04 % at 24, where their discretisations converge together (both 13 % faster than
+    # under RFT, whose two models are 0.06 % apart).
+    field = rsj.PlanarField(sweep=0.05)
+    beam, rod = (float(rsj.mean_speed(ROBOT, FLUID, field, rsj.SimConfig(
+        tail_model=tail_model, n_nodes=16, hydrodynamics="nonlocal")))
+        for tail_model in ("small_deflection", "rod"))
+    assert beam > 0
+    assert abs(beam / rod - 1) < 5e-3
+
+
 def test_a_nonlocal_config_is_checked():
-    with pytest.raises(ValueError, match="tail_model"):
-        rsj.SimConfig(hydrodynamics="nonlocal")
+    with pytest.raises(ValueError, match="banded"):
+        rsj.SimConfig(hydrodynamics="nonlocal", solver="banded")
     with pytest.raises(ValueError, match="hydrodynamics"):
         rsj.SimConfig(tail_model="rod", hydrodynamics="stokes")
     with pytest.raises(ValueError, match="accuracy"):
@@ -113,18 +172,20 @@ def test_a_nonlocal_config_is_checked():
 
 
 @pytest.mark.nightly  # CI's siblings: the instantaneous resistance and dissipation above
-def test_a_simulated_nonlocal_stroke_swims_at_its_own_speed():
+@pytest.mark.parametrize("tail_model", ["small_deflection", "rod"])
+def test_a_simulated_nonlocal_stroke_swims_at_its_own_speed(tail_model):
     # The periodic state of the nonlocal step, swum again by `stroke_speed`'s surface-and-line
-    # solve: measured 0.5 % apart at 24 nodes (0.3 % at 48, 0.27 % at 96), planar and helical.
-    # And the nonlocal robot is faster than the RFT one (13 % planar at 1 Pa s, 1 Hz).
+    # solve: the rod measured 0.5 % apart at 24 nodes (0.3 % at 48, 0.27 % at 96), planar and
+    # helical, the beam 0.7 %. And the nonlocal robot is faster than the RFT one (planar at
+    # 1 Pa s, 1 Hz: the rod 13 %, the beam 15 %).
     for field in (rsj.PlanarField(), rsj.HelicalField()):
-        config = rsj.SimConfig(tail_model="rod", hydrodynamics="nonlocal")
+        config = rsj.SimConfig(tail_model=tail_model, hydrodynamics="nonlocal")
         res = rsj.simulate(ROBOT, FLUID, field, config)
         assert res.status_name == "ok"
         stroke = rsj.stroke_speed(ROBOT, FLUID, res.time, res.tail_shape, res.orientation,
                                   hydrodynamics="nonlocal")
         assert abs(float(res.mean_speed) / float(stroke.mean_speed) - 1) < 0.01
-        rft = rsj.simulate(ROBOT, FLUID, field, rsj.SimConfig(tail_model="rod"))
+        rft = rsj.simulate(ROBOT, FLUID, field, rsj.SimConfig(tail_model=tail_model))
         assert float(res.mean_speed) / float(rft.mean_speed) > 1.08
 
 
@@ -149,33 +210,39 @@ def _held_force(result, k):
     return float(weights @ along)
 
 
-@pytest.mark.parametrize("mode", ["planar", pytest.param("helical", marks=pytest.mark.nightly)])
-def test_a_held_nonlocal_robot_pushes_with_the_stroke_models_force(mode):
+@pytest.mark.parametrize("mode, tail_model", [
+    ("planar", "small_deflection"),
+    pytest.param("planar", "rod", marks=pytest.mark.nightly),
+    pytest.param("helical", "rod", marks=pytest.mark.nightly)])
+def test_a_held_nonlocal_robot_pushes_with_the_stroke_models_force(mode, tail_model):
     # `tethered` with the nonlocal step: its mean thrust (the holder's load) against the
     # force `stroke_speed`'s discretisation (the head's full surface operator at 400 points,
     # 160 Stokeslets on the tail's spline) finds for the same held stroke. Measured at 16
-    # nodes (the head at 200 points): 1.5 % apart planar, 1.4 % helical; at 24 nodes 1.0 %
-    # and 1.0 %: the links' first-order convergence (test_the_instantaneous_resistance_...).
+    # nodes (the head at 200 points): the rod 1.5 % apart planar, 1.4 % helical (at 24 nodes
+    # 1.0 % and 1.0 %: the links' first-order convergence, test_the_instantaneous_
+    # resistance_...); the beam (its chords) 1.7 % planar.
     field = rsj.PlanarField() if mode == "planar" else rsj.HelicalField()
-    config = rsj.SimConfig(tail_model="rod", n_nodes=16, hydrodynamics=rsj.Nonlocal(200))
+    config = rsj.SimConfig(tail_model=tail_model, n_nodes=16, hydrodynamics=rsj.Nonlocal(200))
     held = rsj.tethered(ROBOT, FLUID, field, config)
     assert rsj.Status(int(held.status)) is rsj.Status.ok
     thrust = float(held.mean_thrust)
     assert abs(thrust / _held_force(held, config.shapes_per_cycle) - 1) < 0.025
     # The head shields: the tail's flow pulls the held head back, so the whole robot pushes
-    # less than its tail (9 % here). Under RFT the pinned head, turning about the pin, adds
-    # almost nothing (1e-4), and the RFT robot pushes 9 % harder than the nonlocal one.
+    # less than its tail (the rod 8.7 % planar, 9.2 % helical; the beam 7.4 %). Under RFT the
+    # pinned head, turning about the pin, adds almost nothing (the rod 1e-4, the beam 7e-4),
+    # and the RFT robot pushes harder than the nonlocal one (the rod 9.5 %, the beam 6.3 %).
     assert 0.05 < 1 - thrust / float(held.tail_thrust) < 0.15
-    rft = rsj.tethered(ROBOT, FLUID, field, rsj.SimConfig(tail_model="rod", n_nodes=16,
+    rft = rsj.tethered(ROBOT, FLUID, field, rsj.SimConfig(tail_model=tail_model, n_nodes=16,
                                                           accuracy=None))
     assert abs(float(rft.mean_thrust) / float(rft.tail_thrust) - 1) < 2e-3
     assert float(rft.mean_thrust) / thrust - 1 > 0.05
 
 
 @pytest.mark.nightly
-def test_the_nonlocal_speed_has_the_finite_difference_gradient():
+@pytest.mark.parametrize("tail_model", ["small_deflection", "rod"])
+def test_the_nonlocal_speed_has_the_finite_difference_gradient(tail_model):
     # The implicit (periodic-orbit) gradient through the nonlocal step, in the frequency.
-    config = rsj.SimConfig(tail_model="rod", n_nodes=16, steps_per_cycle=64, n_transient=10,
+    config = rsj.SimConfig(tail_model=tail_model, n_nodes=16, steps_per_cycle=64, n_transient=10,
                            hydrodynamics=rsj.Nonlocal(head_points=100))
 
     def speed(f):
@@ -188,8 +255,9 @@ def test_the_nonlocal_speed_has_the_finite_difference_gradient():
 
 
 @pytest.mark.nightly
-def test_the_nonlocal_step_vmaps_and_runs_in_float32():
-    config = rsj.SimConfig(tail_model="rod", n_nodes=16, steps_per_cycle=64, n_transient=10,
+@pytest.mark.parametrize("tail_model", ["small_deflection", "rod"])
+def test_the_nonlocal_step_vmaps_and_runs_in_float32(tail_model):
+    config = rsj.SimConfig(tail_model=tail_model, n_nodes=16, steps_per_cycle=64, n_transient=10,
                            hydrodynamics=rsj.Nonlocal(head_points=100))
     fluids = jax.vmap(lambda mu: dataclasses.replace(FLUID, viscosity=mu))(
         jnp.array([1.0, 5.0]))
@@ -251,16 +319,16 @@ def straight_rod_drag(n_links, johnson=False):
     nodes_ = jnp.asarray(np.stack([-q, 0 * q, 0 * q], axis=1))
     eps = float(_nonlocal.tail_blob(ROBOT) / ROBOT.tail_length)
     g, _ = link_mobility(nodes_, 1e-9 if johnson else eps)
-    g = np.array(g)
+    g = np.array(g)  # per unit link force
     h = 1.0 / n_links
     if johnson:
         r = ROBOT.tail_radius / ROBOT.tail_length
         tt = np.diag([1.0, 0.0, 0.0])
         local = ((np.eye(3) + tt) * 2 * np.log(h / r) + np.eye(3) - 3 * tt) / (8 * np.pi)
         for j in range(n_links):
-            g[3 * j:3 * j + 3, 3 * j:3 * j + 3] = local
+            g[3 * j:3 * j + 3, 3 * j:3 * j + 3] = local / h
     rigid = np.tile(np.eye(3), (n_links, 1))
-    resist = rigid.T @ np.linalg.solve(g / h, rigid)
+    resist = rigid.T @ np.linalg.solve(g, rigid)
     return resist[0, 0], resist[1, 1]
 
 
