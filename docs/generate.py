@@ -355,6 +355,8 @@ GENERATORS = {
     "bench_simulate": (bench("bench_simulate", []), "2 min (the paper's preset included)"),
     "bench_gradient": (bench("bench_gradient", []), "1 min"),
     "bench_rod": (bench("bench_rod", []), "2 min"),
+    "bench_nonlocal": (bench("bench_nonlocal", [], ["--repeats", "1", "--frequencies", "2"]),
+                       "10 min / 4 min quick"),
     "bench_orbit": (bench("bench_orbit", ["--grid"], ["--repeats", "1"]), "20 min"),
     "bench_throughput": (bench("bench_throughput", []), "5 min"),
     "bench_profile": (bench("bench_profile", []), "3 min"),

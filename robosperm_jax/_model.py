@@ -10,7 +10,8 @@ p(q) = [-q, phi_y(q), phi_z(q)] from the junction (Eq 1); the head centre is c_h
 At each instant the unknowns are the junction velocity V, the angular velocity Omega (body
 components) and the tail's deformation rate; they solve one linear problem (Eq 7):
 - each tail node: E I phi'''' = f_lat |dp/dq| (Eq 3, SPEC 1.3-1.4), with the RFT drag
-  f = -[C_t t t^T + C_n (I - t t^T)] (V + Omega x p + dp/dt) (Eqs 4-5 as read in SPEC 5);
+  f = -[C_t t t^T + C_n (I - t t^T)] (V + Omega x p + dp/dt) (Eqs 4-5 as read in SPEC 5),
+  or, with nonlocal hydrodynamics, the whole robot's Stokes flow (`nonlocal_resistance`);
 - the whole robot: head drag (Eqs 9-13) + tail drag + magnetic (Eq 8) + gravity (Eq 8) = 0.
 Two forms of the same balance live here:
 - `solve_velocities`, the instantaneous problem for a given shape (the semi-discrete ODE's
@@ -464,7 +465,9 @@ def implicit_solve(s: Scaled, field, grid: Grid, elastic2, beta, t, rot_n, hist_
       the magnetic torque linearised in the rotation about the extrapolated orientation.
     `elastic2` is the (2n, 2n) block-diagonal elastic operator diag(E, E) (see
     `elastic_operator`), solved densely, or the same in `_banded.BandedElastic` form, solved
-    in O(n) (`_banded_solve`).
+    in O(n) (`_banded_solve`). With nonlocal hydrodynamics (`s.head_modes` set) the drag
+    rows come from the dense dissipation of `nonlocal_resistance` instead of the node-local
+    K_j (`_nonlocal_system`), and the system is solved densely.
 
     Tethered: with `hold` the junction is pinned, V = 0 replaces the force balance;
     with `omega` (3,) the angular velocity is prescribed and replaces the torque balance. A
