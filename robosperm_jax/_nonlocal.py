@@ -69,6 +69,7 @@ from ._rotation import hat
 
 _SQRT_E = float(np.sqrt(np.e))  # eps / r on the tail: Johnson's slender-body theory (above)
 _NEWTON_ITERATIONS = 12  # of the equal-area band positions, from a guess within 10 %
+TAIL_PROFILES = ("uniform", "spheroidal")  # Nonlocal.tail_profile
 
 
 class Nonlocal(eqx.Module):
@@ -87,13 +88,29 @@ class Nonlocal(eqx.Module):
     - `head_tail_interaction`: False gives the tail's nonlocal self-interaction beside the
       head's exact resistance (`head_resistance(model="exact")`), which do not see each
       other: a diagnostic of how much the interaction does. Default True.
+    - `tail_profile`: the time step's blob along the tail's links. `"uniform"`: sqrt(e) r
+      everywhere (Johnson's theory for the uniform filament, module docstring), whose
+      regularized line has end layers: resolved below the blob, its drag keeps growing
+      (0.3 % per halving of the links, `test_the_links_are_johnsons_...`). `"spheroidal"`:
+      sqrt(e) r(s) on the radius profile r(s) = 2 r_s sqrt(s (L - s)) / L of a slender
+      spheroid, Tornberg & Shelley's (2004) remedy for the ends: the local term
+      ln(4 s (L - s) / eps(s)^2) is then the same all along the tail, and with r_s = (e / 2) r
+      it equals the uniform filament's mean (2 ln 2 - 2 + ln(L^2 / r^2), the paper's RFT
+      constants, Eq 5): a straight tail's drag is RFT's within 0.02 % at any number of links,
+      and the paper's robot's speed converges (24 nodes within 0.06 % of 96, against 1.2 %
+      uniform; tests/test_nonlocal_step.py). `stroke_speed` (its spline line of points)
+      takes the uniform blob only. Default "uniform".
     """
 
     head_points: int = eqx.field(default=400, static=True)
     tail_points: int = eqx.field(default=256, static=True)
     head_tail_interaction: bool = eqx.field(default=True, static=True)
+    tail_profile: str = eqx.field(default="uniform", static=True)
 
     def __check_init__(self):
+        if self.tail_profile not in TAIL_PROFILES:
+            raise ValueError(f"Nonlocal.tail_profile = {self.tail_profile!r} is invalid: valid "
+                             f"values are {', '.join(map(repr, TAIL_PROFILES))}")
         for name, low in (("head_points", 20), ("tail_points", 8)):
             value = getattr(self, name)
             if not isinstance(value, int) or not low <= value <= 20000:
@@ -211,6 +228,10 @@ def nonlocal_resistance(robot, fluid, shapes, shape_rates, method: Nonlocal):
     the (S, 6) loads of the stroke's own deformation (N, N m), body frame, at S samples of
     tail shapes (S, N, 3) m and their time derivatives (S, N, 3) m/s; the analogue of RFT's
     `_stroke._resistance` for `Nonlocal` hydrodynamics."""
+    if method.tail_profile != "uniform":
+        raise ValueError("stroke_speed's nonlocal tail (a spline line of points) takes "
+                         "Nonlocal(tail_profile='uniform') only; the spheroidal profile is the "
+                         "time step's (SimConfig.hydrodynamics)")
     dtype = shapes.dtype
     scale = jnp.asarray(robot.tail_length, dtype)
     interp = jnp.asarray(spline_matrix(shapes.shape[1], method.tail_points), dtype)
@@ -354,31 +375,39 @@ class HeadModes(eqx.Module):
     mobility: jax.Array  # (6, 6) its inverse
     eps_head: jax.Array  # the head's blob
     eps_tail: jax.Array  # the tail's blob sqrt(e) r / L
+    tail_profile: str = eqx.field(default="uniform", static=True)  # Nonlocal.tail_profile
 
 
-def head_modes(robot, dtype, head_points) -> HeadModes:
+def head_modes(robot, dtype, head_points, tail_profile="uniform") -> HeadModes:
     """`HeadModes` of `robot`'s head at `head_points` surface points (one Cholesky of the
-    surface mobility; constant over a run)."""
+    surface mobility; constant over a run), with the tail links' blob profile."""
     head = _head(robot, dtype, head_points)
     tractions = head.solved_modes.reshape(head_points, 3, 6)
     eps_t = jnp.asarray(tail_blob(robot), dtype) / jnp.asarray(robot.tail_length, dtype)
     return HeadModes(points=head.points, tractions=tractions,
                      moments=_moments(head.points, tractions), resistance=head.resistance,
                      mobility=jnp.linalg.inv(head.resistance),
-                     eps_head=head.eps, eps_tail=eps_t)
+                     eps_head=head.eps, eps_tail=eps_t, tail_profile=tail_profile)
 
 
-def link_mobility(nodes_, eps):
+def link_mobility(nodes_, eps, profile="uniform"):
     """(3M, 3M) velocities at the M link midpoints per unit total force on each link (a
     constant force density over the link, the exact segment integrals divided by the link's
     length), symmetrised: collocation makes it symmetric only to O(h^2), and the dissipation
-    needs the symmetric part. The links may differ in length (the beam's graph stretches)."""
+    needs the symmetric part. The links may differ in length (the beam's graph stretches).
+    `eps` is the uniform blob; with `profile` "spheroidal" a link's blob is eps (e / 2) 2
+    sqrt(s (1 - s)) at its midpoint's arc length s (in tail lengths; `Nonlocal.tail_profile`)."""
     starts, ends = nodes_[:-1], nodes_[1:]
     seg = ends - starts
     length = jnp.linalg.norm(seg, axis=1)
     tangent = seg / length[:, None]
     mid = 0.5 * (starts + ends)
-    per = jax.vmap(jax.vmap(segment_stokeslet, in_axes=(None, 0, 0, 0, None)),
+    if profile == "spheroidal":
+        s = (jnp.cumsum(length) - 0.5 * length) / jnp.sum(length)
+        eps = eps * np.e * jnp.sqrt(s * (1.0 - s))
+    else:
+        eps = jnp.broadcast_to(eps, length.shape)
+    per = jax.vmap(jax.vmap(segment_stokeslet, in_axes=(None, 0, 0, 0, 0)),
                    in_axes=(0, None, None, None, None))(mid, starts, tangent, length, eps)
     m = mid.shape[0]
     g = per.transpose(0, 2, 1, 3).reshape(3 * m, 3 * m) / jnp.repeat(length, 3)[None, :]
@@ -432,7 +461,7 @@ def rod_resistance(modes: HeadModes, nodes_, link_map, rigid_map):
     S = G - K R_h^-1 K^T, the link forces F = S^-1 W xi and
         R = W^T S^-1 W + rigid_map^T R_h rigid_map
     (the tail's forces move the head by R_h^-1 K^T F: Faxen, module comment above)."""
-    g, mid = link_mobility(nodes_, modes.eps_tail)
+    g, mid = link_mobility(nodes_, modes.eps_tail, modes.tail_profile)
     m = mid.shape[0]
     k = head_flow(modes, mid)  # (3M, 6)
     schur = g - k @ modes.mobility @ k.T

@@ -245,7 +245,8 @@ def tail_setup(robot, fluid, field, config, dtype, hold=False, drive_angle=None)
     s = scale(robot, fluid, field, timoshenko=config.timoshenko, head_model=config.head_model)
     if config.nonlocal_model is not None:  # the head's rigid modes, once per run (_nonlocal)
         s = dataclasses.replace(
-            s, head_modes=head_modes(robot, dtype, config.nonlocal_model.head_points))
+            s, head_modes=head_modes(robot, dtype, config.nonlocal_model.head_points,
+                                     config.nonlocal_model.tail_profile))
     grid = Grid.make(config.n_nodes, dtype)
     rod = config.tail_model == "rod"
     # The rod evaluates its elasticity at every step; the beam's operator is built once.

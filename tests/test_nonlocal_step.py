@@ -18,7 +18,7 @@ from robosperm_jax._stroke import time_derivative_matrix
 ROBOT = rsj.Robot()
 FLUID = rsj.Fluid(viscosity=1.0)
 nonlocal_resistance = jax.jit(_rod.nonlocal_resistance)  # one compile per shape, not per op
-link_mobility = jax.jit(_nonlocal.link_mobility)
+link_mobility = jax.jit(_nonlocal.link_mobility, static_argnums=2)
 
 
 def setup(n_nodes, head_points=200, field=None):
@@ -310,15 +310,15 @@ def test_the_head_in_its_rigid_modes_is_close_to_the_full_surface_solve():
     np.testing.assert_allclose(v_reduced[:3], v_full[:3], rtol=0, atol=5e-3 * scale)
 
 
-def straight_rod_drag(n_links, johnson=False):
+def straight_rod_drag(n_links, johnson=False, profile="uniform"):
     """(tangential, normal) drag per unit viscosity and length of the straight tail alone,
-    with the step's links (`link_mobility`) or, `johnson`, Johnson's slender-body theory on
-    the same links (the self term its local operator over a link, (I + tt) 2 ln(h / r) +
-    I - 3 tt, the others singular Stokeslet segments)."""
+    with the step's links (`link_mobility`, the blob's `profile`) or, `johnson`, Johnson's
+    slender-body theory on the same links (the self term its local operator over a link,
+    (I + tt) 2 ln(h / r) + I - 3 tt, the others singular Stokeslet segments)."""
     q = np.linspace(0.0, 1.0, n_links + 1)
     nodes_ = jnp.asarray(np.stack([-q, 0 * q, 0 * q], axis=1))
     eps = float(_nonlocal.tail_blob(ROBOT) / ROBOT.tail_length)
-    g, _ = link_mobility(nodes_, 1e-9 if johnson else eps)
+    g, _ = link_mobility(nodes_, 1e-9 if johnson else eps, profile)
     g = np.array(g)  # per unit link force
     h = 1.0 / n_links
     if johnson:
@@ -345,6 +345,43 @@ def test_the_links_are_johnsons_slender_body_theory_at_the_default_resolution():
         np.testing.assert_allclose(ours, theirs, rtol=tol)
     series = np.array([straight_rod_drag(n) for n in (47, 95, 191)])
     assert np.all(np.diff(series, axis=0) > 0)  # the line's drag grows with refinement
+
+
+def test_a_spheroidal_blob_gives_a_drag_that_converges_to_rfts_coefficients():
+    # On the spheroidal profile (Nonlocal.tail_profile) the local term of the regularized
+    # line is the same all along the tail, so nothing is left to resolve at the ends: the
+    # straight tail's drag moves by 2e-5 per halving of the links (measured, 23 to 383
+    # links), against 0.3-0.5 % with the uniform blob, and equals the paper's RFT
+    # coefficients (Eq 5: the uniform filament's mean local term) within 0.015 %.
+    r = ROBOT.tail_radius / ROBOT.tail_length
+    rft = np.array([2 * np.pi / (np.log(1 / r) - 0.807), 4 * np.pi / (np.log(1 / r) + 0.193)])
+    series = np.array([straight_rod_drag(n, profile="spheroidal") for n in (23, 47, 95)])
+    assert np.all(np.abs(np.diff(series, axis=0) / series[:-1]) < 1e-4), series
+    np.testing.assert_allclose(series, np.broadcast_to(rft, series.shape), rtol=5e-4)
+    uniform = np.array([straight_rod_drag(n) for n in (47, 95)])
+    assert np.all(np.diff(uniform, axis=0) / uniform[0] > 2e-3)
+    with pytest.raises(ValueError, match="tail_profile"):
+        rsj.Nonlocal(tail_profile="ellipsoidal")
+    with pytest.raises(ValueError, match="uniform"):
+        shapes = np.broadcast_to(np.stack([-np.linspace(0, 1, 8) * ROBOT.tail_length,
+                                           np.zeros(8), np.zeros(8)], 1), (9, 8, 3))
+        rsj.stroke_speed(ROBOT, FLUID, np.linspace(0, 1, 9), shapes,
+                         hydrodynamics=rsj.Nonlocal(tail_profile="spheroidal"))
+
+
+@pytest.mark.nightly  # CI's sibling: the straight tail's drag above
+def test_a_spheroidal_blob_makes_the_speed_converge():
+    # The paper's robot, rod, 1 Pa s, 1 Hz, planar: measured 14.145 / 14.136 / 14.137 um/s at
+    # 24 / 48 / 96 nodes on the spheroidal profile (24 nodes 0.06 % from 96), against
+    # 14.031 / 13.931 / 13.861 with the uniform blob (1.2 %).
+    speeds = {}
+    for profile in ("uniform", "spheroidal"):
+        for n in (24, 48):
+            config = rsj.SimConfig(tail_model="rod", n_nodes=n,
+                                   hydrodynamics=rsj.Nonlocal(tail_profile=profile))
+            speeds[profile, n] = float(rsj.mean_speed(ROBOT, FLUID, rsj.PlanarField(), config))
+    assert abs(speeds["spheroidal", 24] / speeds["spheroidal", 48] - 1) < 1.5e-3, speeds
+    assert abs(speeds["uniform", 24] / speeds["uniform", 48] - 1) > 4e-3, speeds
 
 
 @pytest.mark.nightly  # CI's sibling: the RFT rod's (tests/test_rod.py), same step otherwise
