@@ -185,7 +185,8 @@ class SimConfig(eqx.Module):
       slender-body theory, and below it it resolves the regularized line's end layers, whose
       drag keeps growing, by about 0.3 % per halving of the links up to 767 links
       (tests/test_nonlocal_step.py). The speed moves by about 1.2 % from 24 to 96 nodes
-      (docs, Findings). A nonlocal run has the resolution it is given
+      (docs, Findings); with `Nonlocal(tail_profile="spheroidal")`, whose line has no end
+      layers, by 0.06 %. A nonlocal run has the resolution it is given
       (`accuracy` "auto" is None). Default "rft".
     - `accuracy`: the target on the mean speed's discretisation error, a fraction of
       max(|U|, 1e-3 L f), -, or None. Where it is set, every concrete periodic-orbit run

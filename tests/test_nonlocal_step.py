@@ -146,6 +146,7 @@ def test_the_beams_nonlocal_drag_is_the_surface_and_line_solves():
     assert np.all(errors[1] < 0.7 * errors[0]), errors  # first order at least
 
 
+@pytest.mark.nightly  # CI's siblings: the beam's drag above, the held beam's thrust below
 def test_the_nonlocal_beam_is_the_nonlocal_rod_at_small_angles():
     # At a 0.05 rad sweep both tail models are the same filament (O(angle^2) apart, as under
     # RFT, tests/test_rod.py), and under nonlocal forces they are the same flow: the same
