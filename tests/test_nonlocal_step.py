@@ -116,7 +116,7 @@ def test_the_beams_nonlocal_drag_is_the_surface_and_line_solves():
     # deformation rate (the head's full surface operator at 400 points, 256 Stokeslets on
     # the nodes' spline): the rigid block's diagonal, and the load of the deformation rate.
     # Measured at 24 / 48 nodes: the diagonal within 2.1 % / 1.0 % (as the rod's), the load
-    # 2.8 % / 1.8 % of its largest component: the links' first order.
+    # within 2.6 % / 1.5 % of its largest component: the links' first order.
     errors = []
     for n in (24, 48):
         s, grid = beam_setup(n)
@@ -142,7 +142,7 @@ def test_the_beams_nonlocal_drag_is_the_surface_and_line_solves():
         # The fluid's force on the tail of a rigid translation opposes it.
         assert float(on_tail[0, -6]) < 0
     errors = np.array(errors)
-    assert np.all(errors[1] < [0.012, 0.022]), errors
+    assert np.all(errors[1] < [0.012, 0.02]), errors
     assert np.all(errors[1] < 0.7 * errors[0]), errors  # first order at least
 
 
