@@ -389,13 +389,14 @@ def nonlocal_resistance(s: Scaled, grid: Grid, phi):
     p = geom.p
     n = p.shape[0] - 1
     dtype = phi.dtype
-    # (N, 3, 2n): node j's velocity per unit dphi_k/dt, component c at column c n + k - 1.
-    lateral = jnp.zeros((n + 1, 3, 2, n), dtype)
-    idx = jnp.arange(n)
-    lateral = lateral.at[idx + 1, 1, 0, idx].set(1.0).at[idx + 1, 2, 1, idx].set(1.0)
-    rigid = jnp.concatenate([jnp.broadcast_to(jnp.eye(3, dtype=dtype), (n + 1, 3, 3)),
-                             -jax.vmap(hat)(p)], axis=2)
-    node_map = jnp.concatenate([lateral.reshape(n + 1, 3, 2 * n), rigid], axis=2)
+    # (N, 3, 2n): node j's velocity per unit dphi_k/dt, component c at column c n + k - 1 (a
+    # constant of the grid, built in NumPy).
+    lateral = np.zeros((n + 1, 3, 2, n))
+    idx = np.arange(n)
+    lateral[idx + 1, 1, 0, idx] = lateral[idx + 1, 2, 1, idx] = 1.0
+    rigid = _nonlocal.rigid_modes(p).reshape(n + 1, 3, 6)  # V + Omega x p_j
+    node_map = jnp.concatenate([jnp.asarray(lateral.reshape(n + 1, 3, 2 * n), dtype), rigid],
+                               axis=2)
     link_map = (0.5 * (node_map[:-1] + node_map[1:])).reshape(3 * n, 2 * n + 6)
     rigid_map = jnp.concatenate([jnp.zeros((6, 2 * n), dtype), jnp.eye(6, dtype=dtype)], 1)
     return _nonlocal.rod_resistance(s.head_modes, p, link_map, rigid_map)

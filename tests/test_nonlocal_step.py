@@ -71,6 +71,17 @@ def test_the_dissipation_is_positive_and_the_head_reduction_sound():
     assert np.linalg.eigvalsh(np.asarray(s.head_modes.resistance)).min() > 0
 
 
+def stroke_model(shape, rates):
+    """`stroke_speed`'s surface-and-line resistance (6, 6) and load (6,) of one tail shape
+    (N, 3) m with node rates (N, 3) m/s at 1 Hz, in the step's units (unit viscosity and
+    period, tail lengths)."""
+    resist, load = _nonlocal.nonlocal_resistance(ROBOT, FLUID, jnp.asarray(shape)[None],
+                                                 jnp.asarray(rates)[None], rsj.Nonlocal())
+    units = np.r_[np.ones(3), np.full(3, ROBOT.tail_length)]
+    return (np.asarray(resist[0]) / ROBOT.tail_length / np.outer(units, units),
+            np.asarray(load[0]) / ROBOT.tail_length**2 / units)
+
+
 def test_the_instantaneous_resistance_is_the_surface_and_line_solves():
     # The rod's step (48 links with exact segments, the head in its rigid modes at 200
     # points) against `stroke_speed`'s discretisation (400 surface points with the full head
@@ -86,10 +97,7 @@ def test_the_instantaneous_resistance_is_the_surface_and_line_solves():
     m = n - 1
     ours = np.asarray(full[2 * m:, 2 * m:])
     shape = _rod.nodes(psi) * ROBOT.tail_length
-    reference, _ = _nonlocal.nonlocal_resistance(ROBOT, FLUID, shape[None],
-                                                 jnp.zeros_like(shape)[None], rsj.Nonlocal())
-    units = np.r_[np.ones(3), np.full(3, ROBOT.tail_length)]
-    reference = np.asarray(reference[0]) / ROBOT.tail_length / np.outer(units, units)
+    reference, _ = stroke_model(shape, np.zeros(shape.shape))
     ratio = np.diag(ours) / np.diag(reference) - 1
     assert np.all(np.abs(ratio[:3]) < 0.008)
     assert np.all(np.abs(ratio[4:]) < 0.017)
@@ -132,11 +140,7 @@ def test_the_beams_nonlocal_drag_is_the_surface_and_line_solves():
         shape = _model.geometry(grid, phi).p * ROBOT.tail_length
         rates = np.zeros((n, 3))
         rates[1:, 1:] = rate * ROBOT.tail_length  # m/s at 1 Hz
-        reference, ref_load = _nonlocal.nonlocal_resistance(
-            ROBOT, FLUID, shape[None], jnp.asarray(rates[None]), rsj.Nonlocal())
-        units = np.r_[np.ones(3), np.full(3, ROBOT.tail_length)]
-        reference = np.asarray(reference[0]) / ROBOT.tail_length / np.outer(units, units)
-        ref_load = np.asarray(ref_load[0]) / ROBOT.tail_length**2 / units
+        reference, ref_load = stroke_model(shape, rates)
         diag = np.abs(np.diag(full[2 * m:, 2 * m:]) / np.diag(reference) - 1).max()
         errors.append((diag, np.abs(load - ref_load).max() / np.abs(ref_load).max()))
         # The fluid's force on the tail of a rigid translation opposes it.
