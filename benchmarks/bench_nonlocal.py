@@ -114,7 +114,8 @@ def main():
     dev = jax.devices()[0]
     print(f"robosperm_jax {rsj.__version__}, jax {jax.__version__}, {dev.platform}, float64; "
           f"the paper's robot, SimConfig(n_nodes=24, steps_per_cycle=128), "
-          f"Nonlocal(head_points={rsj.Nonlocal().head_points}).")
+          f"Nonlocal(head_points={rsj.Nonlocal().head_points}, "
+          f"tail_profile={rsj.Nonlocal().tail_profile!r}).")
     print()
     gradient(args.repeats)
     grid(args.frequencies)

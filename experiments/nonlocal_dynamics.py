@@ -152,7 +152,8 @@ def main(argv=None):
              f"`{command}`, {platform.machine()}, {os.cpu_count()} CPUs. The rod tail at the "
              "default resolution (24 nodes, 128 steps per period), no error control; nonlocal: "
              f"`Nonlocal().head_points` = {rsj.Nonlocal().head_points} head points, the tail "
-             "resolved by its links. Measured speeds: data/paper_measurements.csv (1 Hz).", ""]
+             f"resolved by its links ({rsj.Nonlocal().tail_profile} blob). Measured speeds: "
+             "data/paper_measurements.csv (1 Hz).", ""]
     if args.quick:
         lines += speed_table(robot, [1.0], [1.0]) + [""]
         lines += convergence_table(robot, [(24, 200), (48, 200)]) + [""]

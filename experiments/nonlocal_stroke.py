@@ -69,7 +69,9 @@ def main(argv=None):
         f"`{command}`. The paper's robot at 1 Pa s, 1 Hz: one period of `rsj.simulate` "
         "(default `SimConfig`, 33 samples) swum again by `rsj.stroke_speed` with the head's "
         "rotation prescribed. Speeds in um/s. Nonlocal: "
-        f"{default.head_points} head points, {default.tail_points} tail points"
+        f"{default.head_points} head points, {default.tail_points} tail "
+        f"{'links' if default.tail_profile == 'spheroidal' else 'points'} "
+        f"({default.tail_profile} blob)"
         + ("" if args.quick else f"; refined: {REFINED.head_points} and "
            f"{REFINED.tail_points}") + ".", ""]
     head = ("| tail model | mode | simulate | RFT, Eqs 12-13 head | RFT, exact head | "
@@ -94,8 +96,8 @@ def main(argv=None):
             print(row, flush=True)
     lines += ["", "The paper measured 18.9 (planar) and 38.1 (helical) um/s at 1 Pa s, 1 Hz "
               "(data/paper_measurements.csv). The nonlocal columns swim the RFT-simulated "
-              "stroke: the stroke itself, shaped by RFT forces on the tail, is not yet "
-              "recomputed with nonlocal forces.", "",
+              "stroke, shaped by RFT forces on the tail; the robot's own stroke under "
+              "nonlocal forces is `experiments/nonlocal_dynamics.py`'s.", "",
               f"Wall time {time.perf_counter() - t0:.0f} s."]
     text = "\n".join(lines) + "\n"
     atomic_write(out / "nonlocal_stroke.md", text)

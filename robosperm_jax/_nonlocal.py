@@ -30,6 +30,16 @@ so the sampling stays a function of the tail nodes). With a spacing h below eps,
 point sum is a trapezoid rule of an integrand analytic within |Im s| < eps: its error falls
 like exp(-2 pi eps / h).
 
+That blob, the same all along a tail whose ends are cut square, leaves the regularized line
+with end layers that a refined discretisation keeps resolving. The default blob is instead
+eps(s) = sqrt(e) r(s) on a slender spheroid's radius profile r(s) = e r sqrt(s (L - s)) / L
+(Tornberg & Shelley 2004): the local term ln(4 s (L - s) / eps(s)^2) is then constant along
+the tail and equal to the uniform filament's mean (RFT's constants, Eq 5). Its blob vanishes
+at the ends, where a point sum no longer resolves it, so the tail is then `tail_points`
+straight links through the spline, with a constant force on each and the exact segment
+integrals of the Stokeslet (`link_mobility`, the time step's discretisation; `_tail_line`);
+a pair of links uses the source's blob, symmetrised.
+
 **The head.** Regularized Stokeslets on quasi-uniform points of the spheroid's surface (equal
 areas in bands along the axis, golden-angle azimuths), with eps equal to the point spacing
 h = sqrt(area / n), where the point sum resolves the blob. The surface integral of S_eps
@@ -82,30 +92,33 @@ class Nonlocal(eqx.Module):
     **Fields:**
     - `head_points`: points on the head's surface, -. Default 400 (the mean speed is within
       0.05 % of that at 1600 points; tests/test_nonlocal.py).
-    - `tail_points`: points along the tail, -. Default 256 (spacing 1.2 um at the paper's 300
-      um tail, half the blob width sqrt(e) r = 2.5 um; the mean speed converges like h^3 and
-      is within 0.3 % of its converged value there, 1 % at 160 points).
+    - `tail_points`: `stroke_speed`'s force points (links, spheroidal) along the tail, -.
+      Default 256 (spacing 1.2 um at the paper's 300 um tail, half the blob width
+      sqrt(e) r = 2.5 um; the mean speed is within 0.02 % of its converged value there,
+      spheroidal, and 0.3 % uniform, whose points converge like h^3 from 1 % at 160;
+      tests/test_nonlocal.py).
     - `head_tail_interaction`: False gives the tail's nonlocal self-interaction beside the
       head's exact resistance (`head_resistance(model="exact")`), which do not see each
       other: a diagnostic of how much the interaction does. Default True.
-    - `tail_profile`: the time step's blob along the tail's links. `"uniform"`: sqrt(e) r
-      everywhere (Johnson's theory for the uniform filament, module docstring), whose
-      regularized line has end layers: resolved below the blob, its drag keeps growing
-      (0.3 % per halving of the links, `test_the_links_are_johnsons_...`). `"spheroidal"`:
-      sqrt(e) r(s) on the radius profile r(s) = 2 r_s sqrt(s (L - s)) / L of a slender
-      spheroid, Tornberg & Shelley's (2004) remedy for the ends: the local term
-      ln(4 s (L - s) / eps(s)^2) is then the same all along the tail, and with r_s = (e / 2) r
-      it equals the uniform filament's mean (2 ln 2 - 2 + ln(L^2 / r^2), the paper's RFT
-      constants, Eq 5): a straight tail's drag is RFT's within 0.02 % at any number of links,
-      and the paper's robot's speed converges (24 nodes within 0.06 % of 96, against 1.2 %
-      uniform; tests/test_nonlocal_step.py). `stroke_speed` (its spline line of points)
-      takes the uniform blob only. Default "uniform".
+    - `tail_profile`: the tail's blob. `"spheroidal"`: sqrt(e) r(s) on the radius profile
+      r(s) = 2 r_s sqrt(s (L - s)) / L of a slender spheroid, Tornberg & Shelley's (2004)
+      remedy for the ends: the local term ln(4 s (L - s) / eps(s)^2) is then the same all
+      along the tail, and with r_s = (e / 2) r it equals the uniform filament's mean
+      (2 ln 2 - 2 + ln(L^2 / r^2), the paper's RFT constants, Eq 5). A straight tail's drag
+      is RFT's within 0.02 % at any number of links, and the paper's robot's speed converges
+      (24 nodes within 0.06 % of 96; tests/test_nonlocal_step.py). `stroke_speed` puts
+      `tail_points` links on the tail (`_tail_line`). `"uniform"`: sqrt(e) r everywhere
+      (Johnson's theory for the uniform filament, module docstring), whose regularized line
+      has end layers: resolved below the blob, its drag keeps growing (0.3 % per halving of
+      the time step's links, `test_the_links_are_johnsons_...`), and the robot's speed with
+      it (1.2 % between 24 and 96 nodes); `stroke_speed` puts `tail_points` point forces on
+      the tail. Default "spheroidal", the one whose default resolution is converged.
     """
 
     head_points: int = eqx.field(default=400, static=True)
     tail_points: int = eqx.field(default=256, static=True)
     head_tail_interaction: bool = eqx.field(default=True, static=True)
-    tail_profile: str = eqx.field(default="uniform", static=True)
+    tail_profile: str = eqx.field(default="spheroidal", static=True)
 
     def __check_init__(self):
         if self.tail_profile not in TAIL_PROFILES:
@@ -178,11 +191,12 @@ def rigid_modes(points):
 
 
 @functools.lru_cache(maxsize=32)
-def spline_matrix(n_nodes, n_points):
+def spline_matrix(n_nodes, n_points, ends=False):
     """(n_points, n_nodes) not-a-knot cubic spline from equally spaced nodes (index s in
-    [0, 1]) to the midpoints of n_points equal intervals: positions at the tail's points."""
+    [0, 1]) to the midpoints of n_points equal intervals: positions at the tail's points; with
+    `ends`, (n_points + 1, n_nodes) to the intervals' ends (the spheroidal tail's links)."""
     nodes = np.linspace(0.0, 1.0, n_nodes)
-    points = (np.arange(n_points) + 0.5) / n_points
+    points = np.linspace(0.0, 1.0, n_points + 1) if ends else (np.arange(n_points) + 0.5) / n_points
     kind = "not-a-knot" if n_nodes >= 4 else "natural"
     return CubicSpline(nodes, np.eye(n_nodes), axis=0, bc_type=kind)(points)
 
@@ -190,6 +204,36 @@ def spline_matrix(n_nodes, n_points):
 def tail_blob(robot):
     """The tail's regularisation eps = sqrt(e) r, m (Johnson's slender-body theory)."""
     return _SQRT_E * robot.tail_radius
+
+
+def _tail_line(shapes, shape_rates, eps, method: Nonlocal, scale):
+    """`stroke_speed`'s tail for the samples' node positions (S, N, 3) m and rates (S, N, 3)
+    m/s: the (S, P, 3) line in tail lengths that a sample's `self_mobility` takes, the (S, K, 3)
+    velocities (m/s) at its K force points, and `self_mobility(line) -> (points (K, 3), their
+    (3K, 3K) unit-viscosity mobility)`.
+
+    Uniform blob: K = `tail_points` point forces at the midpoints of equal intervals of the
+    node index, on the cubic spline through the nodes (module docstring). Spheroidal blob: K
+    links between the spline's points at the intervals' ends, a constant force on each, the
+    velocity at its midpoint (`link_mobility`, the time step's discretisation of the tail at a
+    finer resolution): exact segment integrals, which the blob's vanishing at the tail's ends
+    needs (a point sum resolves a blob only wider than its spacing)."""
+    n = shapes.shape[1]
+    if method.tail_profile == "uniform":
+        interp = jnp.asarray(spline_matrix(n, method.tail_points), shapes.dtype)
+        line = jnp.einsum("kn,snj->skj", interp, shapes) / scale
+        rates = jnp.einsum("kn,snj->skj", interp, shape_rates)
+        return line, rates, lambda x: (x, stokeslet_matrix(x, x, eps))
+    interp = jnp.asarray(spline_matrix(n, method.tail_points, ends=True), shapes.dtype)
+    line = jnp.einsum("kn,snj->skj", interp, shapes) / scale
+    rates = jnp.einsum("kn,snj->skj", interp, shape_rates)
+    rates = 0.5 * (rates[:, 1:] + rates[:, :-1])  # a link midpoint's: the mean of its ends
+
+    def self_mobility(nodes_):
+        g, mid = link_mobility(nodes_, eps, method.tail_profile)
+        return mid, g
+
+    return line, rates, self_mobility
 
 
 class _Head(eqx.Module):
@@ -228,21 +272,16 @@ def nonlocal_resistance(robot, fluid, shapes, shape_rates, method: Nonlocal):
     the (S, 6) loads of the stroke's own deformation (N, N m), body frame, at S samples of
     tail shapes (S, N, 3) m and their time derivatives (S, N, 3) m/s; the analogue of RFT's
     `_stroke._resistance` for `Nonlocal` hydrodynamics."""
-    if method.tail_profile != "uniform":
-        raise ValueError("stroke_speed's nonlocal tail (a spline line of points) takes "
-                         "Nonlocal(tail_profile='uniform') only; the spheroidal profile is the "
-                         "time step's (SimConfig.hydrodynamics)")
     dtype = shapes.dtype
     scale = jnp.asarray(robot.tail_length, dtype)
-    interp = jnp.asarray(spline_matrix(shapes.shape[1], method.tail_points), dtype)
-    tail_x = jnp.einsum("kn,snj->skj", interp, shapes) / scale
-    tail_u = jnp.einsum("kn,snj->skj", interp, shape_rates)  # m/s: F = mu l M~^-1 u
     eps_t = jnp.asarray(tail_blob(robot), dtype) / scale
+    # Tail lengths; the rates stay in m/s: F = mu l M~^-1 u.
+    tail_line, tail_u, self_mobility = _tail_line(shapes, shape_rates, eps_t, method, scale)
     mu = jnp.asarray(fluid.viscosity, dtype)
 
     if not method.head_tail_interaction:
-        def one(x, u):
-            c = stokeslet_matrix(x, x, eps_t)
+        def one(line, u):
+            x, c = self_mobility(line)
             modes = rigid_modes(x)
             factor = jnp.linalg.cholesky(c)
             solved = jax.scipy.linalg.cho_solve((factor, True),
@@ -250,7 +289,7 @@ def nonlocal_resistance(robot, fluid, shapes, shape_rates, method: Nonlocal):
             out = modes.T @ solved
             return out[:, :6], -out[:, 6]
 
-        resist, load = jax.vmap(one)(tail_x, tail_u)
+        resist, load = jax.vmap(one)(tail_line, tail_u)
         resist, load = _scale_back(resist, load, mu, scale)
         (d_x, d_yz), (n_x, n_yz) = head_resistance(robot, fluid, "exact")
         d_head = jnp.stack([d_x, d_yz, d_yz]).astype(dtype)
@@ -264,9 +303,9 @@ def nonlocal_resistance(robot, fluid, shapes, shape_rates, method: Nonlocal):
     head = _head(robot, dtype, method.head_points)
     eps_ht = jnp.sqrt(0.5 * (head.eps**2 + eps_t**2))
 
-    def one(x, u):
+    def one(line, u):
+        x, c = self_mobility(line)
         b = stokeslet_matrix(head.points, x, eps_ht)  # (3nh, 3nt)
-        c = stokeslet_matrix(x, x, eps_t)
         w = head.inverse_factor @ b  # L^-1 B
         schur = c - w.T @ w  # C - B^T A^-1 B
         modes_t = rigid_modes(x)
@@ -281,7 +320,7 @@ def nonlocal_resistance(robot, fluid, shapes, shape_rates, method: Nonlocal):
 
     # One sample at a time, recomputed in the backward pass: memory stays that of one sample's
     # matrices (about 25 MB at the default resolution), not S of them.
-    resist, load = jax.lax.map(jax.checkpoint(lambda xu: one(*xu)), (tail_x, tail_u))
+    resist, load = jax.lax.map(jax.checkpoint(lambda xu: one(*xu)), (tail_line, tail_u))
     return _scale_back(resist, load, mu, scale)
 
 
@@ -293,13 +332,13 @@ def robot_mobility(robot, fluid, shape, method: Nonlocal):
     dtype = shape.dtype
     scale = jnp.asarray(robot.tail_length, dtype)
     head = _head(robot, dtype, method.head_points)
-    tail_x = jnp.asarray(spline_matrix(shape.shape[0], method.tail_points), dtype) @ shape / scale
     eps_t = jnp.asarray(tail_blob(robot), dtype) / scale
+    line, _, self_mobility = _tail_line(shape[None], shape[None], eps_t, method, scale)
+    tail_x, c = self_mobility(line[0])
     eps_ht = jnp.sqrt(0.5 * (head.eps**2 + eps_t**2))
     a_head, b_head = (jnp.asarray(s / scale, dtype) for s in robot.head_semi_axes)
     a = surface_mobility(*spheroid_surface(a_head, b_head, method.head_points))
     b = stokeslet_matrix(head.points, tail_x, eps_ht)
-    c = stokeslet_matrix(tail_x, tail_x, eps_t)
     m = jnp.block([[a, b], [b.T, c]]) / (jnp.asarray(fluid.viscosity, dtype) * scale)
     return m, jnp.concatenate([head.points, tail_x]) * scale
 
@@ -323,7 +362,7 @@ def head_surface_resistance(robot, fluid, head_points):
 # The dynamics solve the Stokes problem at every step, so their discretisation is the tail's own:
 # - the tail: a constant force density on each straight link (the rod's links; the chords
 #   between the beam's nodes, `_model.nonlocal_resistance`), whose regularized
-#   Stokeslet (eps = sqrt(e) r, as above) is integrated exactly along the link
+#   Stokeslet (eps on `Nonlocal.tail_profile`, as above) is integrated exactly along the link
 #   (`segment_stokeslet`), the velocity collocated at the link midpoints. On a straight tail the
 #   sum over the links is the line integral of the slender-body theory above at any number of
 #   links; the links' number only sets how well a constant force per link resolves the force;
@@ -375,10 +414,10 @@ class HeadModes(eqx.Module):
     mobility: jax.Array  # (6, 6) its inverse
     eps_head: jax.Array  # the head's blob
     eps_tail: jax.Array  # the tail's blob sqrt(e) r / L
-    tail_profile: str = eqx.field(default="uniform", static=True)  # Nonlocal.tail_profile
+    tail_profile: str = eqx.field(default="spheroidal", static=True)  # Nonlocal.tail_profile
 
 
-def head_modes(robot, dtype, head_points, tail_profile="uniform") -> HeadModes:
+def head_modes(robot, dtype, head_points, tail_profile="spheroidal") -> HeadModes:
     """`HeadModes` of `robot`'s head at `head_points` surface points (one Cholesky of the
     surface mobility; constant over a run), with the tail links' blob profile."""
     head = _head(robot, dtype, head_points)

@@ -3,6 +3,7 @@
 import jax.numpy as jnp
 
 import robosperm_jax as rsj
+from robosperm_jax._nonlocal import spline_matrix
 from robosperm_jax._simulate import _run
 
 COARSE = rsj.SimConfig(n_nodes=16, steps_per_cycle=128, shapes_per_cycle=32, n_cycles=2,
@@ -47,3 +48,12 @@ class Mirrored(_Derived):
 
     def __call__(self, t):
         return self.base(t) * jnp.array([1.0, 1.0, -1.0])
+
+
+def tail_point_rates(shape, rate, method):
+    """The node rates (N, 3) m/s at the tail's force points of `robot_mobility`: the spline's
+    at the points (uniform blob), or the mean of the links' ends (spheroidal)."""
+    if method.tail_profile == "uniform":
+        return spline_matrix(len(shape), method.tail_points) @ rate
+    ends = spline_matrix(len(shape), method.tail_points, ends=True) @ rate
+    return 0.5 * (ends[1:] + ends[:-1])

@@ -81,25 +81,43 @@ def extrapolated_spheroid_resistance(a, b, mu, n):
 
 
 def pair_matrix(x, y, eps, mu):
-    """(3n, 3m) velocities at x per unit point forces at y, blob eps (scalar)."""
+    """(3n, 3m) velocities at x per unit point forces at y, blob eps (a scalar, or (m,): each
+    source's own)."""
     d = x[:, None, :] - y[None, :, :]
     r2 = np.einsum("ijk,ijk->ij", d, d)
-    den = (r2 + eps**2) ** 1.5
-    m = (np.eye(3) * ((r2 + 2 * eps**2) / den)[..., None, None]
+    e2 = np.broadcast_to(np.asarray(eps, float) ** 2, (len(y),))[None, :]
+    den = (r2 + e2) ** 1.5
+    m = (np.eye(3) * ((r2 + 2 * e2) / den)[..., None, None]
          + d[..., :, None] * d[..., None, :] / den[..., None, None])
     return m.transpose(0, 2, 1, 3).reshape(3 * len(x), 3 * len(y)) / (8 * np.pi * mu)
 
 
-def robot_velocity(head_points, head_eps, tail_points, tail_rates, tail_eps, omega, mu):
+def spheroidal_blob(points, eps):
+    """Per-point blobs eps e sqrt(s (1 - s)) of a tail line sampled at the midpoints of equal
+    parameter intervals, s the arc-length fraction (from the chords between the points, half a
+    spacing beyond each end): the blob of a slender spheroid's radius profile (Tornberg &
+    Shelley 2004), whose local slender-body term is the same all along the tail."""
+    chords = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    ends = np.concatenate([[0.5 * chords[0]], 0.5 * (chords[1:] + chords[:-1]),
+                           [0.5 * chords[-1]]])  # each point's share of the length
+    s = (np.cumsum(ends) - 0.5 * ends) / ends.sum()
+    return eps * np.e * np.sqrt(s * (1 - s))
+
+
+def robot_velocity(head_points, head_eps, tail_points, tail_rates, tail_eps, omega, mu,
+                   profile=None):
     """The junction velocity V (3,) of the robot whose points move with V + omega x x (+ the
     tail's rates) and on which the fluid's force vanishes (its torque is whatever keeps the
-    prescribed omega): M F - [I] V = omega x x + u_def, sum F = 0."""
+    prescribed omega): M F - [I] V = omega x x + u_def, sum F = 0. `profile`: the tail points'
+    own blobs (nt,) in the tail's self-interaction (None: tail_eps); the head-tail pairs keep
+    tail_eps."""
     cross_eps = np.sqrt(0.5 * (head_eps**2 + tail_eps**2))
     nh, nt = len(head_points), len(tail_points)
     n = nh + nt
     a = np.zeros((3 * n + 3, 3 * n + 3))
     a[:3 * nh, :3 * nh] = pair_matrix(head_points, head_points, head_eps, mu)
-    a[3 * nh:3 * n, 3 * nh:3 * n] = pair_matrix(tail_points, tail_points, tail_eps, mu)
+    tail = pair_matrix(tail_points, tail_points, tail_eps if profile is None else profile, mu)
+    a[3 * nh:3 * n, 3 * nh:3 * n] = 0.5 * (tail + tail.T)  # each pair's two blobs, symmetric
     a[:3 * nh, 3 * nh:3 * n] = pair_matrix(head_points, tail_points, cross_eps, mu)
     a[3 * nh:3 * n, :3 * nh] = a[:3 * nh, 3 * nh:3 * n].T
     translation = np.tile(np.eye(3), (n, 1))
@@ -112,12 +130,13 @@ def robot_velocity(head_points, head_eps, tail_points, tail_rates, tail_eps, ome
 
 
 def stroke_mean_velocity(a, b, tail_radius, mu, stroke, rotation, n_head, n_tail, n_times,
-                         blob=0.3):
+                         blob=0.3, spheroidal=False):
     """Lab mean velocity (3,) of the head centre over one period (1 s) of the stroke:
     `stroke(q, t)` -> body-frame tail positions and their time derivatives at the tail's
     parameter q in [0, 1] (the junction at q = 0); `rotation(t)` -> (R lab <- body, body
     angular velocity). Head: n_head points, blob `blob` times the spacing; tail: the midpoints
-    of n_tail equal intervals of q; time: the periodic trapezoid on n_times instants."""
+    of n_tail equal intervals of q; time: the periodic trapezoid on n_times instants.
+    `spheroidal`: the tail's blob on the spheroidal profile (`spheroidal_blob`), else uniform."""
     surface, area = spheroid_points(a, b, n_head)
     head = surface + np.array([a, 0.0, 0.0])  # the junction is a behind the head's centre
     spacing = np.sqrt(area / n_head)
@@ -126,18 +145,19 @@ def stroke_mean_velocity(a, b, tail_radius, mu, stroke, rotation, n_head, n_tail
     for t in np.arange(n_times) / n_times:
         points, rates = stroke(q, t)
         rot, omega = rotation(t)
-        v = robot_velocity(head, blob * spacing, points, rates, np.sqrt(np.e) * tail_radius,
-                           omega, mu)
+        eps = np.sqrt(np.e) * tail_radius
+        v = robot_velocity(head, blob * spacing, points, rates, eps, omega, mu,
+                           spheroidal_blob(points, eps) if spheroidal else None)
         total += rot @ (v + np.cross(omega, [a, 0.0, 0.0]))
     return total / n_times
 
 
 def extrapolated_stroke_mean_velocity(a, b, tail_radius, mu, stroke, rotation, n_head, n_tail,
-                                      n_times):
+                                      n_times, spheroidal=False):
     """Richardson extrapolation (first order in the head's spacing) of n_head and 2 n_head."""
     coarse = stroke_mean_velocity(a, b, tail_radius, mu, stroke, rotation, n_head, n_tail,
-                                  n_times)
+                                  n_times, spheroidal=spheroidal)
     fine = stroke_mean_velocity(a, b, tail_radius, mu, stroke, rotation, 2 * n_head, n_tail,
-                                n_times)
+                                n_times, spheroidal=spheroidal)
     h1, h2 = 1.0, np.sqrt(0.5)  # spacing ~ n^(-1/2)
     return (h1 * fine - h2 * coarse) / (h1 - h2), coarse, fine

@@ -8,7 +8,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from stokeslet_reference import extrapolated_stroke_mean_velocity
+from helpers import tail_point_rates
+from stokeslet_reference import extrapolated_stroke_mean_velocity, stroke_mean_velocity
 
 import robosperm_jax as rsj
 from robosperm_jax._nonlocal import (
@@ -18,7 +19,6 @@ from robosperm_jax._nonlocal import (
     rigid_modes,
     robot_mobility,
     spheroid_surface,
-    spline_matrix,
     stokeslet_matrix,
     surface_mobility,
 )
@@ -166,7 +166,8 @@ def test_a_slender_rod_has_the_slender_body_drag():
 
 
 def test_the_whole_robot_agrees_with_an_independent_dense_solve():
-    # The reference (tests/stokeslet_reference.py, numpy) discretises the same flow model
+    # The uniform blob (the spheroidal default's check, the tail's links aside, is the next
+    # test). The reference (tests/stokeslet_reference.py, numpy) discretises the same flow model
     # differently: the head with the classic uncorrected blob 0.3 h at 150 and 300 points,
     # extrapolated in h; the tail on the analytic centreline with analytic rates; one dense
     # bordered solve per instant, 12 instants (the periodic trapezoid). Its convergence: the
@@ -184,12 +185,41 @@ def test_the_whole_robot_agrees_with_an_independent_dense_solve():
     assert float(length) == 300e-6
     t, shapes, rot = sampled_stroke()
     ours = rsj.stroke_speed(ROBOT, FLUID, t, shapes, rot, gravity=False,
-                            hydrodynamics=Nonlocal(tail_points=160))
+                            hydrodynamics=Nonlocal(tail_points=160, tail_profile="uniform"))
     speed = np.linalg.norm(reference)
     np.testing.assert_allclose(ours.mean_velocity, reference, rtol=0, atol=2e-3 * speed)
     # ... and the nonlocal speed is not the RFT one (20 % apart here).
     rft = rsj.stroke_speed(ROBOT, FLUID, t, shapes, rot, gravity=False)
     assert abs(float(rft.mean_speed) / float(ours.mean_speed) - 1) > 0.1
+
+
+@pytest.mark.nightly  # CI's sibling: the uniform blob's above (the same head and coupling)
+def test_the_spheroidal_robot_agrees_with_an_independent_dense_solve():
+    # The default (spheroidal) blob: the reference's tail is a point sum with each point's own
+    # blob (`spheroidal_blob`, the pairs symmetrised), which resolves the blob only where it is
+    # wider than the spacing, so it converges like h^2 (measured 19.49 / 20.34 / 20.56 /
+    # 20.62 um/s at 160 / 320 / 640 / 1280 points): Richardson's extrapolation of 640 and
+    # 1280 points (correction 0.1 %) with the head's of 150 and 300 points (0.17 %, first
+    # order) added; 6 instants (0.014 % from 12). The library's links need no such care
+    # (256 links within 0.02 % of converged). Measured agreement: 0.004 %. 0.2 % is 1.5 times
+    # the summed budget (a third of each extrapolation, 0.09 %, the time sampling and the
+    # library's own 0.02 + 0.05 % at its tail and head).
+    a, b = (float(x) for x in ROBOT.head_semi_axes)
+    args = (a, b, float(ROBOT.tail_radius), 1.0, travelling_wave, head_swing)
+    runs = {(nh, nt): stroke_mean_velocity(*args, nh, nt, 6, spheroidal=True)
+            for nh, nt in ((150, 640), (300, 640), (150, 1280))}
+    h1, h2 = 1.0, np.sqrt(0.5)  # the head's spacing ~ n^(-1/2), first order
+    head = (h1 * runs[300, 640] - h2 * runs[150, 640]) / (h1 - h2) - runs[150, 640]
+    tail = (runs[150, 1280] - runs[150, 640]) / 3  # second order in the tail's spacing
+    reference = runs[150, 1280] + tail + head
+    t, shapes, rot = sampled_stroke()
+    ours = rsj.stroke_speed(ROBOT, FLUID, t, shapes, rot, gravity=False, hydrodynamics="nonlocal")
+    speed = np.linalg.norm(reference)
+    np.testing.assert_allclose(ours.mean_velocity, reference, rtol=0, atol=2e-3 * speed)
+    # ... and the uniform blob's robot is not that: 5 % faster here.
+    uniform = rsj.stroke_speed(ROBOT, FLUID, t, shapes, rot, gravity=False,
+                               hydrodynamics=Nonlocal(tail_profile="uniform"))
+    assert float(uniform.mean_speed) / float(ours.mean_speed) - 1 > 0.02
 
 
 def test_the_default_resolution_is_within_one_percent_of_converged():
@@ -208,10 +238,11 @@ def test_the_default_resolution_is_within_one_percent_of_converged():
     head = [speed(n, 64) for n in (default.head_points, 800)]
     tail_error = tail[1] / tail[2] - 1
     head_error = head[0] / head[1] - 1
-    # Measured: the tail converges like h^3.4 (160 points 1.1 % low, 240 0.3 %, 320 0.1 %),
-    # the head like h^2 (400 points within 0.05 % of 1600). The default's summed error
-    # against the refined ones must stay within the 1 % target, and 128 tail points, farther
-    # off, show the convergence is monotone.
+    # Measured (the default spheroidal blob): the tail's links converge like h^2 (against
+    # 384 links: 64 0.15 % low, 128 0.042 %, 256 0.009 %), the head like h^2 (400 points
+    # within 0.045 % of 1600). The default's summed error against the refined ones must stay
+    # within the 1 % target, and 128 tail points, farther off, show the convergence is
+    # monotone. (The uniform blob's points: 160 1.1 % low, 256 0.3 %.)
     assert abs(tail_error) + abs(head_error) < 1e-2
     assert abs(tail[0] / tail[2] - 1) > 2 * abs(tail_error)
 
@@ -223,12 +254,13 @@ def _jitted(fn):
     return jax.jit(fn)
 
 
-def test_the_dissipation_is_positive():
+@pytest.mark.parametrize("profile", ["spheroidal", "uniform"])
+def test_the_dissipation_is_positive(profile):
     # For random shapes and random rigid + deformation velocities, the power the points put into
     # the fluid, F . u with M F = u, is positive; the eliminated (6, 6) resistance too; and the
     # block elimination of `nonlocal_resistance` is the dense solve.
     rng = np.random.default_rng(3)
-    method = Nonlocal(head_points=150, tail_points=80)
+    method = Nonlocal(head_points=150, tail_points=80, tail_profile=profile)
     q = np.linspace(0, 1, 16)
     for _ in range(3):
         bend = rng.normal(size=(2, 3)) @ np.stack([q**2, q**3, q**4]) * 0.2
@@ -250,7 +282,7 @@ def test_the_dissipation_is_positive():
         assert np.linalg.eigvalsh(np.asarray(resist[0])).min() > 0
         modes = np.asarray(rigid_modes(points))
         u_def = np.zeros(len(points) * 3)
-        u_def[3 * n_head:] = (spline_matrix(16, method.tail_points) @ rate).ravel()
+        u_def[3 * n_head:] = tail_point_rates(shape, rate, method).ravel()
         dense = modes.T @ np.linalg.solve(m, modes)
         scale = np.sqrt(np.diag(dense))  # N s/m, N s, N m s blocks: compare in their units
         np.testing.assert_allclose(resist[0] / np.outer(scale, scale),

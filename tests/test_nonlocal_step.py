@@ -9,6 +9,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import tail_point_rates
 
 import robosperm_jax as rsj
 from robosperm_jax import _model, _nonlocal, _rod
@@ -85,11 +86,12 @@ def stroke_model(shape, rates):
 def test_the_instantaneous_resistance_is_the_surface_and_line_solves():
     # The rod's step (48 links with exact segments, the head in its rigid modes at 200
     # points) against `stroke_speed`'s discretisation (400 surface points with the full head
-    # operator, 256 Stokeslets on the tail's spline): different discretisations of the same
-    # flow. Measured on this bent tail: the translational resistance within 0.5 %, the
-    # transverse rotation 1.1 % (it converges like h: 1.8 % at 24 links, 0.6 % at 96). The
-    # axial rotation is left out: the
-    # stroke solve's line of Stokeslets has no spin drag, the rod's link spin term has.
+    # operator, 256 links on the tail's spline): different discretisations of the same flow,
+    # the default spheroidal blob. Measured on this bent tail: the translational resistance
+    # within 0.07 %, the transverse rotation 0.014 % (at 24 links 0.12 % and 0.017 %; with
+    # the uniform blob, whose end layers the 48 links do not resolve, 0.5 % and 1.1 %). The
+    # axial rotation is left out: the stroke solve's line has no spin drag, the rod's link
+    # spin term has.
     n = 48
     s = setup(n)
     psi = wave(n)
@@ -99,8 +101,8 @@ def test_the_instantaneous_resistance_is_the_surface_and_line_solves():
     shape = _rod.nodes(psi) * ROBOT.tail_length
     reference, _ = stroke_model(shape, np.zeros(shape.shape))
     ratio = np.diag(ours) / np.diag(reference) - 1
-    assert np.all(np.abs(ratio[:3]) < 0.008)
-    assert np.all(np.abs(ratio[4:]) < 0.017)
+    assert np.all(np.abs(ratio[:3]) < 2e-3)
+    assert np.all(np.abs(ratio[4:]) < 5e-4)
     # ... and the RFT step is not that: 15-30 % apart here.
     s_rft, _, _ = tail_setup(ROBOT, FLUID, rsj.PlanarField(),
                              rsj.SimConfig(tail_model="rod", n_nodes=n), jnp.float64)
@@ -121,10 +123,11 @@ beam_resistance = jax.jit(_model.nonlocal_resistance)
 def test_the_beams_nonlocal_drag_is_the_surface_and_line_solves():
     # The beam's nonlocal step (the chords between its graph's nodes, `_model.
     # nonlocal_resistance`) against `stroke_speed`'s discretisation of the same shape and
-    # deformation rate (the head's full surface operator at 400 points, 256 Stokeslets on
-    # the nodes' spline): the rigid block's diagonal, and the load of the deformation rate.
-    # Measured at 24 / 48 nodes: the diagonal within 2.1 % / 1.0 % (as the rod's), the load
-    # within 2.6 % / 1.5 % of its largest component: the links' first order.
+    # deformation rate (the head's full surface operator at 400 points, 256 links on the
+    # nodes' spline), the default spheroidal blob: the rigid block's diagonal, and the load of
+    # the deformation rate. Measured at 24 / 48 / 96 nodes: the diagonal within 1.7 / 0.43 /
+    # 0.13 %, the load within 0.087 / 0.023 / 0.009 % of its largest component: second
+    # order (with the uniform blob 2.1 / 1.0 % and 2.6 / 1.5 % at 24 / 48, first order).
     errors = []
     for n in (24, 48):
         s, grid = beam_setup(n)
@@ -146,17 +149,18 @@ def test_the_beams_nonlocal_drag_is_the_surface_and_line_solves():
         # The fluid's force on the tail of a rigid translation opposes it.
         assert float(on_tail[0, -6]) < 0
     errors = np.array(errors)
-    assert np.all(errors[1] < [0.012, 0.02]), errors
-    assert np.all(errors[1] < 0.7 * errors[0]), errors  # first order at least
+    assert np.all(errors[1] < [0.008, 5e-4]), errors
+    assert np.all(errors[1] < 0.4 * errors[0]), errors  # second order, nearly
 
 
-@pytest.mark.nightly  # CI's siblings: the beam's drag above, the held beam's thrust below
+@pytest.mark.nightly  # CI's sibling: the beam's drag and load above
 def test_the_nonlocal_beam_is_the_nonlocal_rod_at_small_angles():
     # At a 0.05 rad sweep both tail models are the same filament (O(angle^2) apart, as under
     # RFT, tests/test_rod.py), and under nonlocal forces they are the same flow: the same
     # Stokeslet links, the rod's and the beam's chords. Measured 0.15 % apart at 16 nodes and
-    # 0.04 % at 24, where their discretisations converge together (both 13 % faster than
-    # under RFT, whose two models are 0.06 % apart).
+    # 0.04 % at 24, where their discretisations converge together (both 14 % faster than
+    # under RFT, whose two models are 0.06 % apart; the default spheroidal blob, and the same
+    # with the uniform one).
     field = rsj.PlanarField(sweep=0.05)
     beam, rod = (float(rsj.mean_speed(ROBOT, FLUID, field, rsj.SimConfig(
         tail_model=tail_model, n_nodes=16, hydrodynamics="nonlocal")))
@@ -180,9 +184,9 @@ def test_a_nonlocal_config_is_checked():
 @pytest.mark.parametrize("tail_model", ["small_deflection", "rod"])
 def test_a_simulated_nonlocal_stroke_swims_at_its_own_speed(tail_model):
     # The periodic state of the nonlocal step, swum again by `stroke_speed`'s surface-and-line
-    # solve: the rod measured 0.5 % apart at 24 nodes (0.3 % at 48, 0.27 % at 96), planar and
-    # helical, the beam 0.7 %. And the nonlocal robot is faster than the RFT one (planar at
-    # 1 Pa s, 1 Hz: the rod 13 %, the beam 15 %).
+    # solve, the default spheroidal blob: measured 0.50 / 0.48 % apart at 24 nodes (planar /
+    # helical) for the rod, 0.58 / 0.58 % for the beam. And the nonlocal robot is faster
+    # than the RFT one at 1 Pa s, 1 Hz: the rod 14 / 14 %, the beam 16 / 18 %.
     for field in (rsj.PlanarField(), rsj.HelicalField()):
         config = rsj.SimConfig(tail_model=tail_model, hydrodynamics="nonlocal")
         res = rsj.simulate(ROBOT, FLUID, field, config)
@@ -215,32 +219,32 @@ def _held_force(result, k):
     return float(weights @ along)
 
 
+# CI's siblings: the beam's drag and load above, and the RFT held robots (test_tethered.py).
+@pytest.mark.nightly
 @pytest.mark.parametrize("mode, tail_model", [
-    ("planar", "small_deflection"),
-    pytest.param("planar", "rod", marks=pytest.mark.nightly),
-    pytest.param("helical", "rod", marks=pytest.mark.nightly)])
+    ("planar", "small_deflection"), ("planar", "rod"), ("helical", "rod")])
 def test_a_held_nonlocal_robot_pushes_with_the_stroke_models_force(mode, tail_model):
     # `tethered` with the nonlocal step: its mean thrust (the holder's load) against the
     # force `stroke_speed`'s discretisation (the head's full surface operator at 400 points,
-    # 160 Stokeslets on the tail's spline) finds for the same held stroke. Measured at 16
-    # nodes (the head at 200 points): the rod 1.5 % apart planar, 1.4 % helical (at 24 nodes
-    # 1.0 % and 1.0 %: the links' first-order convergence, test_the_instantaneous_
-    # resistance_...); the beam (its chords) 1.7 % planar.
+    # 256 links on the tail's spline) finds for the same held stroke, the default spheroidal
+    # blob. Measured at 16 nodes (the head at 200 points): the rod 0.84 % apart planar, 0.77 %
+    # helical, the beam (its chords) 1.0 % planar (with the uniform blob 1.5, 1.4 and 1.7 %).
     field = rsj.PlanarField() if mode == "planar" else rsj.HelicalField()
     config = rsj.SimConfig(tail_model=tail_model, n_nodes=16, hydrodynamics=rsj.Nonlocal(200))
     held = rsj.tethered(ROBOT, FLUID, field, config)
     assert rsj.Status(int(held.status)) is rsj.Status.ok
     thrust = float(held.mean_thrust)
-    assert abs(thrust / _held_force(held, config.shapes_per_cycle) - 1) < 0.025
+    assert abs(thrust / _held_force(held, config.shapes_per_cycle) - 1) < 0.02
     # The head shields: the tail's flow pulls the held head back, so the whole robot pushes
-    # less than its tail (the rod 8.7 % planar, 9.2 % helical; the beam 7.4 %). Under RFT the
+    # less than its tail (the rod 8.9 % planar, 9.4 % helical; the beam 7.5 %). Under RFT the
     # pinned head, turning about the pin, adds almost nothing (the rod 1e-4, the beam 7e-4),
-    # and the RFT robot pushes harder than the nonlocal one (the rod 9.5 %, the beam 6.3 %).
+    # and the RFT robot pushes harder than the nonlocal one (the rod 6.6 % planar, 6.8 %
+    # helical, the beam 3.0 %; with the uniform blob 9.5 % and 6.3 %).
     assert 0.05 < 1 - thrust / float(held.tail_thrust) < 0.15
     rft = rsj.tethered(ROBOT, FLUID, field, rsj.SimConfig(tail_model=tail_model, n_nodes=16,
                                                           accuracy=None))
     assert abs(float(rft.mean_thrust) / float(rft.tail_thrust) - 1) < 2e-3
-    assert float(rft.mean_thrust) / thrust - 1 > 0.05
+    assert float(rft.mean_thrust) / thrust - 1 > 0.015
 
 
 @pytest.mark.nightly
@@ -283,9 +287,9 @@ def test_the_head_in_its_rigid_modes_is_close_to_the_full_surface_solve():
     # The step's head reduction (the surface forces restricted to the lone head's six rigid-
     # mode distributions T, `_nonlocal` module comment) against the full surface operator, on
     # the same points and the same Stokeslet tail: the swimming velocity of one instant of a
-    # bent tail's stroke. Measured 0.1 % apart here (and 0.3 % on the mean speeds of the
-    # paper's robot's simulated strokes, planar and helical); with the head-tail coupling
-    # dropped (k = 0) the velocity is 10 % off.
+    # bent tail's stroke. Measured 0.09 % apart here (0.12 % with the uniform blob, which
+    # also gave 0.3 % on the mean speeds of the paper's robot's simulated strokes, planar and
+    # helical, and 10 % off with the head-tail coupling dropped, k = 0).
     method = rsj.Nonlocal(head_points=150, tail_points=96)
     q = np.linspace(0, 1, 16)
     shape = np.stack([-q, 0.15 * np.sin(2 * np.pi * q) * q, 0.05 * q**2], 1) * 300e-6
@@ -303,8 +307,7 @@ def test_the_head_in_its_rigid_modes_is_close_to_the_full_surface_solve():
     r_h = np.asarray(modes.resistance)
     k = b.T @ t  # the head's mode flows at the tail's points
     rigid = np.asarray(_nonlocal.rigid_modes(jnp.asarray(points[nh:] / ROBOT.tail_length)))
-    interp = _nonlocal.spline_matrix(16, method.tail_points)
-    u_def = (interp @ rate).ravel() / ROBOT.tail_length  # tail lengths per second
+    u_def = tail_point_rates(shape, rate, method).ravel() / ROBOT.tail_length  # per second
     schur = c - k @ np.linalg.solve(r_h, k.T)
     w = rigid - k
     resist = w.T @ np.linalg.solve(schur, w) + r_h
@@ -367,11 +370,6 @@ def test_a_spheroidal_blob_gives_a_drag_that_converges_to_rfts_coefficients():
     assert np.all(np.diff(uniform, axis=0) / uniform[0] > 2e-3)
     with pytest.raises(ValueError, match="tail_profile"):
         rsj.Nonlocal(tail_profile="ellipsoidal")
-    with pytest.raises(ValueError, match="uniform"):
-        shapes = np.broadcast_to(np.stack([-np.linspace(0, 1, 8) * ROBOT.tail_length,
-                                           np.zeros(8), np.zeros(8)], 1), (9, 8, 3))
-        rsj.stroke_speed(ROBOT, FLUID, np.linspace(0, 1, 9), shapes,
-                         hydrodynamics=rsj.Nonlocal(tail_profile="spheroidal"))
 
 
 @pytest.mark.nightly  # CI's sibling: the straight tail's drag above
@@ -393,7 +391,7 @@ def test_a_spheroidal_blob_makes_the_speed_converge():
 def test_the_nonlocal_step_keeps_the_symmetries_and_the_scallop_theorem():
     # Half a period's time shift of the planar field, and the mirrored helical field, swim at
     # the same speed up to the head's surface discretisation: its golden-angle points are not
-    # mirror symmetric. Measured: the planar shift 7e-6 relative at 100 head points, 2e-9 at
+    # mirror symmetric. Measured: the planar shift 7.5e-6 relative at 100 head points, 3e-9 at
     # 400; the helical mirror 4e-4 and 2e-5 (the RFT step keeps both to 1e-9). A tail too
     # stiff to bend (1e6 times the paper's modulus) barely swims.
     from helpers import Mirrored, TimeShifted, speed
