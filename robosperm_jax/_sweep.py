@@ -201,7 +201,6 @@ def sweep(
     finished = int(done.sum())
     if callback is not None:
         callback(finished, total)
-    compiled = {}
     by_device = lambda k: min(chunk, -(-k // ndev) * ndev)  # noqa: E731
     ravel = _state_codec(robot, fluid, fields[mode_names[0]], config)
 
@@ -209,24 +208,12 @@ def sweep(
         """Evaluate the points `part` (padded to `padded`) of one (mode, transient,
         continued) key; a continued point starts from its predecessor's orbit."""
         m, n, continued = key
-        if key not in compiled:
-            def one(vals, start, field=fields[mode_names[m]], n=n, continued=continued):
-                r, f, fl = _build(robot, fluid, field, vals)
-                out = _run(r, f, fl, config, n, full=full,
-                           start=ravel.unravel(start) if continued else None)
-                vals = ({d: getattr(out, d) for d in computed} if full
-                        else {"mean_speed": out.speed})
-                bad = out.status != Status.ok if mask_failures else (
-                    out.status == Status.diverged)
-                vals = {d: jnp.where(bad, jnp.nan, v) for d, v in vals.items()}
-                return {**vals, "status": out.status, "failure_time": out.failure_time,
-                        "orbit_state": ravel.ravel(out.orbit_state)}
-
-            compiled[key] = jax.jit(jax.vmap(one))
         batch = _shard({k: np.array([point_values(p)[k] for p in padded]) for k in names}, ndev)
         starts = jnp.asarray(np.stack([orbit_state[_before(p, cont)] if continued
                                        else orbit_state[p] for p in padded]))
-        out = {d: np.asarray(v)[:len(part)] for d, v in compiled[key](batch, starts).items()}
+        out = _chunk_program(robot, fluid, fields[mode_names[m]], config, batch, starts, n,
+                             continued, full, tuple(computed), mask_failures)
+        out = {d: np.asarray(v)[:len(part)] for d, v in out.items()}
         fresh = [p for i, p in enumerate(part) if out["status"][i] == Status.ok]
         for i, p in enumerate(part):
             for d in computed:
@@ -253,28 +240,16 @@ def sweep(
             values[d][p] = np.nan if bad else float(getattr(res, d))
         status[p], fail_t[p] = int(code), float(res.failure_time)
 
-    runners = {}
-
     def batched(cfg, m, full_run, vals, starts):
         """One vmapped run at `cfg` of the points `vals` from `starts` (a batched State),
         padded to a power of two (few programs); NumPy outputs."""
-        key = (cfg, m, full_run)
-        if key not in runners:
-            def one(v, start, field=fields[mode_names[m]]):
-                r, f, fl = _build(robot, fluid, field, v)
-                out = _run(r, f, fl, cfg, 0, full=full_run, start=start)
-                res = {d: getattr(out, d) for d in computed} if full_run else {}
-                res["mean_speed"] = out.mean_speed if full_run else out.speed
-                return {**res, "status": out.status, "failure_time": out.failure_time,
-                        "orbit_state": out.orbit_state}
-
-            runners[key] = jax.jit(jax.vmap(one))
         k = len(vals)
         size = max(ndev, 1 << (k - 1).bit_length())
         pad = lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], size - k, 0)])  # noqa: E731
         batch = _shard({n: np.array([v[n] for v in vals] + [vals[-1][n]] * (size - k))
                         for n in names}, ndev)
-        out = runners[key](batch, jax.tree_util.tree_map(pad, starts))
+        out = _refined_program(robot, fluid, fields[mode_names[m]], cfg, batch,
+                               jax.tree_util.tree_map(pad, starts), full_run, tuple(computed))
         return jax.tree_util.tree_map(lambda a: np.asarray(a)[:k], out)
 
     def control(pts, m):
@@ -347,6 +322,46 @@ def sweep(
         multihost_utils.sync_global_devices("robosperm_jax sweep written")
         os.unlink(own)  # the merged file holds it now
     return ds
+
+
+# The vmapped point programs, at module level so that a sweep called again with the same
+# static arguments (the resolution, the transient, the modules' Python numbers) reuses the
+# compiled program instead of tracing a fresh closure: `eqx.filter_jit` keys its cache on
+# everything that is not an array.
+@eqx.filter_jit
+def _chunk_program(robot, fluid, field, config, batch, starts, n, continued, full, computed,
+                   mask_failures):
+    """A chunk's points `batch` ({name: (B,)}) at an `n`-period transient, each from its
+    predecessor's orbit (`starts`, raveled) where `continued`."""
+    ravel = _state_codec(robot, fluid, field, config)
+
+    def one(vals, start):
+        r, f, fl = _build(robot, fluid, field, vals)
+        out = _run(r, f, fl, config, n, full=full,
+                   start=ravel.unravel(start) if continued else None)
+        vals = {d: getattr(out, d) for d in computed} if full else {"mean_speed": out.speed}
+        bad = out.status != Status.ok if mask_failures else out.status == Status.diverged
+        vals = {d: jnp.where(bad, jnp.nan, v) for d, v in vals.items()}
+        return {**vals, "status": out.status, "failure_time": out.failure_time,
+                "orbit_state": ravel.ravel(out.orbit_state)}
+
+    return jax.vmap(one)(batch, starts)
+
+
+@eqx.filter_jit
+def _refined_program(robot, fluid, field, config, batch, starts, full, computed):
+    """The error control's runs of the points `batch` at `config` from the orbits `starts`
+    (a batched State)."""
+
+    def one(v, start):
+        r, f, fl = _build(robot, fluid, field, v)
+        out = _run(r, f, fl, config, 0, full=full, start=start)
+        res = {d: getattr(out, d) for d in computed} if full else {}
+        res["mean_speed"] = out.mean_speed if full else out.speed
+        return {**res, "status": out.status, "failure_time": out.failure_time,
+                "orbit_state": out.orbit_state}
+
+    return jax.vmap(one)(batch, starts)
 
 
 class _StateCodec:

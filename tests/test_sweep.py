@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 import robosperm_jax as rsj
+from robosperm_jax import _sweep
 from robosperm_jax._simulate import _run
 
 xr = pytest.importorskip("xarray")
@@ -72,13 +73,23 @@ def test_sweep_values_dims_and_metadata(reference):
                     assert float(point.failure_time) == float(single.failure_time)
 
 
-def test_sweep_keeps_outside_model_values_when_asked():
-    kept = rsj.sweep(rsj.Robot(), rsj.Fluid(viscosity=5.0), rsj.PlanarField(), ns["CFG"],
-                     grid={"frequency": [1.0]}, mask_failures=False)
+def test_sweep_keeps_outside_model_values_when_asked(monkeypatch):
+    def kept_sweep():
+        return rsj.sweep(rsj.Robot(), rsj.Fluid(viscosity=5.0), rsj.PlanarField(), ns["CFG"],
+                         grid={"frequency": [1.0]}, mask_failures=False)
+
+    kept = kept_sweep()
     assert int(kept.status[0]) == rsj.Status.large_slope
     single = _run(rsj.Robot(), rsj.Fluid(viscosity=5.0), rsj.PlanarField(frequency=1.0),
                   ns["CFG"], int(kept.n_transient[0]), full=False)
     np.testing.assert_allclose(float(kept.mean_speed[0]), float(single.speed), rtol=1e-10)
+    # The same sweep again (equal, freshly built arguments) reuses the compiled program:
+    # nothing is traced.
+    traced = []
+    monkeypatch.setattr(_sweep, "_run", lambda *a, **k: traced.append(1) or _run(*a, **k))
+    again = kept_sweep()
+    assert not traced
+    np.testing.assert_array_equal(again.mean_speed.values, kept.mean_speed.values)
 
 
 @pytest.mark.nightly
