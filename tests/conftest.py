@@ -4,8 +4,17 @@ import os
 import shutil
 import tempfile
 
-import jax
-import pytest
+# The suite is compile-bound (~10 s a program on this CPU, the runs themselves short): with
+# XLA's CPU backend optimisation off, tests/test_tethered.py and tests/test_status.py run 25 %
+# and 22 % faster. It changes how fast the programs run, not what they compute (to rounding).
+# Set before JAX starts its backend; subprocesses inherit it. Users' programs keep XLA's
+# default.
+if "--xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "")
+                               + " --xla_backend_optimization_level=0").strip()
+
+import jax  # noqa: E402
+import pytest  # noqa: E402
 
 # Tests validate in float64 (SPEC 2); library code never touches jax.config.
 jax.config.update("jax_enable_x64", True)

@@ -123,10 +123,11 @@ def test_auto_accuracy_applies_at_the_default_resolution_only():
 ENTRY = rsj.SimConfig(n_nodes=16, steps_per_cycle=64, shapes_per_cycle=16, accuracy=0.05)
 
 # CI: a coarse start and a 2 % target, so that the refinement ladder is exercised at most
-# points (3 draws: each new resolution compiles its programs); nightly
+# points (2 draws: each new resolution compiles its programs, the suite's largest single
+# cost; the box's larger study: docs/generate.py --only accuracy_box); nightly
 # (`--hypothesis-profile=nightly`): the default config, 100 draws (ACCURACY_DRAWS=K for K).
 NIGHTLY = settings.default.max_examples > 1000
-DRAWS = int(os.environ.get("ACCURACY_DRAWS", 100)) if NIGHTLY else 3
+DRAWS = int(os.environ.get("ACCURACY_DRAWS", 100)) if NIGHTLY else 2
 COARSE = rsj.SimConfig(n_nodes=12, steps_per_cycle=32, shapes_per_cycle=16, accuracy=0.02)
 PROPERTY_CFG = rsj.SimConfig(accuracy=0.005) if NIGHTLY else COARSE
 POINTS = st.fixed_dictionaries({

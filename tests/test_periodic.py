@@ -25,7 +25,8 @@ def _case(mode, mu, f):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("mode,mu,f,tail_model,n_transient", [
-    ("planar", 1.0, 1.0, "small_deflection", 60),
+    # CI: slow alignment, both tail models; nightly: the paper's fast-aligning points.
+    pytest.param("planar", 1.0, 1.0, "small_deflection", 60, marks=pytest.mark.nightly),
     ("helical", 5.0, 4.0, "small_deflection", 500),  # slow alignment: multiplier ~0.95
     ("planar", 5.0, 4.0, "rod", 500),
     pytest.param("helical", 1.0, 2.0, "rod", 100, marks=pytest.mark.nightly),
