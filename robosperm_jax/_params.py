@@ -178,14 +178,14 @@ class SimConfig(eqx.Module):
       segments on the tail's links, the rod's or the chords between the beam's nodes, the
       head's surface flow in its rigid modes at `Nonlocal().head_points` points), or a
       `Nonlocal` that sets the head's points and the tail's blob (its `tail_points` are not
-      used: the tail is resolved by its links, `n_nodes`). Either tail model; at the paper's amplitudes the
-      rod, as under RFT. With the default spheroidal blob (`Nonlocal.tail_profile`), whose
-      line has no end layers, the paper's robot's speed moves by 0.06 % from 24 to 96 nodes
-      (with the uniform blob, whose end layers the links resolve as they are refined, by
-      1.2 %; tests/test_nonlocal_step.py). The error control (`accuracy`) is not available
-      with it: its space estimate assumes the RFT step's regular second-order convergence,
-      and the nonlocal speed's, though fast, is not regular (14.145 / 14.136 / 14.137 um/s
-      at 24 / 48 / 96 nodes). A nonlocal run has the resolution it is given
+      used: the tail is resolved by its links, `n_nodes`). Either tail model; at the paper's
+      amplitudes the rod, as under RFT. With the default spheroidal blob
+      (`Nonlocal.tail_profile`), whose line has no end layers, the paper's robot's speed moves
+      by 0.06 % from 24 to 96 nodes (with the uniform blob, whose end layers the links resolve
+      as they are refined, by 1.2 %; tests/test_nonlocal_step.py). The error control
+      (`accuracy`) is not available with it: its space estimate assumes the RFT step's regular
+      second-order convergence, and the nonlocal speed's, though fast, is not regular (14.145 /
+      14.136 / 14.137 um/s at 24 / 48 / 96 nodes). A nonlocal run has the resolution it is given
       (`accuracy` "auto" is None). Default "rft".
     - `accuracy`: the target on the mean speed's discretisation error, a fraction of
       max(|U|, 1e-3 L f), -, or None. Where it is set, every concrete periodic-orbit run
