@@ -218,22 +218,15 @@ def _tail_line(shapes, shape_rates, eps, method: Nonlocal, scale):
     velocity at its midpoint (`link_mobility`, the time step's discretisation of the tail at a
     finer resolution): exact segment integrals, which the blob's vanishing at the tail's ends
     needs (a point sum resolves a blob only wider than its spacing)."""
-    n = shapes.shape[1]
-    if method.tail_profile == "uniform":
-        interp = jnp.asarray(spline_matrix(n, method.tail_points), shapes.dtype)
-        line = jnp.einsum("kn,snj->skj", interp, shapes) / scale
-        rates = jnp.einsum("kn,snj->skj", interp, shape_rates)
-        return line, rates, lambda x: (x, stokeslet_matrix(x, x, eps))
-    interp = jnp.asarray(spline_matrix(n, method.tail_points, ends=True), shapes.dtype)
+    links = method.tail_profile != "uniform"
+    interp = jnp.asarray(spline_matrix(shapes.shape[1], method.tail_points, ends=links),
+                         shapes.dtype)
     line = jnp.einsum("kn,snj->skj", interp, shapes) / scale
     rates = jnp.einsum("kn,snj->skj", interp, shape_rates)
+    if not links:
+        return line, rates, lambda x: (x, stokeslet_matrix(x, x, eps))
     rates = 0.5 * (rates[:, 1:] + rates[:, :-1])  # a link midpoint's: the mean of its ends
-
-    def self_mobility(nodes_):
-        g, mid = link_mobility(nodes_, eps, method.tail_profile)
-        return mid, g
-
-    return line, rates, self_mobility
+    return line, rates, lambda x: link_mobility(x, eps, method.tail_profile)[::-1]
 
 
 class _Head(eqx.Module):
@@ -429,7 +422,7 @@ def head_modes(robot, dtype, head_points, tail_profile="spheroidal") -> HeadMode
                      eps_head=head.eps, eps_tail=eps_t, tail_profile=tail_profile)
 
 
-def link_mobility(nodes_, eps, profile="uniform"):
+def link_mobility(nodes_, eps, profile):
     """(3M, 3M) velocities at the M link midpoints per unit total force on each link (a
     constant force density over the link, the exact segment integrals divided by the link's
     length), symmetrised: collocation makes it symmetric only to O(h^2), and the dissipation

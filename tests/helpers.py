@@ -1,9 +1,10 @@
 """Small shared fixtures of the physics tests."""
 
 import jax.numpy as jnp
+import numpy as np
 
 import robosperm_jax as rsj
-from robosperm_jax._nonlocal import spline_matrix
+from robosperm_jax._nonlocal import _tail_line
 from robosperm_jax._simulate import _run
 
 COARSE = rsj.SimConfig(n_nodes=16, steps_per_cycle=128, shapes_per_cycle=32, n_cycles=2,
@@ -51,9 +52,7 @@ class Mirrored(_Derived):
 
 
 def tail_point_rates(shape, rate, method):
-    """The node rates (N, 3) m/s at the tail's force points of `robot_mobility`: the spline's
-    at the points (uniform blob), or the mean of the links' ends (spheroidal)."""
-    if method.tail_profile == "uniform":
-        return spline_matrix(len(shape), method.tail_points) @ rate
-    ends = spline_matrix(len(shape), method.tail_points, ends=True) @ rate
-    return 0.5 * (ends[1:] + ends[:-1])
+    """The node rates (N, 3) m/s at the tail's force points of `robot_mobility` for `method`
+    (a `Nonlocal`): `stroke_speed`'s own map (`_nonlocal._tail_line`)."""
+    return np.asarray(_tail_line(jnp.asarray(shape)[None], jnp.asarray(rate)[None], 0.0,
+                                 method, 1.0)[1][0])
