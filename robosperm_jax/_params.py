@@ -186,7 +186,10 @@ class SimConfig(eqx.Module):
       (`accuracy`) is not available with it: its space estimate assumes the RFT step's regular
       second-order convergence, and the nonlocal speed's, though fast, is not regular (14.145 /
       14.136 / 14.137 um/s at 24 / 48 / 96 nodes). A nonlocal run has the resolution it is given
-      (`accuracy` "auto" is None). Default "rft".
+      (`accuracy` "auto" is None). Where a soft tail bends strongly, 24 nodes is as far from
+      converged as under RFT (the same tail-shape error; experiments/nonlocal_box.py): give
+      such a point the resolution that `choose_resolution` picks for its RFT run. Default
+      "rft".
     - `accuracy`: the target on the mean speed's discretisation error, a fraction of
       max(|U|, 1e-3 L f), -, or None. Where it is set, every concrete periodic-orbit run
       (`simulate`, `mean_speed`, `sweep`) estimates its time and space error from two coarser
