@@ -63,3 +63,59 @@ def _release_compiled_programs():
     if _mappings() > _MAP_BUDGET:
         jax.clear_caches()
         gc.collect()
+
+
+# Where the suite's time goes: each test's report carries the seconds JAX spent lowering and
+# compiling programs in it (XLA's backend compile, a persistent-cache load included), and the
+# controller prints them per file beside the wall time, after --durations' table.
+_COMPILE_EVENTS = ("/jax/core/compile/jaxpr_to_mlir_module_duration",
+                   "/jax/core/compile/backend_compile_duration")
+_compile_seconds = [0.0]
+
+
+def _count_compile_time(event, duration_secs, **kwargs):
+    if event in _COMPILE_EVENTS:
+        _compile_seconds[0] += duration_secs
+
+
+jax.monitoring.register_event_duration_secs_listener(_count_compile_time)
+
+
+def _record_compile_time(item, phase):
+    start = _compile_seconds[0]
+    yield
+    item.user_properties.append((f"compile_s_{phase}", _compile_seconds[0] - start))
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_setup(item):
+    yield from _record_compile_time(item, "setup")
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_call(item):
+    yield from _record_compile_time(item, "call")
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_teardown(item):
+    yield from _record_compile_time(item, "teardown")
+
+
+_time_per_file = {}  # file: [wall s, compile s], on the controller (xdist sends the reports)
+
+
+def pytest_runtest_logreport(report):
+    wall_compile = _time_per_file.setdefault(report.nodeid.split("::")[0], [0.0, 0.0])
+    wall_compile[0] += report.duration
+    wall_compile[1] += dict(report.user_properties).get(f"compile_s_{report.when}", 0.0)
+
+
+def pytest_terminal_summary(terminalreporter):
+    if not _time_per_file:
+        return
+    rows = sorted(_time_per_file.items(), key=lambda kv: -kv[1][0])
+    total = [sum(v[i] for _, v in rows) for i in (0, 1)]
+    terminalreporter.section("time per file (worker-seconds; compile = lowering + XLA)")
+    for name, (wall, comp) in rows + [("total", total)]:
+        terminalreporter.write_line(f"{wall:8.1f} s  compile {comp:7.1f} s  {name}")
