@@ -5,8 +5,10 @@ import shutil
 import tempfile
 
 # The suite is compile-bound (~10 s a program on this CPU, the runs themselves short): with
-# XLA's CPU backend optimisation off, tests/test_tethered.py and tests/test_status.py run 25 %
-# and 22 % faster. It changes how fast the programs run, not what they compute (to rounding).
+# XLA's CPU backend optimisation off, the whole suite runs 14 % faster on 2 cores (compiling
+# 23 % faster, running 18 % slower; the per-file report below, against
+# XLA_FLAGS=--xla_backend_optimization_level=3, XLA's default). It changes how fast the
+# programs run, not what they compute (to rounding).
 # Set before JAX starts its backend; subprocesses inherit it. Users' programs keep XLA's
 # default.
 if "--xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
