@@ -344,7 +344,7 @@ GENERATORS = {
     "accuracy": (gen_accuracy, "15 min / 5 min quick"),
     "accuracy_box": (gen_accuracy_box, "60 min / 12 min quick"),
     "large_deflection": (gen_large_deflection, "15 min / 4 min quick"),
-    "sperm_number_map": (gen_sperm_number_map, "20 min / 5 min quick"),
+    "sperm_number_map": (gen_sperm_number_map, "over 60 min / 5 min quick"),
     "sperm_number_map_nonlocal": (gen_sperm_number_map_nonlocal, "60 min / 10 min quick"),
     "calibration": (gen_calibration, "25 min / 5 min quick"),
     "calibration_nonlocal": (gen_calibration_nonlocal, "60 min / 15 min quick"),
