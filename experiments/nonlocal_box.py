@@ -39,6 +39,16 @@ POINTS = [  # viscosity Pa s, frequency Hz, Young's modulus Pa, tail length m, m
 ]
 
 
+def speeds(runs):
+    """The mean speeds (m/s) of `runs` (resolution: Result) if every one is ok, else None."""
+    ok = all(r.status_name == "ok" for r in runs.values())
+    return {n: float(r.mean_speed) for n, r in runs.items()} if ok else None
+
+
+def change(u):
+    return f"{u[24] / u[48] - 1:+.2%}" if u else "-"
+
+
 def row(point, tail_model):
     mu, f, modulus, length, mode = point
     field = (rsj.PlanarField if mode == "planar" else rsj.HelicalField)(frequency=f)
@@ -48,18 +58,14 @@ def row(point, tail_model):
         for n in (24, 48)}
     rft = {n: rsj.simulate(robot, fluid, field, rsj.SimConfig(
         tail_model=tail_model, n_nodes=n, accuracy=None), throw=False) for n in (24, 48)}
-    u = {n: float(r.mean_speed) for n, r in runs.items()}
-    ok = all(r.status_name == "ok" for r in runs.values())
-    rft_ok = all(r.status_name == "ok" for r in rft.values())
-    change = f"{u[24] / u[48] - 1:+.2%}" if ok else "-"
-    rft_change = (f"{float(rft[24].mean_speed / rft[48].mean_speed) - 1:+.2%}" if rft_ok
-                  else "-")
-    ratio = f"{u[24] / float(rft[24].mean_speed):.3f}" if ok and rft_ok else "-"
-    speeds = f"{u[24] * 1e6:.4g} | {u[48] * 1e6:.4g}" if ok else "- | -"
+    u, u_rft = speeds(runs), speeds(rft)
+    ratio = f"{u[24] / u_rft[24]:.3f}" if u and u_rft else "-"
+    shown = f"{u[24] * 1e6:.4g} | {u[48] * 1e6:.4g}" if u else "- | -"
     sp = float(rsj.sperm_number(robot, fluid, f, mode))
     return (f"| {mu:g} | {f:g} | {modulus:.0e} | {length * 1e6:.0f} | {mode} | {sp:.1f} | "
-            f"{tail_model} | {runs[24].status_name}, {runs[48].status_name} | {speeds} | "
-            f"{change} | {rft[24].status_name}, {rft[48].status_name} | {rft_change} | {ratio} |")
+            f"{tail_model} | {runs[24].status_name}, {runs[48].status_name} | {shown} | "
+            f"{change(u)} | {rft[24].status_name}, {rft[48].status_name} | {change(u_rft)} | "
+            f"{ratio} |")
 
 
 def main(argv=None):
