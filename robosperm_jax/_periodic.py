@@ -62,7 +62,8 @@ class PeriodicOrbit(eqx.Module):
     - `tol`: the fixed point's residual max |Phi(z) - z| in scaled units (tail lengths,
       radians; the BDF increments count unscaled, since they are slaved to the shape) at
       which it counts as converged. Default 1e-8 in float64; float32 uses max(tol, 3e-4),
-      its rounding floor (the step's solve leaves ~1e-4 of noise in the shape).
+      its rounding floor (the step's solve leaves ~1e-4 of noise in the shape), for the
+      solve, and max(tol, 1e-3) for the reported period's own residual (`acceptance`).
     - `max_iterations`: periods of Anderson iteration before the status says `not_converged`.
       Default 60.
     - `memory`: Anderson's history length. Default 6.
@@ -93,12 +94,29 @@ class PeriodicOrbit(eqx.Module):
     fallback: bool = eqx.field(default=True, static=True)
 
     def tolerance(self, dtype):
+        """The residual at which the solve stops (`tol`, at least the float32 floor)."""
         return max(self.tol, FLOAT32_FLOOR) if jnp.dtype(dtype) == jnp.float32 else self.tol
+
+    def acceptance(self, dtype):
+        """The residual at which the reported period counts as converged: `tolerance`, and
+        in float32 at least `FLOAT32_ACCEPT`. That period is integrated again from the solved
+        state by another part of the compiled program, and in float32 its rounding differs
+        from the solve's by as much as the floor itself."""
+        if jnp.dtype(dtype) == jnp.float32:
+            return max(self.tol, FLOAT32_ACCEPT)
+        return self.tol
 
 
 # float32's rounding floor of the residual: the period map's tail shape is reproducible to
-# ~1e-4 (tail lengths) there, measured at the default robot and resolution.
+# ~1e-4 (tail lengths) there, measured at the default robot and resolution. Measured at 12
+# nodes, 64 steps per period (planar and helical; 0.1, 1, 5 Pa s; 1-8 Hz), the residual of
+# the converged float32 orbit is noise between 1e-5 and 4e-4 from one period to the next,
+# and the speed within 1e-3 of float64's. The reported period's residual was between 4e-4
+# and 6e-4 (rejected at 4e-4, accepted at 6e-4) where the solve had stopped at 2.2e-4
+# (helical, 1 Pa s, 1 Hz, XLA's CPU fusion emitters off): the acceptance has a margin of
+# about 2 over that.
 FLOAT32_FLOOR = 3e-4
+FLOAT32_ACCEPT = 1e-3
 
 
 class Transient(eqx.Module):

@@ -311,7 +311,7 @@ def steady_run(step, state, config, n_transient, field, make_step=None, theta=No
     z0 = _periodic.pack(stop(start), stop(rot_ref), steps)
     weights = _periodic.residual_weights(start.phi.size, steps, z0.dtype)
     residual = jnp.max(jnp.abs(weights * (_periodic.pack(canon, stop(rot_ref), steps) - z0)))
-    tol = orbit.tolerance(state.x.dtype)
+    tol = orbit.acceptance(state.x.dtype)
     # A field gradient makes the forces depend on the position: the motion does not repeat.
     gradient_free = jnp.all(jnp.asarray(getattr(field, "gradient", 0.0)) == 0)
     # Judged on the residual of the start of the cycles actually reported.
