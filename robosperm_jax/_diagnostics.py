@@ -36,7 +36,8 @@ def first_harmonic(signal, n_per_cycle):
     """Complex first-harmonic amplitude of `signal` (T, ...) sampled n_per_cycle per period
     over whole periods: signal ~ Re(A exp(2 pi i t / period))."""
     n = signal.shape[0]
-    phase = 2 * jnp.pi * jnp.arange(n) / n_per_cycle
+    # In the signal's precision: float32 inputs in a float64 session stay complex64.
+    phase = 2 * jnp.pi * jnp.arange(n, dtype=signal.dtype) / n_per_cycle
     basis = jnp.exp(-1j * phase)
     return 2.0 * jnp.tensordot(basis, signal, axes=(0, 0)) / n
 
@@ -52,7 +53,7 @@ def wave_fit(lateral, arclength, n_per_cycle):
     Returns (amplitude, wavelength) in the units of the inputs.
     """
     a = first_harmonic(lateral, n_per_cycle)  # (N, 2) complex
-    wt = jnp.linspace(0, 2 * jnp.pi, 65)[:-1]
+    wt = jnp.linspace(0, 2 * jnp.pi, 65, dtype=lateral.dtype)[:-1]
     env = jnp.abs(jnp.real(a[None, :, :] * jnp.exp(1j * wt)[:, None, None]))
     envelope = jnp.max(jnp.linalg.norm(env, axis=-1), axis=0)
     axis = jnp.argmax(jnp.sum(jnp.abs(a) ** 2, axis=0))

@@ -209,3 +209,9 @@ def test_float32_orbit_matches_float64():
     u32 = rsj.mean_speed(to32(robot), to32(fluid), to32(field), cfg)
     assert u32.dtype == jnp.float32
     assert abs(float(u32) / u64 - 1) < 2e-3
+    # The whole Result too (its wave fit kept float32 inputs' precision), in this float64
+    # session.
+    r64 = rsj.simulate(robot, fluid, field, cfg)
+    r32 = rsj.simulate(to32(robot), to32(fluid), to32(field), cfg)
+    assert r32.mean_speed.dtype == r32.wave_amplitude.dtype == jnp.float32
+    assert abs(float(r32.wave_amplitude) / float(r64.wave_amplitude) - 1) < 2e-3
