@@ -181,6 +181,15 @@ def stroke_speed(robot, fluid, times: Float[Array, " S"], tail_shapes: Float[Arr
     if n_samples < _STENCIL or n_nodes < 3:
         raise ValueError(f"stroke_speed needs at least {_STENCIL} samples and 3 nodes, got "
                          f"{n_samples} and {n_nodes}")
+    return _stroke_speed(robot, fluid, times, shapes, orientation, hydrodynamics, head_model,
+                         bool(gravity))
+
+
+# One compiled program per stroke size and options: run op by op, its hundred-odd operations
+# would each be compiled by themselves on a first call.
+@eqx.filter_jit
+def _stroke_speed(robot, fluid, times, shapes, orientation, hydrodynamics, head_model, gravity):
+    n_samples = shapes.shape[0]
     period = times[-1] - times[0]
     dt = period / (n_samples - 1)
     deriv = jnp.asarray(time_derivative_matrix(n_samples), times.dtype) / dt
