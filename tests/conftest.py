@@ -4,16 +4,19 @@ import os
 import shutil
 import tempfile
 
-# The suite is compile-bound (~10 s a program on this CPU, the runs themselves short): with
-# XLA's CPU backend optimisation off, the whole suite runs 14 % faster on 2 cores (compiling
-# 23 % faster, running 18 % slower; the per-file report below, against
-# XLA_FLAGS=--xla_backend_optimization_level=3, XLA's default). It changes how fast the
-# programs run, not what they compute (to rounding).
-# Set before JAX starts its backend; subprocesses inherit it. Users' programs keep XLA's
-# default.
-if "--xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
-    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "")
-                               + " --xla_backend_optimization_level=0").strip()
+# The suite is compile-bound (~10 s a program on this CPU, the runs themselves short). Two XLA
+# CPU flags make compiling cheaper; they change how fast the programs run, not what they
+# compute (to rounding), measured on the whole suite on 2 cores (the per-file report below):
+# - backend optimisation off: 14 % faster (compiling 23 % faster, running 18 % slower,
+#   against --xla_backend_optimization_level=3, XLA's default);
+# - on top of it, the older loop emitters instead of the fusion emitters: 1051 s -> 688 s,
+#   compiling 1382 -> 778 worker-s (a period map's program compiles in half the time).
+# Set before JAX starts its backend; subprocesses inherit them. A flag already in XLA_FLAGS
+# is kept. Users' programs keep XLA's defaults.
+for _flag, _value in (("--xla_backend_optimization_level", "0"),
+                      ("--xla_cpu_use_fusion_emitters", "false")):
+    if _flag not in os.environ.get("XLA_FLAGS", ""):
+        os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + f" {_flag}={_value}").strip()
 
 import jax  # noqa: E402
 import pytest  # noqa: E402

@@ -1,5 +1,6 @@
 """Small shared fixtures of the physics tests."""
 
+import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 
@@ -54,5 +55,8 @@ class Mirrored(_Derived):
 def tail_point_rates(shape, rate, method):
     """The node rates (N, 3) m/s at the tail's force points of `robot_mobility` for `method`
     (a `Nonlocal`): `stroke_speed`'s own map (`_nonlocal._tail_line`)."""
-    return np.asarray(_tail_line(jnp.asarray(shape)[None], jnp.asarray(rate)[None], 0.0,
-                                 method, 1.0)[1][0])
+    return np.asarray(_tail_line_compiled(jnp.asarray(shape)[None], jnp.asarray(rate)[None],
+                                          0.0, method, 1.0)[1][0])
+
+
+_tail_line_compiled = eqx.filter_jit(_tail_line)

@@ -1,5 +1,7 @@
 """The O(n) block tridiagonal step solve (`_banded`) against the dense one it replaces."""
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -17,6 +19,7 @@ def test_spd_inverse_matches_lapack():
                                atol=1e-11)
 
 
+@functools.partial(jax.jit, static_argnums=(0, 1))
 def _random_block_tridiagonal(nb, b, key):
     m = jax.random.normal(key, (nb * b, nb * b))
     near = jnp.abs(jnp.arange(nb * b)[:, None] // b - jnp.arange(nb * b)[None, :] // b) <= 1
@@ -34,7 +37,7 @@ def test_block_tridiagonal_solve_matches_a_dense_solve(nb):
     b = 4
     a, diag, sub = _random_block_tridiagonal(nb, b, jax.random.PRNGKey(nb))
     rhs = jax.random.normal(jax.random.PRNGKey(2), (nb, b, 3))
-    x = _banded.block_tridiagonal_solve(diag, sub, rhs)
+    x = jax.jit(_banded.block_tridiagonal_solve)(diag, sub, rhs)
     np.testing.assert_allclose(x.reshape(-1, 3), jnp.linalg.solve(a, rhs.reshape(-1, 3)),
                                rtol=1e-11, atol=1e-12)
 

@@ -4,6 +4,7 @@ dissipation, convergence, and the Stokes invariances of `stroke_speed(hydrodynam
 
 import functools
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -59,8 +60,12 @@ def exact_head(robot):
     return np.array([float(d_x), float(d_yz), float(n_x), float(n_yz)])
 
 
+# Compiled once per resolution (op by op, each of its operations would compile by itself).
+_head_surface_resistance = eqx.filter_jit(head_surface_resistance)
+
+
 def surface_head(robot, n):
-    r = np.asarray(head_surface_resistance(robot, FLUID, n))
+    r = np.asarray(_head_surface_resistance(robot, FLUID, n))
     return np.array([r[0, 0], 0.5 * (r[1, 1] + r[2, 2]), r[3, 3], 0.5 * (r[4, 4] + r[5, 5])])
 
 

@@ -5,6 +5,7 @@ tests/test_nonlocal.py), and a simulated stroke that `stroke_speed` swims at the
 
 import dataclasses
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -298,15 +299,15 @@ def test_the_head_in_its_rigid_modes_is_close_to_the_full_surface_solve():
                                                jnp.asarray(rate[None]), method)
     v_full = np.linalg.solve(np.asarray(full[0]), np.asarray(load[0]))
     # The reduced solve, from the same blocks: A^-1 replaced by T R_h^-1 T^T.
-    modes = _nonlocal.head_modes(ROBOT, jnp.float64, method.head_points)
-    m, points = _nonlocal.robot_mobility(ROBOT, FLUID, jnp.asarray(shape), method)
+    modes = eqx.filter_jit(_nonlocal.head_modes)(ROBOT, jnp.float64, method.head_points)
+    m, points = eqx.filter_jit(_nonlocal.robot_mobility)(ROBOT, FLUID, jnp.asarray(shape), method)
     m = np.asarray(m) * ROBOT.tail_length  # unit viscosity, tail lengths
     nh = method.head_points
     b, c = m[:3 * nh, 3 * nh:], m[3 * nh:, 3 * nh:]
     t = np.asarray(modes.tractions).reshape(-1, 6)
     r_h = np.asarray(modes.resistance)
     k = b.T @ t  # the head's mode flows at the tail's points
-    rigid = np.asarray(_nonlocal.rigid_modes(jnp.asarray(points[nh:] / ROBOT.tail_length)))
+    rigid = np.asarray(jax.jit(_nonlocal.rigid_modes)(jnp.asarray(points[nh:]) / ROBOT.tail_length))
     u_def = tail_point_rates(shape, rate, method).ravel() / ROBOT.tail_length  # per second
     schur = c - k @ np.linalg.solve(r_h, k.T)
     w = rigid - k

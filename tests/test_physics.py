@@ -1,5 +1,6 @@
 """Physics of the model: balances, the scallop theorem, symmetries, the small-angle limit."""
 
+import functools
 import os
 import subprocess
 import sys
@@ -36,7 +37,7 @@ def test_force_torque_and_lateral_balance_at_every_step():
         return jnp.stack(_model.balance_residuals(s, field, grid, elastic, phi_i, rot_i, x_i,
                                                   t_i, vel))
 
-    r = jax.vmap(residual)(phi, res.orientation, x, t)
+    r = jax.jit(jax.vmap(residual))(phi, res.orientation, x, t)
     assert r.shape == (65, 3)
     assert float(jnp.max(jnp.abs(phi))) > 1e-2  # the tail is really bent
     assert float(jnp.max(r)) < 1e-10
@@ -131,8 +132,9 @@ def test_implicit_step_satisfies_the_balance_at_the_new_state_to_second_order():
     s = _model.scale(robot, GRAVITY_OFF, field)
     grid = _model.Grid.make(16, jnp.float64)
     elastic = _model.elastic_operator(s, grid)
-    errors = []
-    for steps in (128, 256, 512):
+
+    @functools.partial(jax.jit, static_argnums=0)
+    def velocity_error(steps):
         dt = 1.0 / steps
         step = _integrate.make_step(s, field, grid, elastic, dt)
         state = _integrate.initial_state(field, 15, jnp.float64)
@@ -141,8 +143,9 @@ def test_implicit_step_satisfies_the_balance_at_the_new_state_to_second_order():
                                         3 * (steps // 2) * dt)
         xi = jnp.concatenate([state.velocity, state.angular_velocity])
         ref = jnp.concatenate([exact.velocity, exact.angular_velocity])
-        errors.append(float(jnp.max(jnp.abs(xi - ref)) / jnp.max(jnp.abs(ref))))
-    errors = np.array(errors)
+        return jnp.max(jnp.abs(xi - ref)) / jnp.max(jnp.abs(ref))
+
+    errors = np.array([float(velocity_error(steps)) for steps in (128, 256, 512)])
     assert errors[0] < 0.05  # measured 1.7e-2, 3.7e-3, 8.5e-4
     assert np.all(np.log2(errors[:-1] / errors[1:]) > 1.8), errors
 

@@ -67,14 +67,14 @@ def _newton_parts(n_links):
 def _rod_static_tip(n_links, alpha):
     """The discrete rod's equilibrium under the tip load, by Newton on its potential energy."""
     grad, hess = _newton_parts(n_links)
-    psi = jnp.zeros((n_links, 2))
+    psi = np.zeros((n_links, 2))
     for _ in range(50):
-        d = jnp.linalg.solve(hess(psi, alpha).reshape(2 * n_links, -1),
-                             -grad(psi, alpha).reshape(-1))
+        d = np.linalg.solve(np.asarray(hess(psi, alpha)).reshape(2 * n_links, -1),
+                            -np.asarray(grad(psi, alpha)).reshape(-1))
         psi = psi + d.reshape(n_links, 2)
-        if float(jnp.max(jnp.abs(d))) < 1e-12:
+        if np.max(np.abs(d)) < 1e-12:
             break
-    tip = _rod.nodes(psi)[-1]
+    tip = np.asarray(jax.jit(_rod.nodes)(psi))[-1]
     return -float(tip[0]), float(tip[1])
 
 
@@ -107,7 +107,7 @@ def test_dissipation_matrix_matches_brute_force_quadrature():
     s, _ = _scaled()
     m = 15
     psi = _random_bent(jax.random.PRNGKey(0), m)
-    r_tail, _, _ = _rod.resistance(s, psi)
+    r_tail, _, _ = jax.jit(_rod.resistance)(s, psi)
     gauss, gw = np.polynomial.legendre.leggauss(3)
 
     def power(xi):  # the tail's dissipation integral of u . K u over every link, by Gauss
@@ -129,8 +129,8 @@ def test_bending_gradient_and_hessian_are_those_of_the_energy():
     robot = rsj.Robot(stiffness_profile=(0.3, -0.2))
     s, grid = _scaled(robot=robot)
     psi = _random_bent(jax.random.PRNGKey(1), 15, 0.8)
-    grad, hess = _rod.bending_gradient_hessian(s, grid, psi)
-    energy = lambda p: _rod.bending_energy(s, grid, p)  # noqa: E731
+    grad, hess = jax.jit(_rod.bending_gradient_hessian)(s, grid, psi)
+    energy = jax.jit(lambda p: _rod.bending_energy(s, grid, p))
     np.testing.assert_allclose(grad, jax.jit(jax.grad(energy))(psi), rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(hess, jax.jit(jax.hessian(energy))(psi).reshape(30, 30),
                                rtol=1e-10,
