@@ -361,6 +361,7 @@ GENERATORS = {
     "bench_orbit": (bench("bench_orbit", ["--grid"], ["--repeats", "1"]), "20 min"),
     "bench_throughput": (bench("bench_throughput", []), "5 min"),
     "bench_profile": (bench("bench_profile", []), "3 min"),
+    "bench_compile": (bench("bench_compile", []), "6 min"),
     "bench_batch": (bench("bench_batch", [], ["--batches", "1,8,64", "--repeats", "3"]),
                     "4 min / 2 min quick"),
     "bench_baselines": (bench("bench_baselines", [], ["--quick"]), "15 min / 3 min quick"),
