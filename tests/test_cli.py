@@ -6,6 +6,8 @@ import sys
 
 import pytest
 
+from robosperm_jax.cli import main
+
 TINY = ["--nodes", "12", "--steps-per-cycle", "64", "--cycles", "1", "--transient", "2"]
 
 
@@ -34,11 +36,16 @@ def test_help_lists_every_command_and_flag_units():
     ["sweep"],
     ["teleport"],
 ])
-def test_bad_arguments_give_one_line_and_status_2(args):
-    r = robosperm(*args)
-    assert r.returncode == 2, r.stderr
-    lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and "error" in lines[0] and "Traceback" not in r.stderr
+def test_bad_arguments_give_one_line_and_status_2(args, capsys):
+    # In this process (the entry point's own process is the other tests'): no traceback means
+    # no exception escapes `main`.
+    try:
+        code = main(args)
+    except SystemExit as stop:
+        code = stop.code
+    assert code == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and "error" in lines[0]
 
 
 def test_simulate_prints_and_saves(tmp_path):
