@@ -1,5 +1,7 @@
 """Batching shared by sweeps and design grids: points grouped by the transient they need (a
-static scan length), cut into chunks padded to a few batch shapes."""
+`Transient` run's scan length; for the engine a warm-up loop count, which one compiled
+program serves, grouped so that no point of a batch waits for a longer warm-up), cut into
+chunks padded to a few batch shapes."""
 
 import bisect
 

@@ -6,10 +6,11 @@ lives in a box [lo, hi] and is optimised through the smooth reparameterisation
     x = exp(log lo + (log hi - log lo) sigmoid(u)),  u unconstrained,
 so every step of the optimiser is inside the box and the step sizes are relative.
 
-The transient before averaging is a static scan length. With `SimConfig(n_transient=None)` it
-is chosen at every iterate from `transient_cycles` (concrete values), rounded up to one of a
-few `TRANSIENT_BUCKETS`, and shortened during a run only when a four times shorter one will
-do, so the gradient recompiles rarely and the objective does not flicker between two.
+With `SimConfig(n_transient=None)` the transient before averaging (a `Transient` run's, a
+static scan length) or the engine's warm-up is chosen at every iterate from the physics
+(concrete values), rounded up to one of a few `TRANSIENT_BUCKETS`, and shortened during a run
+only when a four times shorter one will do, so the gradient recompiles rarely and the
+objective does not flicker between two.
 """
 
 import dataclasses
@@ -473,7 +474,9 @@ def evaluate_designs(
         if starts is not None:
             starts = jax.tree_util.tree_map(
                 lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], len(padded) - k, 0)]), starts)
-        out = _batched_runs(vals, starts, robot, fluid, field, n_transient=n, config=cfg)
+        orbit = uses_orbit(field, cfg)
+        out = _batched_runs(vals, starts, robot, fluid, field, n_transient=None if orbit else n,
+                            config=cfg, warmup=jnp.asarray(n, jnp.int32) if orbit else None)
         return jax.tree_util.tree_map(lambda a: np.asarray(a)[:k], out)
 
     speed = np.full(m, np.nan)
@@ -511,10 +514,13 @@ def evaluate_designs(
             "n_nodes": nodes, "steps_per_cycle": steps}
 
 
-# Compiled once per static configuration (transient, resolution) and batch shape, and reused
-# by every `evaluate_designs` call with it; `starts` None: from rest.
+# Compiled once per static configuration (resolution; the transient of a `Transient` run) and
+# batch shape, and reused by every `evaluate_designs` call with it; `starts` None: from rest.
+# The engine's warm-up length is the traced `warmup` (`warmup_argument`).
 @functools.partial(jax.jit, static_argnames=("n_transient", "config"))
-def _batched_runs(vals, starts, robot, fluid, field, n_transient, config):
+def _batched_runs(vals, starts, robot, fluid, field, n_transient, config, warmup=None):
+    n_transient = n_transient if warmup is None else warmup
+
     def one(v, start):
         r, f = apply_design(robot, field, v)
         out = _run(r, fluid, f, config, n_transient, full=False, start=start)

@@ -13,7 +13,7 @@ from . import _accuracy, _periodic, _rod
 from ._diagnostics import wave_fit
 from ._fields import SwitchingField
 from ._hydro import head_resistance, rft_coefficients
-from ._integrate import State, initial_state, make_step, scan_steps
+from ._integrate import State, deflection_monitor, initial_state, make_step, scan_steps
 from ._model import Grid, elastic_operator, scale
 from ._nonlocal import head_modes
 from ._params import SimConfig
@@ -263,15 +263,49 @@ def scan_run(step, state, config, n_transient):
     """The transient (not saved: a per-block deflection monitor instead), then the averaged
     cycles, saved `shapes_per_cycle` times per period together with their starting state."""
     inner = config.steps_per_cycle // config.shapes_per_cycle
-    monitor = jnp.zeros(0, state.x.dtype)
+    monitor = _no_monitor(state)
     if n_transient > 0:
-        state, monitor = scan_steps(step, state, 0, n_transient * config.shapes_per_cycle,
-                                    inner, save=False)
+        state, values = scan_steps(step, state, 0, n_transient * config.shapes_per_cycle,
+                                   inner, save=False)
+        monitor = (values, jnp.arange(1, values.shape[0] + 1))
     _, saved = scan_steps(step, state, n_transient * config.steps_per_cycle,
                           config.averaged_cycles(False) * config.shapes_per_cycle, inner,
                           save=True)
     saved = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[None], b]), state, saved)
     return monitor, saved
+
+
+def _no_monitor(state):
+    """The deflection monitor of no transient: (values (0,), block numbers (0,))."""
+    return jnp.zeros(0, state.x.dtype), jnp.zeros(0, jnp.int32)
+
+
+def warm_up(step, state, n_periods, shapes, inner):
+    """`n_periods` periods from `state` in blocks of `inner` steps, `shapes` blocks a period:
+    the engine's warm-up. `n_periods` may be traced, so that one compiled program serves every
+    warm-up length (a loop, not a scan: `step` must carry no derivatives, the warm-up is not
+    differentiated). Returns the end state and the deflection monitor's verdict, (values (1,),
+    block numbers (1,)): the first block whose `deflection_monitor` ran away (value inf), or
+    0 at block 1 if none did (the checks of `_status_checks`)."""
+
+    def block(i, carry):
+        st, first = carry
+        st, _ = jax.lax.scan(lambda c, k: (step(c, k), None), st, i * inner + jnp.arange(inner))
+        bad = ~(deflection_monitor(st) <= RUNAWAY_DEFLECTION)  # NaN counts as runaway
+        return st, jnp.where((first < 0) & bad, i, first)
+
+    n_blocks = jnp.asarray(n_periods, jnp.int32) * shapes
+    state, first = jax.lax.fori_loop(0, n_blocks, block, (state, jnp.asarray(-1, jnp.int32)))
+    ran_away = first >= 0
+    values = jnp.where(ran_away, jnp.inf, 0.0).astype(state.x.dtype)[None]
+    return state, (values, jnp.where(ran_away, first + 1, 1)[None])
+
+
+def warmup_argument(field, config, n_transient):
+    """`n_transient` as a compiled program that calls `_run` should take it: an array (a
+    traced argument, one program for every warm-up length) where the engine runs, the Python
+    int (a static scan length) for a `Transient` run."""
+    return jnp.asarray(n_transient, jnp.int32) if uses_orbit(field, config) else n_transient
 
 
 def uses_orbit(field, config):
@@ -285,21 +319,25 @@ def steady_run(step, state, config, n_transient, field, make_step=None, theta=No
     """The warm-up or transient, then the averaged cycles: `scan_run`, or with the engine
     (`uses_orbit`) the warm-up, the periodic orbit's solve and its cycles.
 
-    Returns (monitor of the warm-up, saved states (S, ...), orbit) with orbit None for a
-    transient run, else a dict of the solve's `residual`, `iterations`, `converged` and the
-    `roll` angle per period (rad). `make_step(theta)`: builds `step` from the
-    parameters `theta` (`_periodic.solve_orbit`)."""
+    Returns (monitor of the warm-up or transient: (values, block numbers), saved states
+    (S, ...), orbit) with orbit None for a transient run, else a dict of the solve's
+    `residual`, `iterations`, `converged` and the `roll` angle per period (rad).
+    `make_step(theta)`: builds `step` from the parameters `theta` (`_periodic.solve_orbit`).
+    With the engine, `n_transient` (the warm-up) may be traced (`warm_up`)."""
     if not uses_orbit(field, config):
         monitor, saved = scan_run(step, state, config, n_transient)
         return monitor, saved, None
     orbit = config.steady_state
     inner = config.steps_per_cycle // config.shapes_per_cycle
     steps, shapes = config.steps_per_cycle, config.shapes_per_cycle
-    monitor = jnp.zeros(0, state.x.dtype)
+    monitor = _no_monitor(state)
     if start is not None:
         state = jax.tree_util.tree_map(lambda a, b: jnp.asarray(a, b.dtype), start, state)
-    elif n_transient > 0:
-        state, monitor = scan_steps(step, state, 0, n_transient * shapes, inner, save=False)
+    elif not (isinstance(n_transient, int) and n_transient == 0):
+        # The warm-up only starts the solve (its end is not differentiated): its step is built
+        # from the parameters without their derivatives.
+        fixed = make_step(jax.tree_util.tree_map(jax.lax.stop_gradient, theta))
+        state, monitor = warm_up(fixed, state, n_transient, shapes, inner)
     start, sol, rot_ref = _periodic.solve_orbit(make_step, theta, state, steps, shapes, orbit)
     # Step indices from one period on: every step is full order, the field's phase from 0.
     _, saved = scan_steps(step, start, steps, config.averaged_cycles(True) * shapes, inner,
@@ -323,14 +361,26 @@ def steady_run(step, state, config, n_transient, field, make_step=None, theta=No
 def _run(robot, fluid, field, config, n_transient, full=True, start=None):
     """One run at `config`'s resolution (no error control): a `Result` (`full`) or an
     `Outcome`. Compiled once per resolution and options: the accuracy target, which does not
-    enter the run, is dropped from the compile key. Concrete parameters are checked here, so
-    that the program carries no runtime check (nor its host callback, which would keep it
-    out of JAX's persistent compilation cache); traced ones inside it (`_guarded`)."""
+    enter the run, is dropped from the compile key, and so is the engine's warm-up length,
+    passed as an array (the transient of a `Transient` run is a scan length, static).
+    Concrete parameters are checked here, so that the program carries no runtime check (nor
+    its host callback, which would keep it out of JAX's persistent compilation cache); traced
+    ones inside it (`_guarded`)."""
     concrete = _accuracy.concrete((robot, fluid, field))
     if concrete:
         _check_concrete(robot, fluid, field)
-    return _run_program(robot, fluid, field, dataclasses.replace(config, accuracy=None),
-                        n_transient, full=full, start=start, guard=not concrete)
+    config = dataclasses.replace(config, accuracy=None)
+    if not uses_orbit(field, config):
+        return _run_program(robot, fluid, field, config, n_transient, full=full, start=start,
+                            guard=not concrete)
+    # How the warm-up's length was chosen is not part of the program either.
+    config = dataclasses.replace(config, n_transient=None, steady_state=dataclasses.replace(
+        config.steady_state, warmup=None, warmup_decay=_periodic.PeriodicOrbit.warmup_decay))
+    out = _run_program(robot, fluid, field, config, None, full=full, start=start,
+                       guard=not concrete, warmup=jnp.asarray(n_transient, jnp.int32))
+    if full and isinstance(n_transient, (int, np.integer)):
+        out = dataclasses.replace(out, n_transient=int(n_transient))
+    return out
 
 
 def _check_concrete(robot, fluid, field):
@@ -349,7 +399,13 @@ def _check_concrete(robot, fluid, field):
 
 
 @functools.partial(jax.jit, static_argnames=("config", "n_transient", "full", "guard"))
-def _run_program(robot, fluid, field, config, n_transient, full=True, start=None, guard=True):
+def _run_program(robot, fluid, field, config, n_transient, full=True, start=None, guard=True,
+                 warmup=None):
+    """`_run`'s program: `n_transient` (static) for a transient run; for the engine None, with
+    the warm-up's length `warmup` (traced; `Result.n_transient` is then -1, which `_run`
+    replaces by the concrete value)."""
+    recorded = -1 if warmup is not None else n_transient
+    n_transient = warmup if warmup is not None else n_transient
     if guard:
         robot, fluid, field = _guarded(robot, fluid, field)
     dtype = jnp.result_type(robot.tail_length, fluid.viscosity, field.frequency, float)
@@ -410,7 +466,7 @@ def _run_program(robot, fluid, field, config, n_transient, full=True, start=None
         orbit_state=orbit_state,
         speed_error=jnp.asarray(jnp.nan, dtype), speed_error_time=jnp.asarray(jnp.nan, dtype),
         speed_error_space=jnp.asarray(jnp.nan, dtype),
-        n_transient=n_transient, n_nodes=config.n_nodes, steps_per_cycle=config.steps_per_cycle,
+        n_transient=recorded, n_nodes=config.n_nodes, steps_per_cycle=config.steps_per_cycle,
     )
 
 
@@ -424,7 +480,8 @@ def _status_checks(s, field, grid, config, saved, monitor, times, value, cycle_v
     stop = jax.lax.stop_gradient
     saved, value, cycle_values = stop(saved), stop(value), stop(cycle_values)
     k = config.shapes_per_cycle
-    t_transient = (jnp.arange(monitor.shape[0]) + 1) * s.period / k
+    monitor, blocks = monitor
+    t_transient = blocks * s.period / k
     phi_max = jnp.max(jnp.abs(saved.phi), axis=(1, 2)) + 0.0 * jnp.sum(saved.x, axis=1)
     runaway = lambda m: ~(m <= RUNAWAY_DEFLECTION)  # noqa: E731  (NaN counts as runaway)
     rod = config.tail_model == "rod"

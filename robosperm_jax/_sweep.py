@@ -2,10 +2,12 @@
 
 `sweep` evaluates the mean speed and chosen diagnostics over the Cartesian product of any
 parameters (Robot fields, Fluid fields, field fields, and a `mode` axis over named fields),
-with `jax.vmap` in chunks, grouped by the transient each point needs (a static scan length),
-and sharded over all JAX devices when there are several. With `path`, the Dataset is written
-to netCDF (atomically) after every chunk, and a sweep started again with the same arguments
-resumes from the points already saved.
+with `jax.vmap` in chunks, grouped by the transient each point needs (so that no point of a
+chunk waits for a longer one; the engine's warm-up length is a traced loop count, so one
+compiled program serves every group, a `Transient` run's is a scan length), and sharded
+over all JAX devices when there are several. With `path`, the Dataset is written to netCDF
+(atomically) after every chunk, and a sweep started again with the same arguments resumes
+from the points already saved.
 """
 
 import dataclasses
@@ -28,7 +30,7 @@ from ._fields import AbstractField, HelicalField
 from ._integrate import initial_state
 from ._io import atomic_write
 from ._params import Fluid, Robot, SimConfig
-from ._simulate import _run, _settle, uses_orbit
+from ._simulate import _run, _settle, uses_orbit, warmup_argument
 from ._status import Status
 
 # Diagnostics of `Result` a sweep can store: name -> (unit, description).
@@ -211,8 +213,10 @@ def sweep(
         batch = _shard({k: np.array([point_values(p)[k] for p in padded]) for k in names}, ndev)
         starts = jnp.asarray(np.stack([orbit_state[_before(p, cont)] if continued
                                        else orbit_state[p] for p in padded]))
-        out = _chunk_program(robot, fluid, fields[mode_names[m]], config, batch, starts, n,
-                             continued, full, tuple(computed), mask_failures)
+        field = fields[mode_names[m]]
+        out = _chunk_program(robot, fluid, field, config, batch, starts,
+                             warmup_argument(field, config, n), continued, full,
+                             tuple(computed), mask_failures)
         out = {d: np.asarray(v)[:len(part)] for d, v in out.items()}
         fresh = [p for i, p in enumerate(part) if out["status"][i] == Status.ok]
         for i, p in enumerate(part):
@@ -325,9 +329,9 @@ def sweep(
 
 
 # The vmapped point programs, at module level so that a sweep called again with the same
-# static arguments (the resolution, the transient, the modules' Python numbers) reuses the
-# compiled program instead of tracing a fresh closure: `eqx.filter_jit` keys its cache on
-# everything that is not an array.
+# static arguments (the resolution, a `Transient` run's transient, the modules' Python
+# numbers) reuses the compiled program instead of tracing a fresh closure: `eqx.filter_jit`
+# keys its cache on everything that is not an array.
 @eqx.filter_jit
 def _chunk_program(robot, fluid, field, config, batch, starts, n, continued, full, computed,
                    mask_failures):

@@ -10,7 +10,7 @@ import pytest
 import robosperm_jax as rsj
 from robosperm_jax import _periodic
 from robosperm_jax._integrate import initial_state, scan_steps
-from robosperm_jax._simulate import _run, orbit_warmup, tail_setup
+from robosperm_jax._simulate import _run, _run_program, orbit_warmup, tail_setup
 
 # Coarse, so that the long reference transients stay cheap; the engine is tight.
 TIGHT = rsj.PeriodicOrbit(tol=1e-11, max_iterations=120)
@@ -180,6 +180,22 @@ def test_vmap_converges_per_point():
         single = rsj.mean_speed(rsj.Robot(), rsj.Fluid(viscosity=5.0),
                                 rsj.PlanarField(frequency=f), cfg)
         assert abs(float(batched[i]) / float(single) - 1) < 1e-9
+
+
+def test_one_compiled_program_serves_every_warmup_length():
+    # The warm-up is a loop whose length is an argument, not a compile key: runs that differ
+    # only in it share one program, and each reports its own warm-up and its own time.
+    robot, fluid, field = _case("planar", 1.0, 1.0)
+    before = _run_program._cache_size()
+    r4 = rsj.simulate(robot, fluid, field, rsj.SimConfig(**BASE, n_transient=4))
+    r8 = rsj.simulate(robot, fluid, field, rsj.SimConfig(**BASE, n_transient=8))
+    assert _run_program._cache_size() - before <= 1
+    assert (r4.n_transient, r8.n_transient) == (4, 8)
+    period = 1.0 / float(field.frequency)
+    for r, n in ((r4, 4), (r8, 8)):
+        assert float(r.transient_time) == pytest.approx((n + int(r.orbit_iterations)) * period)
+    # The same orbit from either warm-up (each solve stops below 1e-8 of residual).
+    np.testing.assert_allclose(float(r8.mean_speed), float(r4.mean_speed), rtol=1e-7)
 
 
 def test_unconverged_orbit_is_a_status_not_a_number():
