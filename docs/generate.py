@@ -346,7 +346,7 @@ GENERATORS = {
     "large_deflection": (gen_large_deflection, "15 min / 4 min quick"),
     "sperm_number_map": (gen_sperm_number_map, "over 60 min / 5 min quick"),
     "sperm_number_map_nonlocal": (gen_sperm_number_map_nonlocal, "60 min / 10 min quick"),
-    "calibration": (gen_calibration, "25 min / 5 min quick"),
+    "calibration": (gen_calibration, "over 90 min / 5 min quick"),
     "calibration_nonlocal": (gen_calibration_nonlocal, "60 min / 15 min quick"),
     "beyond": (gen_beyond, "10 min / 2 min quick"),
     "design_models": (gen_design_models, "40 min / 10 min quick"),
