@@ -30,7 +30,7 @@ from . import _accuracy
 from ._batch import chunks, transient_for
 from ._io import atomic_write
 from ._params import Robot, SimConfig
-from ._simulate import _run, uses_orbit
+from ._simulate import _run, transient_arguments, uses_orbit
 from ._status import Status
 
 # The physical box (SI units).
@@ -474,9 +474,9 @@ def evaluate_designs(
         if starts is not None:
             starts = jax.tree_util.tree_map(
                 lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], len(padded) - k, 0)]), starts)
-        orbit = uses_orbit(field, cfg)
-        out = _batched_runs(vals, starts, robot, fluid, field, n_transient=None if orbit else n,
-                            config=cfg, warmup=jnp.asarray(n, jnp.int32) if orbit else None)
+        static, warmup = transient_arguments(field, cfg, n)
+        out = _batched_runs(vals, starts, robot, fluid, field, n_transient=static, config=cfg,
+                            warmup=warmup)
         return jax.tree_util.tree_map(lambda a: np.asarray(a)[:k], out)
 
     speed = np.full(m, np.nan)
@@ -516,7 +516,7 @@ def evaluate_designs(
 
 # Compiled once per static configuration (resolution; the transient of a `Transient` run) and
 # batch shape, and reused by every `evaluate_designs` call with it; `starts` None: from rest.
-# The engine's warm-up length is the traced `warmup` (`warmup_argument`).
+# The engine's warm-up length is the traced `warmup` (`transient_arguments`).
 @functools.partial(jax.jit, static_argnames=("n_transient", "config"))
 def _batched_runs(vals, starts, robot, fluid, field, n_transient, config, warmup=None):
     n_transient = n_transient if warmup is None else warmup

@@ -301,11 +301,13 @@ def warm_up(step, state, n_periods, shapes, inner):
     return state, (values, jnp.where(ran_away, first + 1, 1)[None])
 
 
-def warmup_argument(field, config, n_transient):
-    """`n_transient` as a compiled program that calls `_run` should take it: an array (a
-    traced argument, one program for every warm-up length) where the engine runs, the Python
-    int (a static scan length) for a `Transient` run."""
-    return jnp.asarray(n_transient, jnp.int32) if uses_orbit(field, config) else n_transient
+def transient_arguments(field, config, n_transient):
+    """`n_transient` as a compiled program takes it: (None, the warm-up length as an array, a
+    traced argument: one program for every length) where the engine runs, (the Python int,
+    a static scan length; None) for a `Transient` run."""
+    if uses_orbit(field, config):
+        return None, jnp.asarray(n_transient, jnp.int32)
+    return n_transient, None
 
 
 def uses_orbit(field, config):
@@ -370,14 +372,15 @@ def _run(robot, fluid, field, config, n_transient, full=True, start=None):
     if concrete:
         _check_concrete(robot, fluid, field)
     config = dataclasses.replace(config, accuracy=None)
-    if not uses_orbit(field, config):
-        return _run_program(robot, fluid, field, config, n_transient, full=full, start=start,
+    static, warmup = transient_arguments(field, config, n_transient)
+    if warmup is None:
+        return _run_program(robot, fluid, field, config, static, full=full, start=start,
                             guard=not concrete)
     # How the warm-up's length was chosen is not part of the program either.
     config = dataclasses.replace(config, n_transient=None, steady_state=dataclasses.replace(
         config.steady_state, warmup=None, warmup_decay=_periodic.PeriodicOrbit.warmup_decay))
     out = _run_program(robot, fluid, field, config, None, full=full, start=start,
-                       guard=not concrete, warmup=jnp.asarray(n_transient, jnp.int32))
+                       guard=not concrete, warmup=warmup)
     if full and isinstance(n_transient, (int, np.integer)):
         out = dataclasses.replace(out, n_transient=int(n_transient))
     return out

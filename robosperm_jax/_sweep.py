@@ -30,7 +30,7 @@ from ._fields import AbstractField, HelicalField
 from ._integrate import initial_state
 from ._io import atomic_write
 from ._params import Fluid, Robot, SimConfig
-from ._simulate import _run, _settle, uses_orbit, warmup_argument
+from ._simulate import _run, _settle, transient_arguments, uses_orbit
 from ._status import Status
 
 # Diagnostics of `Result` a sweep can store: name -> (unit, description).
@@ -215,7 +215,7 @@ def sweep(
                                        else orbit_state[p] for p in padded]))
         field = fields[mode_names[m]]
         out = _chunk_program(robot, fluid, field, config, batch, starts,
-                             warmup_argument(field, config, n), continued, full,
+                             *transient_arguments(field, config, n), continued, full,
                              tuple(computed), mask_failures)
         out = {d: np.asarray(v)[:len(part)] for d, v in out.items()}
         fresh = [p for i, p in enumerate(part) if out["status"][i] == Status.ok]
@@ -333,10 +333,12 @@ def sweep(
 # numbers) reuses the compiled program instead of tracing a fresh closure: `eqx.filter_jit`
 # keys its cache on everything that is not an array.
 @eqx.filter_jit
-def _chunk_program(robot, fluid, field, config, batch, starts, n, continued, full, computed,
-                   mask_failures):
-    """A chunk's points `batch` ({name: (B,)}) at an `n`-period transient, each from its
-    predecessor's orbit (`starts`, raveled) where `continued`."""
+def _chunk_program(robot, fluid, field, config, batch, starts, n, warmup, continued, full,
+                   computed, mask_failures):
+    """A chunk's points `batch` ({name: (B,)}) at an `n`-period transient or a `warmup`-period
+    warm-up (`transient_arguments`), each from its predecessor's orbit (`starts`, raveled)
+    where `continued`."""
+    n = n if warmup is None else warmup
     ravel = _state_codec(robot, fluid, field, config)
 
     def one(vals, start):
