@@ -10,6 +10,19 @@ ROOT = pathlib.Path(__file__).resolve().parent.parent
 MEASUREMENTS = ROOT / "data" / "paper_measurements.csv"
 
 
+# Corners of the SPEC parameter box (viscosity 0.05 / 20 Pa s, frequency 0.1 / 100 Hz, Young's
+# modulus 1e7 / 1e10 Pa, tail length 100 / 1000 um) along the soft-slow and stiff-fast
+# diagonals, both modes, and the paper's robot: (viscosity Pa s, frequency Hz, modulus Pa,
+# tail length m, mode).
+BOX_CORNERS = [
+    (0.05, 0.1, 1e7, 100e-6, "planar"),
+    (20.0, 100.0, 1e10, 1000e-6, "helical"),
+    (20.0, 0.1, 1e7, 1000e-6, "planar"),
+    (0.05, 100.0, 1e10, 100e-6, "helical"),
+    (1.0, 1.0, 0.58e9, 300e-6, "helical"),  # the paper's robot
+]
+
+
 def paper_rows(quantity=None):
     """Rows of data/paper_measurements.csv (dicts of strings), optionally of one quantity."""
     with open(MEASUREMENTS) as fh:

@@ -26,17 +26,10 @@ from tqdm import tqdm
 import robosperm_jax as rsj
 
 sys.path.insert(0, os.path.dirname(__file__))
+from _common import BOX_CORNERS as POINTS  # noqa: E402
 from _common import atomic_write  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
-
-POINTS = [  # viscosity Pa s, frequency Hz, Young's modulus Pa, tail length m, mode
-    (0.05, 0.1, 1e7, 100e-6, "planar"),
-    (20.0, 100.0, 1e10, 1000e-6, "helical"),
-    (20.0, 0.1, 1e7, 1000e-6, "planar"),
-    (0.05, 100.0, 1e10, 100e-6, "helical"),
-    (1.0, 1.0, 0.58e9, 300e-6, "helical"),  # the paper's robot
-]
 
 
 def speeds(runs):

@@ -64,6 +64,9 @@ class PeriodicOrbit(eqx.Module):
       which it counts as converged. Default 1e-8 in float64; float32 uses max(tol, 3e-4),
       its rounding floor (the step's solve leaves ~1e-4 of noise in the shape), for the
       solve, and max(tol, 1e-3) for the reported period's own residual (`acceptance`).
+      Where the alignment is very slow a residual that large is far from the orbit: at the
+      SPEC box's stiff, long tail in 20 Pa s at 100 Hz, float32 reports ok 18-24 % off
+      float64 (`experiments/float32_box.py`); use float64 there.
     - `max_iterations`: periods of Anderson iteration before the status says `not_converged`.
       Default 60.
     - `memory`: Anderson's history length. Default 6.

@@ -1,0 +1,86 @@
+"""float32 across the SPEC parameter box: does the periodic-orbit engine converge, and how far
+is its speed from float64's?
+
+At the box's corners and the paper's robot (`_common.BOX_CORNERS`), each tail model runs at
+the default resolution without error control (`SimConfig(accuracy=None)`) twice in a float64
+session: with float64 parameters and with the same parameters cast to float32 (which makes
+the whole run float32). The float32 solve stops at its rounding floor (residual 3e-4) and
+the reported period is accepted up to 1e-3 (`PeriodicOrbit.acceptance`): the table gives the
+float32 run's status, its reported residual and Anderson iterations, and its speed against
+float64's.
+Writes a markdown table (default results/float32_box.md; `docs/generate.py --only
+float32_box` writes docs/generated/float32_box.md).
+
+    .venv/bin/python experiments/float32_box.py [--quick] [--out DIR]
+"""
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+from tqdm import tqdm
+
+import robosperm_jax as rsj
+
+sys.path.insert(0, os.path.dirname(__file__))
+from _common import BOX_CORNERS, atomic_write  # noqa: E402
+
+jax.config.update("jax_enable_x64", True)
+
+
+def to_float32(module):
+    """`module` with every floating-point leaf cast to float32."""
+    return jax.tree_util.tree_map(
+        lambda x: jnp.asarray(x, jnp.float32) if jnp.issubdtype(jnp.asarray(x).dtype,
+                                                                jnp.floating) else x, module)
+
+
+def row(point, tail_model):
+    mu, f, modulus, length, mode = point
+    field = (rsj.PlanarField if mode == "planar" else rsj.HelicalField)(frequency=f)
+    robot, fluid = rsj.Robot(youngs_modulus=modulus, tail_length=length), rsj.Fluid(viscosity=mu)
+    config = rsj.SimConfig(tail_model=tail_model, accuracy=None)
+    r64 = rsj.simulate(robot, fluid, field, config, throw=False)
+    r32 = rsj.simulate(to_float32(robot), to_float32(fluid), to_float32(field), config,
+                       throw=False)
+    both_ok = r64.status_name == r32.status_name == "ok"
+    rel = f"{float(r32.mean_speed) / float(r64.mean_speed) - 1:+.1e}" if both_ok else "-"
+    return (f"| {mu:g} | {f:g} | {modulus:.0e} | {length * 1e6:.0f} | {mode} | {tail_model} | "
+            f"{r64.status_name} | {r32.status_name} | {float(r32.orbit_residual):.1e} | "
+            f"{int(r32.orbit_iterations)} | {float(r64.mean_speed) * 1e6:.4g} | {rel} |")
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="the small-deflection tail only")
+    ap.add_argument("--out", default="results", help="folder of float32_box.md")
+    args = ap.parse_args(argv)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    tails = ("small_deflection",) if args.quick else ("small_deflection", "rod")
+    command = f"python experiments/float32_box.py{' --quick' if args.quick else ''}"
+    lines = ["# float32 across the parameter box", "",
+             f"`{command}`. `SimConfig(accuracy=None)` (24 nodes, 128 steps per period); the "
+             "float32 run's status, the residual of its reported period (accepted up to 1e-3) "
+             "and its Anderson iterations; U in um/s (float64); the float32 speed over "
+             "float64's minus 1.", "",
+             "| viscosity Pa s | f Hz | E Pa | L um | mode | tail | float64 status | "
+             "float32 status | float32 residual | iterations | U | float32 / float64 - 1 |",
+             "|---" * 12 + "|"]
+    t0 = time.perf_counter()
+    cases = [(p, t) for p in BOX_CORNERS for t in tails]
+    for point, tail_model in tqdm(cases, desc="box points"):
+        lines.append(row(point, tail_model))
+        print(lines[-1], flush=True)
+    lines += ["", f"Wall time {time.perf_counter() - t0:.0f} s."]
+    atomic_write(out / "float32_box.md", "\n".join(lines) + "\n")
+    print(f"wrote {out / 'float32_box.md'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
