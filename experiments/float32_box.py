@@ -1,13 +1,18 @@
 """float32 across the SPEC parameter box: does the periodic-orbit engine converge, and how far
 is its speed from float64's?
 
-At the box's corners and the paper's robot (`_common.BOX_CORNERS`), each tail model runs at
-the default resolution without error control (`SimConfig(accuracy=None)`) twice in a float64
-session: with float64 parameters and with the same parameters cast to float32 (which makes
-the whole run float32). The float32 solve stops at its rounding floor (residual 3e-4) and
-the reported period is accepted up to 1e-3 (`PeriodicOrbit.acceptance`): the table gives the
-float32 run's status, its reported residual and Anderson iterations, and its speed against
-float64's.
+At the box's corners and the paper's robot (`_common.BOX_CORNERS`), and at two slowly
+aligning points of the paper's robot (5 Pa s, 4 Hz planar; 10 Pa s, 8 Hz helical), each tail
+model runs at the default resolution without error control (`SimConfig(accuracy=None)`)
+twice in a float64 session: with float64 parameters and with the same parameters cast to
+float32 (which makes the whole run float32). The float32 solve stops at its rounding floor
+(residual 3e-4) and the reported period is accepted up to 1e-3 (`PeriodicOrbit.acceptance`).
+Both runs also bound their orbit's error (`PeriodicOrbit(error_check=True, max_error=inf)`:
+`Result.orbit_error`, the residual, at least the tolerance, times the period map's
+amplification; reported, not judged, and nothing else changes). The table gives both
+statuses, the float32 run's reported residual and Anderson iterations, both bounds, and the
+float32 speed's difference from float64's as a fraction of max(|U|, 1e-3 L f), the scale
+every tolerance of the library is a fraction of.
 Writes a markdown table (default results/float32_box.md; `docs/generate.py --only
 float32_box` writes docs/generated/float32_box.md).
 
@@ -39,19 +44,29 @@ def to_float32(module):
                                                                 jnp.floating) else x, module)
 
 
+# Slowly aligning points of the paper's robot, where float32's bound approaches its limit.
+INTERIOR = [(5.0, 4.0, 0.58e9, 300e-6, "planar"), (10.0, 8.0, 0.58e9, 300e-6, "helical")]
+
+
 def row(point, tail_model):
     mu, f, modulus, length, mode = point
     field = (rsj.PlanarField if mode == "planar" else rsj.HelicalField)(frequency=f)
     robot, fluid = rsj.Robot(youngs_modulus=modulus, tail_length=length), rsj.Fluid(viscosity=mu)
-    config = rsj.SimConfig(tail_model=tail_model, accuracy=None)
+    config = rsj.SimConfig(tail_model=tail_model, accuracy=None, steady_state=rsj.PeriodicOrbit(
+        error_check=True, max_error=float("inf")))
     r64 = rsj.simulate(robot, fluid, field, config, throw=False)
     r32 = rsj.simulate(to_float32(robot), to_float32(fluid), to_float32(field), config,
                        throw=False)
-    both_ok = r64.status_name == r32.status_name == "ok"
-    rel = f"{float(r32.mean_speed) / float(r64.mean_speed) - 1:+.1e}" if both_ok else "-"
+    rel = "-"
+    if r64.status_name == r32.status_name == "ok":
+        u64, u32 = float(r64.mean_speed), float(r32.mean_speed)
+        value = (u32 - u64) / max(abs(u64), 1e-3 * length * f)
+        flag = "**" if abs(value) > 0.01 else ""
+        rel = f"{flag}{value:+.1e}{flag}"
     return (f"| {mu:g} | {f:g} | {modulus:.0e} | {length * 1e6:.0f} | {mode} | {tail_model} | "
             f"{r64.status_name} | {r32.status_name} | {float(r32.orbit_residual):.1e} | "
-            f"{int(r32.orbit_iterations)} | {float(r64.mean_speed) * 1e6:.4g} | {rel} |")
+            f"{int(r32.orbit_iterations)} | {float(r32.orbit_error):.1e} | "
+            f"{float(r64.orbit_error):.1e} | {float(r64.mean_speed) * 1e6:.4g} | {rel} |")
 
 
 def main(argv=None):
@@ -65,14 +80,16 @@ def main(argv=None):
     command = f"python experiments/float32_box.py{' --quick' if args.quick else ''}"
     lines = ["# float32 across the parameter box", "",
              f"`{command}`. `SimConfig(accuracy=None)` (24 nodes, 128 steps per period); the "
-             "float32 run's status, the residual of its reported period (accepted up to 1e-3) "
-             "and its Anderson iterations; U in um/s (float64); the float32 speed over "
-             "float64's minus 1.", "",
+             "float32 run's status, the residual of its reported period (accepted up to 1e-3), "
+             "its Anderson iterations, the orbit error bounds of both runs "
+             "(`Result.orbit_error`, reported, not judged); U in um/s (float64); the float32 "
+             "speed minus float64's over max(|U|, 1e-3 L f) (bold: more than 1 %).", "",
              "| viscosity Pa s | f Hz | E Pa | L um | mode | tail | float64 status | "
-             "float32 status | float32 residual | iterations | U | float32 / float64 - 1 |",
-             "|---" * 12 + "|"]
+             "float32 status | float32 residual | iterations | float32 bound | float64 bound "
+             "| U | (float32 - float64) / max(U, 1e-3 L f) |",
+             "|---" * 14 + "|"]
     t0 = time.perf_counter()
-    cases = [(p, t) for p in BOX_CORNERS for t in tails]
+    cases = [(p, t) for p in BOX_CORNERS + INTERIOR for t in tails]
     for point, tail_model in tqdm(cases, desc="box points"):
         lines.append(row(point, tail_model))
         print(lines[-1], flush=True)

@@ -36,6 +36,20 @@ implicit function theorem (`attach_implicit_gradient`, a `jax.custom_jvp`): the 
 tangent pass (or, transposed in reverse mode, one cotangent pass) through a period per Krylov
 step. The iterations are never differentiated, and the cost does not depend on how long the
 transient would have been.
+
+Error bound. A residual r = |Phi(z) - z| says how far z is from the orbit only through the
+period map's slowest mode: to first order z - z* = (I - dPhi/dz)^-1 (Phi(z) - z), whose norm
+is up to r / (1 - rho) for a multiplier rho. With `PeriodicOrbit(error_check=True)` the solve
+estimates the amplification A = |(I - dPhi/dz)^-1| (`amplification`: `ARNOLDI_STEPS` Arnoldi
+steps on dPhi/dz at the solution, A = 1 / sigma_min of the projected I - dPhi/dz) and reports
+the bound max(|Phi(z) - z|_2, tol) A (`Result.orbit_error`: to first order, and with A
+estimated from below, a bound on |z - z*|_2 >= max |z - z*| in the residual's scaled units);
+above `PeriodicOrbit.max_error` the run's status is `inaccurate`. Measured at the SPEC box's
+corners and slowly aligning points (`experiments/float32_box.py`): at float64's default
+tolerance the bound stays below 1e-5 wherever the solve converges; at float32's floor it
+reaches 0.2-0.3 where the alignment is slow, at points where float32's speed is within 0.3 %
+of float64's (of max(|U|, 1e-3 L f)): a worst case, far above the error actually made, which
+is why the check is not on by default.
 """
 
 import equinox as eqx
@@ -64,9 +78,8 @@ class PeriodicOrbit(eqx.Module):
       which it counts as converged. Default 1e-8 in float64; float32 uses max(tol, 3e-4),
       its rounding floor (the step's solve leaves ~1e-4 of noise in the shape), for the
       solve, and max(tol, 1e-3) for the reported period's own residual (`acceptance`).
-      Where the alignment is very slow a residual that large is far from the orbit: at the
-      SPEC box's stiff, long tail in 20 Pa s at 100 Hz, float32 reports ok 18-24 % off
-      float64 (`experiments/float32_box.py`); use float64 there.
+      Where the alignment is slow a residual that large leaves the state far from the
+      orbit in the worst case (`error_check` bounds it).
     - `max_iterations`: periods of Anderson iteration before the status says `not_converged`.
       Default 60.
     - `memory`: Anderson's history length. Default 6.
@@ -83,6 +96,13 @@ class PeriodicOrbit(eqx.Module):
       second solve from its end (`_simulate.asynchronous_fallback`: ok, or
       `Status.asynchronous` for a motion that is not period-T). Default True; False leaves
       such a run `not_converged` at the cost of the engine alone.
+    - `error_check`: bound the orbit's error by its residual times the period map's
+      amplification (module docstring; `Result.orbit_error`, in the residual's scaled units),
+      at the cost of a linearised period and `ARNOLDI_STEPS` tangent passes. Default False
+      (`orbit_error` is then NaN).
+    - `max_error`: with `error_check`, the largest bound at which the orbit counts as found
+      (scaled units); above it the run is `Status.inaccurate`. Default 2e-2; `inf` reports
+      the bound without judging it.
     """
 
     warmup: int | None = eqx.field(default=None, static=True)
@@ -95,6 +115,8 @@ class PeriodicOrbit(eqx.Module):
     gmres_maxiter: int = eqx.field(default=3, static=True)
     store_period: bool = eqx.field(default=True, static=True)
     fallback: bool = eqx.field(default=True, static=True)
+    error_check: bool = eqx.field(default=False, static=True)
+    max_error: float = eqx.field(default=2e-2, static=True)
 
     def tolerance(self, dtype):
         """The residual at which the solve stops (`tol`, at least the float32 floor)."""
@@ -120,6 +142,7 @@ class PeriodicOrbit(eqx.Module):
 # about 2 over that.
 FLOAT32_FLOOR = 3e-4
 FLOAT32_ACCEPT = 1e-3
+ARNOLDI_STEPS = 12  # tangent passes of the amplification's estimate (`amplification`)
 
 
 class Transient(eqx.Module):
@@ -236,6 +259,43 @@ class AndersonResult(eqx.Module):
     z: jax.Array  # the last evaluated iterate (its residual is `residual`)
     residual: jax.Array  # max |weights (Phi(z) - z)| (`residual_weights`)
     iterations: jax.Array  # evaluations of Phi
+    amplification: jax.Array  # |(I - dPhi/dz)^-1| at z (`amplification`; NaN: not estimated)
+
+
+def _gram_schmidt(basis, w, j):
+    """(w orthogonalised against the rows 0..j of `basis`, classical Gram-Schmidt applied
+    twice; its coefficients on all rows, zero beyond j)."""
+    mask = (jnp.arange(basis.shape[0]) <= j).astype(w.dtype)
+    c1 = (basis @ w) * mask
+    w = w - c1 @ basis
+    c2 = (basis @ w) * mask
+    return w - c2 @ basis, c1 + c2
+
+
+def amplification(tangent, weights, steps=ARNOLDI_STEPS):
+    """An estimate of |(I - J)^-1| (2-norm, in the coordinates `weights` z) of the linear map
+    v -> J v = `tangent(v)` (d,): `steps` Arnoldi steps (Gram-Schmidt twice) from a fixed
+    pseudo-random vector give J V_k = V_{k+1} H, so (I - J) V_k = V_{k+1} (I - H) and
+    1 / sigma_min(I - H) is the largest amplification over the Krylov space. It converges
+    from below, first along J's eigenvalues nearest 1 when they stand apart from the rest
+    (the slow alignment), which is the case it is for. Under `vmap` every point takes the
+    same `steps`."""
+    d = weights.shape[0]
+    dtype = weights.dtype
+    v0 = jax.random.normal(jax.random.PRNGKey(0), (d,), dtype)
+    basis = jnp.zeros((steps + 1, d), dtype).at[0].set(v0 / jnp.linalg.norm(v0))
+    h = jnp.zeros((steps + 1, steps), dtype)
+
+    def arnoldi(j, c):
+        basis, h = c
+        w, coef = _gram_schmidt(basis, weights * tangent(basis[j] / weights), j)
+        norm = jnp.linalg.norm(w)
+        h = h.at[:, j].set(coef.at[j + 1].set(norm))
+        return basis.at[j + 1].set(w / jnp.where(norm > 0, norm, 1.0)), h
+
+    _, h = jax.lax.fori_loop(0, steps, arnoldi, (basis, h))
+    sigma = jnp.linalg.svd(jnp.eye(steps + 1, steps, dtype=dtype) - h, compute_uv=False)
+    return 1.0 / sigma[-1]
 
 
 def anderson(g, z0, tol, max_iterations, memory, weights=None):
@@ -273,7 +333,8 @@ def anderson(g, z0, tol, max_iterations, memory, weights=None):
     init = (jnp.asarray(0, jnp.int32), z0, jnp.zeros(d, dtype), jnp.zeros(d, dtype), zeros,
             zeros, big, z0)
     k, _, _, _, _, _, res, z_eval = jax.lax.while_loop(cond, body, init)
-    return AndersonResult(z=z_eval, residual=res, iterations=k)
+    return AndersonResult(z=z_eval, residual=res, iterations=k,
+                          amplification=jnp.asarray(jnp.nan, dtype))
 
 
 def gmres(linear, b, tol, restart, max_restarts):
@@ -305,14 +366,9 @@ def gmres(linear, b, tol, restart, max_restarts):
 
         def arnoldi(c):
             j, v, h, _ = c
-            w = linear(v[j])
-            mask = (jnp.arange(restart + 1) <= j).astype(dtype)
-            c1 = (v @ w) * mask
-            w = w - c1 @ v
-            c2 = (v @ w) * mask
-            w = w - c2 @ v
+            w, coef = _gram_schmidt(v, linear(v[j]), j)
             norm = jnp.linalg.norm(w)
-            col = (c1 + c2).at[j + 1].set(norm)
+            col = coef.at[j + 1].set(norm)
             h = h.at[:, j].set(col)
             v = v.at[j + 1].set(w / jnp.where(norm > 0, norm, 1.0))
             _, est = small_lsq(h, beta, j + 1)
@@ -377,7 +433,8 @@ def solve_orbit(make_step, theta, warm_state, steps, shapes, orbit: PeriodicOrbi
     runs on stop-gradient parameters (its loop is never differentiated); the solution then
     carries the implicit function theorem's derivatives (`attach_implicit_gradient`).
     Returns (start state of the periodic orbit (canonical, junction at 0), the solver's
-    `AndersonResult` (not differentiated), the reference orientation R_ref)."""
+    `AndersonResult` (not differentiated; its `amplification` NaN unless
+    `orbit.error_check`), the reference orientation R_ref)."""
     warm = jax.lax.stop_gradient(warm_state)
     rot_ref = warm.rot
     like = warm
@@ -397,5 +454,16 @@ def solve_orbit(make_step, theta, warm_state, steps, shapes, orbit: PeriodicOrbi
     out = anderson(lambda z: phi(z, const, frame), z0, tol, orbit.max_iterations, orbit.memory,
                    weights)
     out = jax.lax.stop_gradient(out)
+    if orbit.error_check:
+        def g(z):
+            return phi_differentiated(z, const, frame)
+
+        if orbit.store_period:  # linearised once, as the implicit gradient's Krylov steps
+            tangent = jax.linearize(g, out.z)[1]
+        else:
+            def tangent(v):
+                return jax.jvp(g, (out.z,), (v,))[1]
+        amp = jax.lax.stop_gradient(amplification(tangent, weights))
+        out = eqx.tree_at(lambda o: o.amplification, out, amp)
     z_star = attach_implicit_gradient(phi_differentiated, orbit, out.z, theta, frame)
     return unpack(z_star, rot_ref, steps, like), out, rot_ref

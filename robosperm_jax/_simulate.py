@@ -73,6 +73,9 @@ class Result(eqx.Module):
     cycle_spread: Array  # max |cycle speed - mean| / max(|U|, 1e-3 L f), -
     orbit_residual: Array  # max |Phi(z) - z| of the periodic state (scaled units; NaN for a
     #   transient run), `_periodic`
+    orbit_error: Array  # bound on the periodic state's distance from the orbit, scaled units
+    #   as orbit_residual: max(residual, tol) |(I - dPhi/dz)^-1| (NaN unless
+    #   `PeriodicOrbit(error_check=True)`; above `PeriodicOrbit.max_error`: inaccurate)
     orbit_iterations: Array  # int32, periods of the periodic-orbit solve (0 for a transient)
     roll_rate: Array  # rad/s, the body's turn about its head axis per unit time in the
     #   periodic state (a symmetry: the lab geometry repeats; NaN for a transient run)
@@ -323,7 +326,9 @@ def steady_run(step, state, config, n_transient, field, make_step=None, theta=No
 
     Returns (monitor of the warm-up or transient: (values, block numbers), saved states
     (S, ...), orbit) with orbit None for a transient run, else a dict of the solve's
-    `residual`, `iterations`, `converged` and the `roll` angle per period (rad).
+    `residual`, `iterations`, `converged`, the error bound `error` (NaN where not estimated,
+    `PeriodicOrbit.error_check`) and whether it is within `max_error` (`precise`), and the
+    `roll` angle per period (rad).
     `make_step(theta)`: builds `step` from the parameters `theta` (`_periodic.solve_orbit`).
     With the engine, `n_transient` (the warm-up) may be traced (`warm_up`)."""
     if not uses_orbit(field, config):
@@ -350,14 +355,19 @@ def steady_run(step, state, config, n_transient, field, make_step=None, theta=No
     canon, roll = _periodic.canonical(end, stop(rot_ref))
     z0 = _periodic.pack(stop(start), stop(rot_ref), steps)
     weights = _periodic.residual_weights(start.phi.size, steps, z0.dtype)
-    residual = jnp.max(jnp.abs(weights * (_periodic.pack(canon, stop(rot_ref), steps) - z0)))
+    f = weights * (_periodic.pack(canon, stop(rot_ref), steps) - z0)
+    residual = jnp.max(jnp.abs(f))
     tol = orbit.acceptance(state.x.dtype)
     # A field gradient makes the forces depend on the position: the motion does not repeat.
     gradient_free = jnp.all(jnp.asarray(getattr(field, "gradient", 0.0)) == 0)
     # Judged on the residual of the start of the cycles actually reported.
     converged = (residual <= tol) & gradient_free
+    # The orbit's error bound (`_periodic`; NaN unless `error_check`): the amplification
+    # times the residual's 2-norm, at least the tolerance (in float32 its floor).
+    error = jnp.maximum(jnp.linalg.norm(f), orbit.tolerance(z0.dtype)) * sol.amplification
     return monitor, saved, {"residual": residual, "iterations": sol.iterations,
-                            "converged": converged, "roll": roll}
+                            "converged": converged, "error": error,
+                            "precise": ~(error > orbit.max_error), "roll": roll}
 
 
 def _run(robot, fluid, field, config, n_transient, full=True, start=None):
@@ -434,8 +444,7 @@ def _run_program(robot, fluid, field, config, n_transient, full=True, start=None
     before = n_transient + (0 if orbit is None else orbit["iterations"])
     times = before * s.period + jnp.arange(n_save + 1) * s.period / k
     checks = _status_checks(s, field, grid, config, saved, monitor, times, speed, cycle_speeds,
-                            SPEED_FLOOR * s.length / s.period,
-                            converged=None if orbit is None else orbit["converged"])
+                            SPEED_FLOOR * s.length / s.period, orbit)
     status, failure_time = first_failure(checks["checks"], dtype)
     if not full:
         return Outcome(speed=speed, status=status, failure_time=failure_time,
@@ -463,6 +472,7 @@ def _run_program(robot, fluid, field, config, n_transient, full=True, start=None
         max_slope=checks["max_slope"], max_field_angle=checks["max_field_angle"],
         cycle_spread=checks["cycle_spread"],
         orbit_residual=jnp.asarray(jnp.nan, dtype) if orbit is None else orbit["residual"],
+        orbit_error=jnp.asarray(jnp.nan, dtype) if orbit is None else orbit["error"],
         orbit_iterations=jnp.asarray(0, jnp.int32) if orbit is None else orbit["iterations"],
         roll_rate=(jnp.asarray(jnp.nan, dtype) if orbit is None
                    else orbit["roll"] / s.period),
@@ -474,12 +484,13 @@ def _run_program(robot, fluid, field, config, n_transient, full=True, start=None
 
 
 def _status_checks(s, field, grid, config, saved, monitor, times, value, cycle_values, floor,
-                   converged=None):
+                   orbit=None):
     """The failure checks of `_status` on a run: the per-block deflection monitor of the
     transient, and the states saved over the averaged cycles (`times`, s). Periodicity is
     judged on `value` (the mean speed, or a tethered run's thrust) against its per-cycle
-    values, relative to max(|value|, floor); with the periodic-orbit engine by the solve's
-    `converged` flag instead."""
+    values, relative to max(|value|, floor); with the periodic-orbit engine (`orbit`, the
+    dict of `steady_run`) by the solve's `converged` flag instead, and a converged orbit
+    whose error bound is above `PeriodicOrbit.max_error` is `inaccurate`."""
     stop = jax.lax.stop_gradient
     saved, value, cycle_values = stop(saved), stop(value), stop(cycle_values)
     k = config.shapes_per_cycle
@@ -511,9 +522,12 @@ def _status_checks(s, field, grid, config, saved, monitor, times, value, cycle_v
         (Status.diverged, runaway(phi_max), times),
         # The rod is geometrically exact: a large slope is no reason to distrust it.
         (Status.large_slope, (max_slope > SLOPE_LIMIT) & (not rod), times),
-        (Status.not_periodic, not_periodic, times[-1]) if converged is None
-        else (Status.not_converged, ~converged, times[-1]),
     ]
+    if orbit is None:
+        checks.append((Status.not_periodic, not_periodic, times[-1]))
+    else:
+        checks += [(Status.not_converged, ~orbit["converged"], times[-1]),
+                   (Status.inaccurate, ~orbit["precise"], times[-1])]
     return {"checks": checks, "max_slope": jnp.max(max_slope), "max_field_angle": jnp.max(angle),
             "cycle_spread": spread}
 
@@ -550,12 +564,18 @@ def asynchronous_fallback(robot, fluid, field, config, n_transient):
     no orbit at all. So: integrate a long transient (`Transient`: the warm-up plus the engine's
     budget of periods or `transient_cycles`, whichever is longer, rounded up to a multiple of
     64 so that few programs are compiled), then solve for the orbit again from its end. If
-    that converges, its `Result` is returned (status ok, `transient_time` counting the long
-    transient). If not, the transient's `ASYNC_CYCLES` averaged periods decide: cycles that
-    repeat within `periodic_tol` give `ok` (the transient's own numbers), cycles that do not
-    but whose `ASYNC_BLOCKS` block means agree within `ASYNC_TOL` give `asynchronous` (the
-    long-time means), a failure of the transient (diverged, large slope) is returned as it is;
-    otherwise None (the point stays `not_converged`)."""
+    that converges, its `Result` is returned (status ok, or `inaccurate` where the orbit's
+    error bound is too large; `transient_time` counting the long transient). If not, the
+    transient's `ASYNC_CYCLES` averaged periods decide: cycles that repeat within
+    `periodic_tol` give `ok` (the transient's own numbers), cycles that do not but whose
+    `ASYNC_BLOCKS` block means agree within `ASYNC_TOL` give `asynchronous` (the long-time
+    means), a failure of the transient (diverged, large slope) is returned as it is;
+    otherwise None (the point stays `not_converged`). A transient shorter than one
+    relaxation time (`transient_cycles` with decay 1, uncapped) gets no verdict: a slow
+    drift passes both tests while the state is still far from where it goes (the SPEC box's
+    stiff, long tail in 20 Pa s at 100 Hz: relaxation ~1e4 periods, its cycles agree within
+    0.1 % of the speed floor after 512 periods at 3.0 um/s, and the transient is at 0.13 um/s
+    after 24 000)."""
     budget = max(n_transient + config.steady_state.max_iterations,
                  transient_cycles(robot, fluid, field))
     long_config = dataclasses.replace(config, steady_state=Transient(), n_cycles=ASYNC_CYCLES,
@@ -564,15 +584,21 @@ def asynchronous_fallback(robot, fluid, field, config, n_transient):
         np.asarray(field.frequency))
     tol = 0.01 if config.periodic_tol is None else config.periodic_tol
     period = 1.0 / field.frequency
+    relaxation = transient_cycles(robot, fluid, field, decay=1.0, max_cycles=np.iinfo(
+        np.int32).max)
     # A transient still drifting after the first long run gets one four times as long.
     for n_long in (64 * -(-budget // 64), 256 * -(-budget // 64)):
         long = _run(robot, fluid, field, long_config, n_long, full=True)
         if Status(int(long.status)) is not Status.ok:
             return long
         again = _run(robot, fluid, field, config, 0, full=True, start=long.orbit_state)
-        if Status(int(again.status)) is Status.ok:
+        if Status(int(again.status)) in (Status.ok, Status.inaccurate):
+            # Found; an inaccurate orbit (its error bound too large, `PeriodicOrbit.max_error`)
+            # is not made better by the transient, which is no nearer to it.
             return eqx.tree_at(lambda r: r.transient_time, again,
                                again.transient_time + n_long * period)
+        if n_long < relaxation:
+            continue
         verdict = classify_cycles(np.asarray(long.cycle_speeds), floor, tol)
         if verdict is Status.ok:
             return long  # periodic: the transient found what the engine did not

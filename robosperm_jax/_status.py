@@ -26,6 +26,10 @@ vmap. The checks, in order of precedence (the first that fails is reported):
 - `not_converged`: the periodic-orbit engine (`PeriodicOrbit`, the default) did not bring the
   residual of the period map under its tolerance, or the field has a gradient (the forces
   then depend on the position and the motion does not repeat: use `Transient`).
+- `inaccurate`: error control (`SimConfig.accuracy`) could not bring the estimated
+  discretisation error under its target, or the periodic orbit was found to its residual
+  tolerance but its error bound (`Result.orbit_error`, with `PeriodicOrbit(error_check=True)`)
+  is above `PeriodicOrbit.max_error`.
 - `asynchronous` (its numbers are valid): the engine found no period-T orbit, and a long
   transient (`ASYNC_CYCLES` periods after the engine's) shows why: its cycles differ from one
   another (quasi-periodic or asynchronous motion), while the means of its `ASYNC_BLOCKS`
@@ -93,7 +97,9 @@ _MESSAGES = {
                          f"{ASYNC_TOL:.0%}",
     Status.inaccurate: "inaccurate: the estimated discretisation error of the mean speed is "
                        "above SimConfig.accuracy at the finest resolution tried (or could not "
-                       "be estimated); Result.speed_error holds the estimate",
+                       "be estimated; Result.speed_error holds the estimate), or the periodic "
+                       "orbit's error bound Result.orbit_error is above "
+                       "PeriodicOrbit.max_error (PeriodicOrbit(error_check=True))",
 }
 MESSAGES = tuple(_MESSAGES[s] for s in Status)
 

@@ -171,7 +171,7 @@ def _run_tethered(robot, fluid, drive, config, n_transient, start=None):
                                               + jnp.arange(k + 1)[None, :]])
     floor = 1e-3 * s.c_n * force_unit  # C_n L (1e-3 L f): the drag of a slow tail
     checks = _status_checks(s, field, grid, config, saved, monitor, times, mean_thrust, cycle,
-                            floor, converged=None if orbit is None else orbit["converged"])
+                            floor, orbit)
     status, failure_time = first_failure(checks["checks"], dtype)
     return TetheredResult(
         time=times, orientation=saved.rot, tail_shape=shape_body * s.length,

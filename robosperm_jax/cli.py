@@ -181,6 +181,7 @@ def cmd_simulate(args):
         "n_transient": res.n_transient,
         "orbit_iterations": int(res.orbit_iterations),
         "orbit_residual": float(res.orbit_residual),
+        "orbit_error": float(res.orbit_error),
         "roll_rate_deg_per_period": float(np.degrees(res.roll_rate) / args.frequency),
         "status": status.name,
         "max_tail_slope": float(res.max_slope),

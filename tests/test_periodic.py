@@ -109,6 +109,48 @@ def test_anderson_solves_a_linear_map_with_slow_modes():
     assert np.max(np.abs(np.asarray(out.z) - exact)) < 1e-7
 
 
+def test_amplification_estimates_the_slow_mode_from_below():
+    """`amplification` on a linear map with one slow multiplier (0.998) among fast ones:
+    within 5 % of the exact |(I - A)^-1| = 500, never above it (a Krylov estimate converges
+    from below), and measured in the weighted coordinates W z the engine uses (A = W^-1 B W
+    with B symmetric: 500 there)."""
+    rng = np.random.default_rng(1)
+    d = 86  # the unknowns of a 24-node tail
+    q, _ = np.linalg.qr(rng.normal(size=(d, d)))
+    mult = np.concatenate([[0.998, 0.9, -0.6], 0.5 * rng.random(d - 3)])
+    b = q @ np.diag(mult) @ q.T
+    for weights in (np.ones(d), np.concatenate([np.ones(30), np.full(d - 30, 1 / 128)])):
+        a = jnp.asarray(b / weights[:, None] * weights[None, :])
+        est = float(jax.jit(lambda w, a=a: _periodic.amplification(lambda v: a @ v, w))(
+            jnp.asarray(weights)))
+        assert 0.95 * 500 <= est <= 500 * (1 + 1e-9), est
+
+
+def test_a_loose_tolerance_is_bounded_and_flagged_where_the_alignment_is_slow():
+    """At a slowly aligning point (helical 5 Pa s, 4 Hz: multiplier ~0.95) the error bound
+    `orbit_error` of a loosely solved orbit (tol 1e-4) bounds its distance from the tight
+    orbit; with a `max_error` below it the run is `inaccurate` and its speed NaN. The tight
+    orbit's bound is far below."""
+    robot, fluid, field = _case("helical", 5.0, 4.0)
+
+    def run(**orbit):
+        cfg = rsj.SimConfig(**BASE, steady_state=rsj.PeriodicOrbit(error_check=True, **orbit))
+        return rsj.simulate(robot, fluid, field, cfg, throw=False)
+
+    tight = run(tol=1e-11, max_iterations=120)
+    loose = run(tol=1e-4)
+    assert tight.status_name == loose.status_name == "ok"
+    assert float(tight.orbit_error) < 1e-8
+    distance = max(float(jnp.max(jnp.abs(loose.orbit_state.phi - tight.orbit_state.phi))),
+                   float(jnp.max(jnp.abs(loose.orbit_state.rot - tight.orbit_state.rot))))
+    bound = float(loose.orbit_error)
+    assert 1e-4 <= bound and distance <= bound, (distance, bound)
+    flagged = rsj.PeriodicOrbit(tol=1e-4, error_check=True, max_error=0.5 * bound)
+    u, status = rsj.mean_speed(robot, fluid, field, rsj.SimConfig(**BASE, steady_state=flagged),
+                               throw=False)
+    assert int(status) == rsj.Status.inaccurate and np.isnan(float(u))
+
+
 # Nightly: CI's sibling is the implicit gradient of every parameter at 1 Pa s
 # (test_gradients.py), the same machinery at a faster alignment.
 @pytest.mark.nightly
@@ -231,3 +273,5 @@ def test_float32_orbit_matches_float64():
     r32 = rsj.simulate(to32(robot), to32(fluid), to32(field), cfg)
     assert r32.mean_speed.dtype == r32.wave_amplitude.dtype == jnp.float32
     assert abs(float(r32.wave_amplitude) / float(r64.wave_amplitude) - 1) < 2e-3
+    # No error check by default (`PeriodicOrbit.error_check`).
+    assert np.isnan(float(r32.orbit_error)) and np.isnan(float(r64.orbit_error))

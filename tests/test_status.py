@@ -186,3 +186,18 @@ def test_status_codes_have_names_and_categories():
     assert [s.usable for s in rsj.Status] == [True] + [False] * 5 + [True, False]
     with pytest.raises(ValueError, match="periodic_tol"):
         rsj.SimConfig(periodic_tol=-1.0)
+
+
+@pytest.mark.nightly
+def test_a_transient_shorter_than_its_relaxation_settles_nothing():
+    """The SPEC box's stiff, long tail in 20 Pa s at 100 Hz relaxes over ~1e4 periods
+    (`transient_cycles`): the engine does not converge from its warm-up, and the fallback's
+    long transients (512 and 2048 periods) still drift although their cycles agree within
+    0.1 % of the speed floor. They give no verdict: the point is not_converged, not an ok
+    3.0 um/s (the transient is at 0.13 um/s after 24 000 periods, and still falling)."""
+    robot = rsj.Robot(youngs_modulus=1e10, tail_length=1000e-6)
+    field = rsj.HelicalField(frequency=100.0)
+    fluid = rsj.Fluid(viscosity=20.0)
+    assert rsj.transient_cycles(robot, fluid, field, decay=1.0, max_cycles=10**9) > 2048
+    res = rsj.simulate(robot, fluid, field, rsj.SimConfig(accuracy=None), throw=False)
+    assert res.status_name == "not_converged"
