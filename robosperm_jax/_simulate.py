@@ -74,7 +74,7 @@ class Result(eqx.Module):
     orbit_residual: Array  # max |Phi(z) - z| of the periodic state (scaled units; NaN for a
     #   transient run), `_periodic`
     orbit_error: Array  # bound on the periodic state's distance from the orbit, scaled units
-    #   as orbit_residual: max(residual, tol) |(I - dPhi/dz)^-1| (NaN unless
+    #   as orbit_residual: max(|Phi(z) - z|_2, tol) |(I - dPhi/dz)^-1| (NaN unless
     #   `PeriodicOrbit(error_check=True)`; above `PeriodicOrbit.max_error`: inaccurate)
     orbit_iterations: Array  # int32, periods of the periodic-orbit solve (0 for a transient)
     roll_rate: Array  # rad/s, the body's turn about its head axis per unit time in the
