@@ -44,12 +44,14 @@ estimates the amplification A = |(I - dPhi/dz)^-1| (`amplification`: `ARNOLDI_ST
 steps on dPhi/dz at the solution, A = 1 / sigma_min of the projected I - dPhi/dz) and reports
 the bound max(|Phi(z) - z|_2, tol) A (`Result.orbit_error`: to first order, and with A
 estimated from below, a bound on |z - z*|_2 >= max |z - z*| in the residual's scaled units);
-above `PeriodicOrbit.max_error` the run's status is `inaccurate`. Measured at the SPEC box's
+above `PeriodicOrbit.max_error` the run's status is `inaccurate`. A is a Krylov estimate, from
+below, so the bound is too: a first-order estimate, not a guarantee. Measured at the SPEC box's
 corners and slowly aligning points (`experiments/float32_box.py`): at float64's default
-tolerance the bound stays below 1e-5 wherever the solve converges; at float32's floor it
-reaches 0.2-0.3 where the alignment is slow, at points where float32's speed is within 0.3 %
-of float64's (of max(|U|, 1e-3 L f)): a worst case, far above the error actually made, which
-is why the check is not on by default.
+tolerance the bound is far below 1e-4 wherever the solve converges; at float32's floor it is of
+order 0.1-1 where the alignment is slow, both at points where float32's speed is within 0.3 % of
+float64's and at the stiff, long tail in 20 Pa s at 100 Hz, where float32's ok is not the
+periodic state (float64 does not converge there). It flags the latter, and the former with it:
+a worst case, which is why the check is not on by default.
 """
 
 import equinox as eqx
@@ -78,8 +80,9 @@ class PeriodicOrbit(eqx.Module):
       which it counts as converged. Default 1e-8 in float64; float32 uses max(tol, 3e-4),
       its rounding floor (the step's solve leaves ~1e-4 of noise in the shape), for the
       solve, and max(tol, 1e-3) for the reported period's own residual (`acceptance`).
-      Where the alignment is slow a residual that large leaves the state far from the
-      orbit in the worst case (`error_check` bounds it).
+      Where the alignment is slow a residual that large can leave the state far from the
+      orbit: at the SPEC box's stiff, long tail in 20 Pa s at 100 Hz float32 reports ok where
+      float64 does not converge. Use float64 there, or `error_check` (which flags it).
     - `max_iterations`: periods of Anderson iteration before the status says `not_converged`.
       Default 60.
     - `memory`: Anderson's history length. Default 6.
@@ -98,7 +101,7 @@ class PeriodicOrbit(eqx.Module):
       such a run `not_converged` at the cost of the engine alone.
     - `error_check`: bound the orbit's error by its residual times the period map's
       amplification (module docstring; `Result.orbit_error`, in the residual's scaled units),
-      at the cost of a linearised period and `ARNOLDI_STEPS` tangent passes. Default False
+      at the cost of a linearised period and `ARNOLDI_STEPS` (24) tangent passes. Default False
       (`orbit_error` is then NaN).
     - `max_error`: with `error_check`, the largest bound at which the orbit counts as found
       (scaled units); above it the run is `Status.inaccurate`. Default 2e-2; `inf` reports
@@ -142,7 +145,10 @@ class PeriodicOrbit(eqx.Module):
 # about 2 over that.
 FLOAT32_FLOOR = 3e-4
 FLOAT32_ACCEPT = 1e-3
-ARNOLDI_STEPS = 12  # tangent passes of the amplification's estimate (`amplification`)
+# Tangent passes of the amplification's estimate (`amplification`): with 12, a spectrum with
+# several moderately slow multipliers (0.95, 0.9, 0.8 beside the slow one) was estimated 5-100
+# times too low; 24 recovered it (tests/test_periodic.py).
+ARNOLDI_STEPS = 24
 
 
 class Transient(eqx.Module):

@@ -367,7 +367,8 @@ def steady_run(step, state, config, n_transient, field, make_step=None, theta=No
     error = jnp.maximum(jnp.linalg.norm(f), orbit.tolerance(z0.dtype)) * sol.amplification
     return monitor, saved, {"residual": residual, "iterations": sol.iterations,
                             "converged": converged, "error": error,
-                            "precise": ~(error > orbit.max_error), "roll": roll}
+                            "precise": (error <= orbit.max_error) if orbit.error_check
+                            else jnp.asarray(True), "roll": roll}
 
 
 def _run(robot, fluid, field, config, n_transient, full=True, start=None):

@@ -110,14 +110,15 @@ def test_anderson_solves_a_linear_map_with_slow_modes():
 
 
 def test_amplification_estimates_the_slow_mode_from_below():
-    """`amplification` on a linear map with one slow multiplier (0.998) among fast ones:
+    """`amplification` on a linear map with one slow multiplier (0.998) among faster ones:
     within 5 % of the exact |(I - A)^-1| = 500, never above it (a Krylov estimate converges
     from below), and measured in the weighted coordinates W z the engine uses (A = W^-1 B W
     with B symmetric: 500 there)."""
     rng = np.random.default_rng(1)
     d = 86  # the unknowns of a 24-node tail
     q, _ = np.linalg.qr(rng.normal(size=(d, d)))
-    mult = np.concatenate([[0.998, 0.9, -0.6], 0.5 * rng.random(d - 3)])
+    # Beside the slow mode, moderately slow ones (12 Arnoldi steps gave 103 here, not 500).
+    mult = np.concatenate([[0.998, 0.95, 0.9, 0.8, -0.6], 0.5 * rng.random(d - 5)])
     b = q @ np.diag(mult) @ q.T
     for weights in (np.ones(d), np.concatenate([np.ones(30), np.full(d - 30, 1 / 128)])):
         a = jnp.asarray(b / weights[:, None] * weights[None, :])
