@@ -47,11 +47,11 @@ estimated from below, a bound on |z - z*|_2 >= max |z - z*| in the residual's sc
 above `PeriodicOrbit.max_error` the run's status is `inaccurate`. A is a Krylov estimate, from
 below, so the bound is too: a first-order estimate, not a guarantee. Measured at the SPEC box's
 corners and slowly aligning points (`experiments/float32_box.py`): at float64's default
-tolerance the bound is far below 1e-4 wherever the solve converges; at float32's floor it is of
-order 0.1-1 where the alignment is slow, both at points where float32's speed is within 0.3 % of
-float64's and at the stiff, long tail in 20 Pa s at 100 Hz, where float32's ok is not the
-periodic state (float64 does not converge there). It flags the latter, and the former with it:
-a worst case, which is why the check is not on by default.
+tolerance the bound is far below 1e-4 wherever the solve converges; at float32's floor it
+reaches 0.2-0.3 at slowly aligning points where float32's speed is within 0.3 % of float64's,
+and 5-15 at the stiff, long tail in 20 Pa s at 100 Hz, where float32's ok is not the periodic
+state (float64 does not converge there). `max_error` = 2e-2 flags both: a worst case, which is
+why the check is not on by default.
 """
 
 import equinox as eqx
