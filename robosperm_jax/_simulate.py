@@ -362,13 +362,16 @@ def steady_run(step, state, config, n_transient, field, make_step=None, theta=No
     gradient_free = jnp.all(jnp.asarray(getattr(field, "gradient", 0.0)) == 0)
     # Judged on the residual of the start of the cycles actually reported.
     converged = (residual <= tol) & gradient_free
-    # The orbit's error bound (`_periodic`; NaN unless `error_check`): the amplification
-    # times the residual's 2-norm, at least the tolerance (in float32 its floor).
-    error = jnp.maximum(jnp.linalg.norm(f), orbit.tolerance(z0.dtype)) * sol.amplification
+    # The orbit's error bound (`_periodic`): the amplification times the residual's 2-norm,
+    # at least the tolerance (in float32 its floor); NaN and not judged unless `error_check`.
+    if orbit.error_check:
+        error = jnp.maximum(jnp.linalg.norm(f), orbit.tolerance(z0.dtype)) * sol.amplification
+        precise = error <= orbit.max_error
+    else:
+        error, precise = jnp.asarray(jnp.nan, z0.dtype), jnp.asarray(True)
     return monitor, saved, {"residual": residual, "iterations": sol.iterations,
-                            "converged": converged, "error": error,
-                            "precise": (error <= orbit.max_error) if orbit.error_check
-                            else jnp.asarray(True), "roll": roll}
+                            "converged": converged, "error": error, "precise": precise,
+                            "roll": roll}
 
 
 def _run(robot, fluid, field, config, n_transient, full=True, start=None):
