@@ -39,6 +39,7 @@ import numpy as np
 
 from ._integrate import State
 from ._memory import relieve
+from ._periodic import PeriodicOrbit
 from ._status import SPEED_FLOOR, Status
 
 NODE_LADDER = (16, 24, 32, 48, 64, 96, 128, 192, 256)  # n_nodes a refinement may take
@@ -103,8 +104,18 @@ def at_resolution(config, n_nodes, steps):
 
 def companions(config):
     """(time companion, space companion): half the steps per cycle; about 1 / `SPACE_RATIO`
-    of the links (at least 7)."""
+    of the links (at least 7).
+
+    The companions' orbits are not error-checked (`PeriodicOrbit.error_check`): they differ
+    from the run only in resolution, so they share its period map's slow mode and its
+    amplification, which the run's own check has judged; a companion flagged `inaccurate`
+    would otherwise send the point up the resolution ladder, which cannot lower a bound that
+    the alignment, not the grid, sets."""
     links = max(7, round((config.n_nodes - 1) / SPACE_RATIO))
+    steady = config.steady_state
+    if isinstance(steady, PeriodicOrbit) and steady.error_check:
+        config = dataclasses.replace(
+            config, steady_state=dataclasses.replace(steady, error_check=False))
     return (at_resolution(config, config.n_nodes, config.steps_per_cycle // 2),
             at_resolution(config, links + 1, config.steps_per_cycle))
 

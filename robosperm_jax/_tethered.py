@@ -107,9 +107,18 @@ class TetheredResult(eqx.Module):
     max_slope: Array  # largest body-frame tail slope, -
     orbit_state: object  # the periodic orbit's integrator state (a start for a nearby run)
     thrust_error: Array  # N, error bound of mean_thrust (error control; NaN without)
+    orbit_residual: Array  # max |Phi(z) - z| of the periodic state, scaled units (NaN for a
+    #   transient run), as `Result.orbit_residual`
+    orbit_error: Array  # the orbit's error bound, scaled units, as `Result.orbit_error` (NaN
+    #   unless `PeriodicOrbit(error_check=True)`; above `PeriodicOrbit.max_error`: inaccurate)
     n_transient: int = eqx.field(static=True)
     n_nodes: int = eqx.field(static=True, default=0)  # the resolution it was run at
     steps_per_cycle: int = eqx.field(static=True, default=0)
+
+    @property
+    def status_name(self) -> str:
+        """'ok', or the failure (a single, unbatched result)."""
+        return Status(int(self.status)).name
 
 
 def tethered_transient(robot, fluid, drive, decay=10.0, max_cycles=400):
@@ -180,7 +189,10 @@ def _run_tethered(robot, fluid, drive, config, n_transient, start=None):
         tip_amplitude=amp, heading=heading, status=status, failure_time=failure_time,
         max_slope=checks["max_slope"],
         orbit_state=jax.tree_util.tree_map(lambda a: jax.lax.stop_gradient(a[0]), saved),
-        thrust_error=jnp.asarray(jnp.nan, dtype), n_transient=n_transient,
+        thrust_error=jnp.asarray(jnp.nan, dtype),
+        orbit_residual=jnp.asarray(jnp.nan, dtype) if orbit is None else orbit["residual"],
+        orbit_error=jnp.asarray(jnp.nan, dtype) if orbit is None else orbit["error"],
+        n_transient=n_transient,
         n_nodes=config.n_nodes, steps_per_cycle=config.steps_per_cycle)
 
 

@@ -269,6 +269,33 @@ def test_the_control_logic_on_a_solver_with_exactly_the_assumed_errors():
     assert batched["time"].level.n_nodes == 16
 
 
+def test_companions_are_not_error_checked_and_refined_runs_are():
+    # A checked orbit whose slow mode puts every checked run above `max_error`: the run that
+    # passed its check is estimated by its companions, not sent up the resolution ladder by
+    # their flags (the grid cannot lower a bound the alignment sets).
+    checked = dataclasses.replace(CONTROL_CFG,
+                                  steady_state=rsj.PeriodicOrbit(error_check=True))
+    seen = []
+
+    def run(cfg, start, full, p):
+        seen.append((cfg.steady_state.error_check, full))
+        code = rsj.Status.inaccurate if cfg.steady_state.error_check else rsj.Status.ok
+        return _synthetic_speed(p, cfg), jnp.asarray(int(code)), _synthetic_state(cfg), None
+
+    first = _accuracy.at_resolution(checked, 16, 64)
+    for p, expected in (("within", rsj.Status.ok), ("space", rsj.Status.inaccurate)):
+        seen.clear()
+        start = (_synthetic_speed(p, first), jnp.asarray(0), _synthetic_state(first), None)
+        _, level, _, code = _accuracy.control(
+            functools.partial(run, p=p), rsj.Robot(), rsj.Fluid(),
+            rsj.PlanarField(), checked, start, level=first, scale=abs)
+        assert code is expected, p
+        assert all(check == full for check, full in seen), (p, seen)
+        # "space" is refined (a checked run, flagged here), "within" is not
+        assert len(seen) == (2 if p == "within" else 3), (p, seen)
+        assert level.steady_state.error_check
+
+
 @pytest.mark.nightly  # CI's sibling: the synthetic solver above
 def test_designs_are_controlled_as_simulate_does():
     robot, fluid, f = POINT

@@ -145,7 +145,11 @@ def test_a_loose_tolerance_is_bounded_and_flagged_where_the_alignment_is_slow():
     distance = max(float(jnp.max(jnp.abs(loose.orbit_state.phi - tight.orbit_state.phi))),
                    float(jnp.max(jnp.abs(loose.orbit_state.rot - tight.orbit_state.rot))))
     bound = float(loose.orbit_error)
-    assert 1e-4 <= bound and distance <= bound, (distance, bound)
+    # A bound, and not a vacuous one: the amplification found the slow mode (at least 5 at
+    # a multiplier ~0.95, where the tolerance alone would say 1e-4), and the bound is within
+    # 20x of the distance (measured: 1.0e-3 against 1.8e-4).
+    assert distance <= bound <= 20 * distance, (distance, bound)
+    assert bound >= 5e-4, bound
     flagged = rsj.PeriodicOrbit(tol=1e-4, error_check=True, max_error=0.5 * bound)
     u, status = rsj.mean_speed(robot, fluid, field, rsj.SimConfig(**BASE, steady_state=flagged),
                                throw=False)

@@ -64,6 +64,22 @@ def test_a_field_driven_tethered_robot_pushes_the_way_it_swims():
         np.testing.assert_allclose(np.asarray(res.tail_position[:, 0]), 0.0, atol=1e-18)
 
 
+def test_a_tethered_orbit_reports_its_error_bound_and_is_judged_on_it():
+    def run(**orbit):
+        cfg = rsj.SimConfig(n_nodes=16, steps_per_cycle=128,
+                            steady_state=rsj.PeriodicOrbit(**orbit))
+        return rsj.tethered(rsj.Robot(), NO_GRAVITY, rsj.PlanarField(), cfg, throw=False)
+
+    plain, checked = run(), run(error_check=True)
+    assert plain.status_name == checked.status_name == "ok"
+    assert float(plain.orbit_residual) <= rsj.PeriodicOrbit().tol
+    assert np.isnan(float(plain.orbit_error))
+    bound = float(checked.orbit_error)
+    assert float(checked.orbit_residual) <= bound <= rsj.PeriodicOrbit().max_error
+    flagged = run(error_check=True, max_error=0.5 * bound)
+    assert flagged.status_name == "inaccurate"
+
+
 def test_tethered_inputs_and_status():
     with pytest.raises(ValueError, match="PrescribedAngle.amplitude"):
         rsj.PrescribedAngle(amplitude=2.0)
