@@ -188,6 +188,40 @@ def test_status_codes_have_names_and_categories():
         rsj.SimConfig(periodic_tol=-1.0)
 
 
+def test_the_fallback_judges_a_transient_only_after_one_relaxation_time(monkeypatch):
+    """The fallback's guard on its own, on a stand-in for the runs: a long transient whose
+    cycles repeat exactly, after which the engine still does not converge. It is taken as
+    periodic only where the transient is longer than one relaxation time (`transient_cycles`
+    at decay 1); before that both transients are run and no verdict is given. The nightly
+    test below is the physical case."""
+    from types import SimpleNamespace
+
+    from robosperm_jax import _simulate
+
+    long = SimpleNamespace(status=jnp.asarray(rsj.Status.ok, jnp.int32),
+                           cycle_speeds=jnp.full(ASYNC_CYCLES, 2e-6), orbit_state="its end")
+    lengths = []
+
+    def run(robot, fluid, field, config, n_transient, full=True, start=None):
+        if start is None:  # the long transient
+            lengths.append(n_transient)
+            return long
+        return SimpleNamespace(status=jnp.asarray(rsj.Status.not_converged, jnp.int32))
+
+    monkeypatch.setattr(_simulate, "_run", run)
+    config = rsj.SimConfig(accuracy=None)
+    args = (rsj.Robot(), rsj.Fluid(), rsj.PlanarField())
+    for relaxation, expected in ((10**6, None), (100, long)):
+        def cycles(*a, decay=10.0, max_cycles=400, relaxation=relaxation):
+            return relaxation if decay == 1.0 else 100
+
+        monkeypatch.setattr(_simulate, "transient_cycles", cycles)
+        lengths.clear()
+        out = _simulate.asynchronous_fallback(*args, config, 400)
+        assert out is expected, relaxation
+        assert len(lengths) == (2 if expected is None else 1) and min(lengths) >= 400
+
+
 @pytest.mark.nightly
 def test_a_transient_shorter_than_its_relaxation_settles_nothing():
     """The SPEC box's stiff, long tail in 20 Pa s at 100 Hz relaxes over ~1e4 periods
