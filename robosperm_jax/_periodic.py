@@ -50,8 +50,10 @@ corners and slowly aligning points (`experiments/float32_box.py`): at float64's 
 tolerance the bound is far below 1e-4 wherever the solve converges; at float32's floor it
 reaches 0.2-0.3 at slowly aligning points where float32's speed is within 0.3 % of float64's,
 and 5-15 at the stiff, long tail in 20 Pa s at 100 Hz, where float32's ok is not the periodic
-state (float64 does not converge there). `max_error` = 2e-2 flags both: a worst case, which is
-why the check is not on by default.
+state (float64 does not converge there). The default `max_error` is 2e-2 in float64 (it
+judges only a tolerance loosened by hand) and 1.0 in float32, between the two (`MAX_ERROR`,
+`FLOAT32_MAX_ERROR`). The check costs a linearised period and `ARNOLDI_STEPS` tangent
+passes, which is why it is not on by default; in float32 at slow alignments, turn it on.
 """
 
 import equinox as eqx
@@ -82,7 +84,8 @@ class PeriodicOrbit(eqx.Module):
       solve, and max(tol, 1e-3) for the reported period's own residual (`acceptance`).
       Where the alignment is slow a residual that large can leave the state far from the
       orbit: at the SPEC box's stiff, long tail in 20 Pa s at 100 Hz float32 reports ok where
-      float64 does not converge. Use float64 there, or `error_check` (which flags it).
+      float64 does not converge. Use float64 there, or `error_check` (which flags it, and
+      passes float32's slowly aligning points, within 1 % of float64).
     - `max_iterations`: periods of Anderson iteration before the status says `not_converged`.
       Default 60.
     - `memory`: Anderson's history length. Default 6.
@@ -104,8 +107,10 @@ class PeriodicOrbit(eqx.Module):
       at the cost of a linearised period and `ARNOLDI_STEPS` (24) tangent passes. Default False
       (`orbit_error` is then NaN).
     - `max_error`: with `error_check`, the largest bound at which the orbit counts as found
-      (scaled units); above it the run is `Status.inaccurate`. Default 2e-2; `inf` reports
-      the bound without judging it.
+      (scaled units); above it the run is `Status.inaccurate`. Default None: 2e-2 in
+      float64, 1.0 in float32 (`FLOAT32_MAX_ERROR`: it passes float32's slowly aligning
+      points, within 1 % of float64, and flags the stiff-fast corner, where float32 is
+      not near the periodic state); `inf` reports the bound without judging it.
     """
 
     warmup: int | None = eqx.field(default=None, static=True)
@@ -119,11 +124,18 @@ class PeriodicOrbit(eqx.Module):
     store_period: bool = eqx.field(default=True, static=True)
     fallback: bool = eqx.field(default=True, static=True)
     error_check: bool = eqx.field(default=False, static=True)
-    max_error: float = eqx.field(default=2e-2, static=True)
+    max_error: float | None = eqx.field(default=None, static=True)
 
     def tolerance(self, dtype):
         """The residual at which the solve stops (`tol`, at least the float32 floor)."""
         return max(self.tol, FLOAT32_FLOOR) if jnp.dtype(dtype) == jnp.float32 else self.tol
+
+    def error_limit(self, dtype):
+        """The largest orbit error bound that counts as found (`max_error`; its default
+        `MAX_ERROR`, in float32 `FLOAT32_MAX_ERROR`)."""
+        if self.max_error is not None:
+            return self.max_error
+        return FLOAT32_MAX_ERROR if jnp.dtype(dtype) == jnp.float32 else MAX_ERROR
 
     def acceptance(self, dtype):
         """The residual at which the reported period counts as converged: `tolerance`, and
@@ -144,6 +156,15 @@ class PeriodicOrbit(eqx.Module):
 # (helical, 1 Pa s, 1 Hz, XLA's CPU fusion emitters off): the acceptance has a margin of
 # about 2 over that.
 FLOAT32_FLOOR = 3e-4
+# The default `max_error` (scaled units). float64's bound is at most ~2e-6 wherever its solve
+# converges at the default tolerance, so MAX_ERROR only judges a tolerance loosened by hand.
+# float32's bound, at its floor, is 0.2-0.3 at slowly aligning points where its speed is
+# within 1 % of float64's (of max(|U|, 1e-3 L f)), and 5-15 at the stiff, long tail in
+# 20 Pa s at 100 Hz, where its ok is not the periodic state (`experiments/float32_box.py`,
+# and 24 random draws over the SPEC box: at most 0.25 where both precisions were ok):
+# FLOAT32_MAX_ERROR sits between, a factor 4-5 from each.
+MAX_ERROR = 2e-2
+FLOAT32_MAX_ERROR = 1.0
 FLOAT32_ACCEPT = 1e-3
 # Tangent passes of the amplification's estimate (`amplification`): with 12, a spectrum with
 # several moderately slow multipliers (0.95, 0.9, 0.8 beside the slow one) was estimated 5-100
@@ -401,12 +422,19 @@ def _fixed_point_jvp(phi, orbit, primals, tangents):
     transposes it into the adjoint (I - dPhi/dz)^T lambda = dJ/dz, one VJP per step."""
     z_star, theta, frame = primals
     _, dtheta, _ = tangents
-    rhs = jax.jvp(lambda th: phi(z_star, th, frame), (theta,), (dtheta,))[1]
-
-    # Linearised once: every Krylov step then costs a tangent (or, transposed, a cotangent)
-    # pass through the period's stored residuals, not a recomputation of the period (with
+    # Linearised once, in z and theta together: the right-hand side is its theta part, and
+    # every Krylov step costs a tangent (or, transposed, a cotangent) pass through the
+    # period's stored residuals, not a recomputation of the period (with
     # `PeriodicOrbit(store_period=False)` `phi` is checkpointed: a recomputation, no store).
-    _, phi_z = jax.linearize(lambda z: phi(z, theta, frame), z_star)
+    # One linearisation, not one for each argument: a reverse-mode gradient then passes
+    # through the period once fewer (benchmarks/bench_gradient.py times it).
+    _, lin = jax.linearize(lambda z, th: phi(z, th, frame), z_star, theta)
+    rhs = lin(jnp.zeros_like(z_star), dtheta)
+    no_dtheta = jax.tree_util.tree_map(
+        lambda t: t if t.dtype == jax.dtypes.float0 else jnp.zeros_like(t), dtheta)
+
+    def phi_z(v):
+        return lin(v, no_dtheta)
 
     def matvec(v):
         return v - phi_z(v)

@@ -366,7 +366,7 @@ def steady_run(step, state, config, n_transient, field, make_step=None, theta=No
     # at least the tolerance (in float32 its floor); NaN and not judged unless `error_check`.
     if orbit.error_check:
         error = jnp.maximum(jnp.linalg.norm(f), orbit.tolerance(z0.dtype)) * sol.amplification
-        precise = error <= orbit.max_error
+        precise = error <= orbit.error_limit(z0.dtype)
     else:
         error, precise = jnp.asarray(jnp.nan, z0.dtype), jnp.asarray(True)
     return monitor, saved, {"residual": residual, "iterations": sol.iterations,

@@ -278,5 +278,35 @@ def test_float32_orbit_matches_float64():
     r32 = rsj.simulate(to32(robot), to32(fluid), to32(field), cfg)
     assert r32.mean_speed.dtype == r32.wave_amplitude.dtype == jnp.float32
     assert abs(float(r32.wave_amplitude) / float(r64.wave_amplitude) - 1) < 2e-3
-    # No error check by default (`PeriodicOrbit.error_check`).
+    # No error check by default (`PeriodicOrbit.error_check`); checked, float32 is judged
+    # on its own limit (`error_limit`), above its rounding floor's bound.
     assert np.isnan(float(r32.orbit_error)) and np.isnan(float(r64.orbit_error))
+    checked = rsj.SimConfig(**BASE, n_transient=4,
+                            steady_state=rsj.PeriodicOrbit(error_check=True))
+    c32 = rsj.simulate(to32(robot), to32(fluid), to32(field), checked)
+    bound = float(c32.orbit_error)
+    limit = rsj.PeriodicOrbit().error_limit(jnp.float32)
+    assert c32.status_name == "ok" and _periodic.FLOAT32_FLOOR <= bound <= limit, (bound, limit)
+    assert rsj.PeriodicOrbit().error_limit(jnp.float64) < limit
+
+
+@pytest.mark.nightly  # CI's sibling: test_float32_orbit_matches_float64 (a checked run)
+def test_float32_error_check_flags_the_stiff_fast_corner_and_passes_a_slow_point():
+    """float32 stops at its rounding floor. At the SPEC box's stiff, long tail in 20 Pa s at
+    100 Hz (relaxation ~1e4 periods) that leaves its ok far from the periodic state, and
+    the checked run says `inaccurate`; at a slowly aligning point of the paper's robot
+    (helical 10 Pa s, 8 Hz) it stays ok, within 1 % of float64: the floor's rounding,
+    amplified by the slow mode (its bound ~3e-2 against the floor 3e-4), differs between
+    compiled programs (measured 0.27 % in experiments/float32_box.py, 0.79 % here)."""
+    cfg = rsj.SimConfig(accuracy=None, steady_state=rsj.PeriodicOrbit(error_check=True))
+    to32 = lambda m: jax.tree_util.tree_map(  # noqa: E731
+        lambda x: jnp.asarray(x, jnp.float32) if jnp.issubdtype(x.dtype, jnp.floating) else x, m)
+    corner = (rsj.Robot(youngs_modulus=1e10, tail_length=1000e-6), rsj.Fluid(viscosity=20.0),
+              rsj.HelicalField(frequency=100.0))
+    r = rsj.simulate(*map(to32, corner), cfg, throw=False)
+    assert r.status_name == "inaccurate", (r.status_name, float(r.orbit_error))
+    slow = (rsj.Robot(), rsj.Fluid(viscosity=10.0), rsj.HelicalField(frequency=8.0))
+    r32 = rsj.simulate(*map(to32, slow), cfg)
+    r64 = rsj.simulate(*slow, rsj.SimConfig(accuracy=None))
+    assert r32.status_name == "ok"
+    assert abs(float(r32.mean_speed) / float(r64.mean_speed) - 1) < 1e-2

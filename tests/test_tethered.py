@@ -75,7 +75,7 @@ def test_a_tethered_orbit_reports_its_error_bound_and_is_judged_on_it():
     assert float(plain.orbit_residual) <= rsj.PeriodicOrbit().tol
     assert np.isnan(float(plain.orbit_error))
     bound = float(checked.orbit_error)
-    assert float(checked.orbit_residual) <= bound <= rsj.PeriodicOrbit().max_error
+    assert float(checked.orbit_residual) <= bound <= rsj.PeriodicOrbit().error_limit(jnp.float64)
     flagged = run(error_check=True, max_error=0.5 * bound)
     assert flagged.status_name == "inaccurate"
 
