@@ -367,22 +367,25 @@ def anderson(g, z0, tol, max_iterations, memory, weights=None):
 def gmres(linear, b, tol, restart, max_restarts):
     """x with |linear(x) - b| <= tol |b|: restarted GMRES (Saad & Schultz 1986), Arnoldi by
     classical Gram-Schmidt applied twice, each cycle stopping as soon as its least-squares
-    residual is small enough. Written with plain loops (no `custom_linear_solve`) so that
-    `custom_root` can transpose through it; under `vmap` each point stops on its own."""
+    residual is small enough, at most `max_restarts` cycles of `restart` steps. The residual
+    a cycle starts from is the last one's, from the Arnoldi relation, so each Krylov step
+    costs one product with `linear` and a cycle no more (x starts at 0). Plain loops, under
+    `custom_linear_solve` in the implicit gradient; under `vmap` each point stops on its
+    own."""
     n = b.shape[0]
     dtype = b.dtype
     b_norm = jnp.linalg.norm(b)
     target = tol * b_norm
 
-    def small_lsq(h, beta, j):
-        # min |beta e_1 - H y| over the first j columns (the others are zero and masked).
+    def small_lsq(h, beta):
+        # min |beta e_1 - H y| (columns beyond the Arnoldi steps taken are zero: y is zero
+        # there); returns y and the residual vector in the Krylov basis.
         rhs = jnp.zeros(restart + 1, dtype).at[0].set(beta)
         y = jnp.linalg.lstsq(h, rhs)[0]
-        return y, jnp.linalg.norm(h @ y - rhs)
+        return y, rhs - h @ y
 
     def cycle(carry):
-        x, _, count = carry
-        r = b - linear(x)
+        x, r, _, count = carry
         beta = jnp.linalg.norm(r)
         v = jnp.zeros((restart + 1, n), dtype).at[0].set(r / jnp.where(beta > 0, beta, 1.0))
         h = jnp.zeros((restart + 1, restart), dtype)
@@ -398,21 +401,23 @@ def gmres(linear, b, tol, restart, max_restarts):
             col = coef.at[j + 1].set(norm)
             h = h.at[:, j].set(col)
             v = v.at[j + 1].set(w / jnp.where(norm > 0, norm, 1.0))
-            _, est = small_lsq(h, beta, j + 1)
+            est = jnp.linalg.norm(small_lsq(h, beta)[1])
             est = jnp.where(norm > 0, est, 0.0)  # a breakdown solves exactly
             return j + 1, v, h, est
 
         _, v, h, est = jax.lax.while_loop(arnoldi_cond, arnoldi,
                                           (jnp.asarray(0), v, h, beta))
-        y, _ = small_lsq(h, beta, restart)
-        return x + y @ v[:restart], est, count + 1
+        y, r_small = small_lsq(h, beta)
+        # The next cycle's residual from the Arnoldi relation b - A x = V (beta e_1 - H y):
+        # no product with `linear` (each is a pass through a period).
+        return x + y @ v[:restart], r_small @ v, est, count + 1
 
     def cond(carry):
-        _, est, count = carry
+        _, _, est, count = carry
         return (count < max_restarts) & (est > target)
 
-    x0 = jnp.zeros_like(b)
-    x, _, _ = jax.lax.while_loop(cond, cycle, (x0, b_norm, jnp.asarray(0)))
+    x, _, _, _ = jax.lax.while_loop(cond, cycle,
+                                    (jnp.zeros_like(b), b, b_norm, jnp.asarray(0)))
     return x
 
 

@@ -109,6 +109,38 @@ def test_anderson_solves_a_linear_map_with_slow_modes():
     assert np.max(np.abs(np.asarray(out.z) - exact)) < 1e-7
 
 
+def test_gmres_meets_its_tolerance_across_restarts_at_one_product_per_step():
+    """`gmres` on a nonsymmetric 40 x 40 system I - A (multipliers of A up to 0.99, the
+    period map's at a slow alignment): with a Krylov size of 5 it needs several restarts,
+    carries each restart's residual by the Arnoldi relation, and still meets the tolerance
+    on the true residual; it calls the operator once per Krylov step (counted in Python, so
+    unjitted), none to restart."""
+    rng = np.random.default_rng(2)
+    d = 40
+    a = (np.diag(np.concatenate([[0.99, 0.95, -0.7], 0.5 * rng.random(d - 3)]))
+         + 0.02 * np.triu(rng.normal(size=(d, d)), 1))
+    m = jnp.asarray(np.eye(d) - a)
+    b = jnp.asarray(rng.normal(size=d))
+    calls = []
+
+    def linear(v):
+        calls.append(1)
+        return m @ v
+
+    with jax.disable_jit():
+        x = _periodic.gmres(linear, b, 1e-10, 5, 40)
+    true = np.linalg.norm(np.asarray(m @ x - b)) / np.linalg.norm(np.asarray(b))
+    assert true <= 2e-10, true
+    exact = np.linalg.solve(np.asarray(m), np.asarray(b))
+    assert np.max(np.abs(np.asarray(x) - exact)) < 1e-8 * np.max(np.abs(exact))
+    assert len(calls) > 10, len(calls)  # several restarts
+    for cycles in (1, 2, 3):  # short of the tolerance: every cycle takes all its 5 steps
+        calls.clear()
+        with jax.disable_jit():
+            _periodic.gmres(linear, b, 1e-10, 5, cycles)
+        assert len(calls) == 5 * cycles, (cycles, len(calls))
+
+
 def test_amplification_estimates_the_slow_mode_from_below():
     """`amplification` on a linear map with one slow multiplier (0.998) among faster ones:
     within 5 % of the exact |(I - A)^-1| = 500, never above it (a Krylov estimate converges
