@@ -48,7 +48,7 @@ above `PeriodicOrbit.max_error` the run's status is `inaccurate`. A is a Krylov 
 below, so the bound is too: a first-order estimate, not a guarantee. Measured at the SPEC box's
 corners and slowly aligning points (`experiments/float32_box.py`): at float64's default
 tolerance the bound is far below 1e-4 wherever the solve converges; at float32's floor it
-reaches 0.2-0.3 at slowly aligning points where float32's speed is within 0.3 % of float64's,
+reaches 0.2-0.3 at slowly aligning points where float32's speed is within 1 % of float64's,
 and 5-15 at the stiff, long tail in 20 Pa s at 100 Hz, where float32's ok is not the periodic
 state (float64 does not converge there). The default `max_error` is 2e-2 in float64 (it
 judges only a tolerance loosened by hand) and 1.0 in float32, between the two (`MAX_ERROR`,
