@@ -352,7 +352,7 @@ GENERATORS = {
     "design_models": (gen_design_models, "40 min / 10 min quick"),
     "nonlocal_stroke": (experiment_fragment("nonlocal_stroke"), "13 min / 3 min quick"),
     "nonlocal_dynamics": (experiment_fragment("nonlocal_dynamics"), "25 min / 4 min quick"),
-    "nonlocal_box": (experiment_fragment("nonlocal_box"), "35 min / 15 min quick"),
+    "nonlocal_box": (experiment_fragment("nonlocal_box"), "over 90 min / over 15 min quick"),
     "float32_box": (experiment_fragment("float32_box"), "8 min / 3 min quick"),
     "bench_simulate": (bench("bench_simulate", []), "2 min (the paper's preset included)"),
     "bench_gradient": (bench("bench_gradient", []), "1 min"),

@@ -9,7 +9,10 @@ runs of the same point at the same two resolutions (the default configuration wi
 control). The 24-to-48 change bounds the default's space error; the step's time error is the
 RFT step's (same scheme).
 Writes a markdown table (default results/nonlocal_box.md; `docs/generate.py --only
-nonlocal_box` writes docs/generated/nonlocal_box.md).
+nonlocal_box` writes docs/generated/nonlocal_box.md), rewritten after every row, so that an
+interrupted run keeps the rows it finished. The stiff-fast corner is the slow part: its
+engine does not converge and the fallback's two long transients (about 2600 periods) run
+before it is `not_converged`; a full run, beside other jobs on 2 cores, was stopped at 90 min.
 
     .venv/bin/python experiments/nonlocal_box.py [--quick] [--out DIR]
 """
@@ -82,9 +85,13 @@ def main(argv=None):
              "|---" * 14 + "|"]
     t0 = time.perf_counter()
     cases = [(p, t) for p in POINTS for t in tails]
-    for point, tail_model in tqdm(cases, desc="box points"):
+    for k, (point, tail_model) in enumerate(tqdm(cases, desc="box points")):
         lines.append(row(point, tail_model))
         print(lines[-1], flush=True)
+        if k + 1 < len(cases):  # the rows so far, kept if the run is interrupted
+            atomic_write(out / "nonlocal_box.md", "\n".join(
+                lines + ["", f"Partial: {k + 1} of {len(cases)} rows, "
+                         f"{time.perf_counter() - t0:.0f} s."]) + "\n")
     lines += ["", f"Wall time {time.perf_counter() - t0:.0f} s."]
     atomic_write(out / "nonlocal_box.md", "\n".join(lines) + "\n")
     print(f"wrote {out / 'nonlocal_box.md'}")

@@ -93,7 +93,7 @@ class PeriodicOrbit(eqx.Module):
       (relative tolerance, Krylov size, restarts). Defaults 1e-8, 20, 3.
     - `store_period`: how the implicit gradient applies the period's linearisation at each
       Krylov step. True (default): linearised once, every step's residuals stored (memory
-      ~ steps x the step's factorisations, ~100x the forward pass's at the default
+      ~ steps x the step's factorisations, tens of times the forward pass's at the default
       resolution, `benchmarks/bench_gradient.py`; a vmapped gradient multiplies it by the
       batch). False: rematerialised (`jax.checkpoint`, as the transient's gradient), memory
       ~2 sqrt(steps) states, at the cost of recomputing the period at every Krylov step.
