@@ -164,6 +164,10 @@ def _run_tethered(robot, fluid, drive, config, n_transient, start=None):
     net_f = jnp.einsum("sab,sb->sa", saved.rot, -saved.holder[:, :3]) * force_unit
     net_t = jnp.einsum("sab,sb->sa", saved.rot, -saved.holder[:, 3:]) * torque_unit
     tail_f = jnp.einsum("sab,sb->sa", saved.rot, saved.tail_force) * force_unit
+    if orbit is not None:
+        # The solved start state carries no loads of its own (`_periodic.unpack` keeps the
+        # warm-up's): the start of a periodic orbit is its end, in the lab frame.
+        net_f, net_t, tail_f = (a.at[0].set(a[-1]) for a in (net_f, net_t, tail_f))
     thrust, tail_series = net_f @ heading, tail_f @ heading
     # Trapezoid mean over the averaged cycles (the samples span them end to end).
     def mean(a):

@@ -80,6 +80,25 @@ def test_a_tethered_orbit_reports_its_error_bound_and_is_judged_on_it():
     assert flagged.status_name == "inaccurate"
 
 
+def test_a_tethered_orbit_thrust_is_the_long_transients():
+    """The periodic orbit's mean thrust equals that of a long transient at the same
+    resolution (planar 5 Pa s, 4 Hz, where the thrust is a small mean of large swings: the
+    orbit's first sample once held the warm-up's loads, and the mean was 7.6x off)."""
+    robot, fluid = rsj.Robot(), rsj.Fluid(viscosity=5.0, gravity=0.0)
+    field = rsj.PlanarField(frequency=4.0)
+    base = dict(n_nodes=16, steps_per_cycle=64, shapes_per_cycle=16, accuracy=None)
+    # 300 iterations: under the suite's XLA flags (conftest) Anderson needs more than its
+    # default 60 here (residual 0.04 after 60; 7 with XLA's defaults), a sensitivity of the
+    # solve to rounding that this test is not about.
+    orbit = rsj.tethered(robot, fluid, field, rsj.SimConfig(
+        **base, steady_state=rsj.PeriodicOrbit(max_iterations=300)))
+    long = rsj.tethered(robot, fluid, field, rsj.SimConfig(
+        **base, steady_state=rsj.Transient(), n_transient=400))
+    assert float(orbit.mean_thrust) == pytest.approx(float(long.mean_thrust), rel=1e-6)
+    np.testing.assert_allclose(np.asarray(orbit.thrust[-17:]), np.asarray(long.thrust[-17:]),
+                               rtol=1e-6, atol=1e-6 * float(jnp.max(jnp.abs(long.thrust))))
+
+
 def test_tethered_inputs_and_status():
     with pytest.raises(ValueError, match="PrescribedAngle.amplitude"):
         rsj.PrescribedAngle(amplitude=2.0)
