@@ -374,6 +374,13 @@ def steady_run(step, state, config, n_transient, field, make_step=None, theta=No
                             "roll": roll}
 
 
+def orbit_reports(orbit, dtype):
+    """(orbit_residual, orbit_error) of a run from `steady_run`'s orbit dict (NaN, NaN for a
+    transient run, whose `orbit` is None)."""
+    nan = jnp.asarray(jnp.nan, dtype)
+    return (nan, nan) if orbit is None else (orbit["residual"], orbit["error"])
+
+
 def _run(robot, fluid, field, config, n_transient, full=True, start=None):
     """One run at `config`'s resolution (no error control): a `Result` (`full`) or an
     `Outcome`. Compiled once per resolution and options: the accuracy target, which does not
@@ -467,6 +474,7 @@ def _run_program(robot, fluid, field, config, n_transient, full=True, start=None
     rel = tail_lab - line[:, None, :]
     lat_lab = jnp.stack([rel @ e1, rel @ e2], axis=-1)[:-1]
     amp, wl = wave_fit(lat_lab, q * length, k)
+    orbit_residual, orbit_error = orbit_reports(orbit, dtype)
     return Result(
         time=times, head_position=head, junction_position=junction, orientation=saved.rot,
         tail_shape=shape_body * length, mean_speed=speed, mean_velocity=mean_vel,
@@ -475,8 +483,7 @@ def _run_program(robot, fluid, field, config, n_transient, full=True, start=None
         transient_time=before * s.period, status=status, failure_time=failure_time,
         max_slope=checks["max_slope"], max_field_angle=checks["max_field_angle"],
         cycle_spread=checks["cycle_spread"],
-        orbit_residual=jnp.asarray(jnp.nan, dtype) if orbit is None else orbit["residual"],
-        orbit_error=jnp.asarray(jnp.nan, dtype) if orbit is None else orbit["error"],
+        orbit_residual=orbit_residual, orbit_error=orbit_error,
         orbit_iterations=jnp.asarray(0, jnp.int32) if orbit is None else orbit["iterations"],
         roll_rate=(jnp.asarray(jnp.nan, dtype) if orbit is None
                    else orbit["roll"] / s.period),

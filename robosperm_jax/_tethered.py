@@ -39,6 +39,7 @@ from ._simulate import (
     _status_checks,
     across_heading,
     body_shapes,
+    orbit_reports,
     steady_run,
     tail_setup,
     transient_cycles,
@@ -186,6 +187,7 @@ def _run_tethered(robot, fluid, drive, config, n_transient, start=None):
     checks = _status_checks(s, field, grid, config, saved, monitor, times, mean_thrust, cycle,
                             floor, orbit)
     status, failure_time = first_failure(checks["checks"], dtype)
+    orbit_residual, orbit_error = orbit_reports(orbit, dtype)
     return TetheredResult(
         time=times, orientation=saved.rot, tail_shape=shape_body * s.length,
         tail_position=tail_lab, thrust=thrust, tail_thrust_series=tail_series, torque=net_t,
@@ -194,8 +196,7 @@ def _run_tethered(robot, fluid, drive, config, n_transient, start=None):
         max_slope=checks["max_slope"],
         orbit_state=jax.tree_util.tree_map(lambda a: jax.lax.stop_gradient(a[0]), saved),
         thrust_error=jnp.asarray(jnp.nan, dtype),
-        orbit_residual=jnp.asarray(jnp.nan, dtype) if orbit is None else orbit["residual"],
-        orbit_error=jnp.asarray(jnp.nan, dtype) if orbit is None else orbit["error"],
+        orbit_residual=orbit_residual, orbit_error=orbit_error,
         n_transient=n_transient,
         n_nodes=config.n_nodes, steps_per_cycle=config.steps_per_cycle)
 
