@@ -77,6 +77,8 @@ class PeriodicOrbit(eqx.Module):
     - `warmup_decay`: relaxation times of warm-up, -. Default 0.5: measured over the hardest
       points of the 512-point benchmark grid (10 Pa s, 6-8 Hz), warm-up + solve periods are
       70-90 at 0.5 and 1, 120 at 2, and the solve fails within 60 iterations from 4 periods.
+      A tethered run (`tethered`) warms up for one relaxation time instead
+      (`_tethered.WARMUP_DECAY`, measured there).
     - `tol`: the fixed point's residual max |Phi(z) - z| in scaled units (tail lengths,
       radians; the BDF increments count unscaled, since they are slaved to the shape) at
       which it counts as converged. Default 1e-8 in float64; float32 uses max(tol, 3e-4),

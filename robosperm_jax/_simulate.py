@@ -375,10 +375,14 @@ def steady_run(step, state, config, n_transient, field, make_step=None, theta=No
 
 
 def orbit_reports(orbit, dtype):
-    """(orbit_residual, orbit_error) of a run from `steady_run`'s orbit dict (NaN, NaN for a
-    transient run, whose `orbit` is None)."""
-    nan = jnp.asarray(jnp.nan, dtype)
-    return (nan, nan) if orbit is None else (orbit["residual"], orbit["error"])
+    """{orbit_residual, orbit_error, orbit_iterations} of a run from `steady_run`'s orbit
+    dict (NaN, NaN, 0 for a transient run, whose `orbit` is None)."""
+    if orbit is None:
+        nan = jnp.asarray(jnp.nan, dtype)
+        return dict(orbit_residual=nan, orbit_error=nan,
+                    orbit_iterations=jnp.asarray(0, jnp.int32))
+    return dict(orbit_residual=orbit["residual"], orbit_error=orbit["error"],
+                orbit_iterations=orbit["iterations"])
 
 
 def _run(robot, fluid, field, config, n_transient, full=True, start=None):
@@ -474,7 +478,6 @@ def _run_program(robot, fluid, field, config, n_transient, full=True, start=None
     rel = tail_lab - line[:, None, :]
     lat_lab = jnp.stack([rel @ e1, rel @ e2], axis=-1)[:-1]
     amp, wl = wave_fit(lat_lab, q * length, k)
-    orbit_residual, orbit_error = orbit_reports(orbit, dtype)
     return Result(
         time=times, head_position=head, junction_position=junction, orientation=saved.rot,
         tail_shape=shape_body * length, mean_speed=speed, mean_velocity=mean_vel,
@@ -483,8 +486,7 @@ def _run_program(robot, fluid, field, config, n_transient, full=True, start=None
         transient_time=before * s.period, status=status, failure_time=failure_time,
         max_slope=checks["max_slope"], max_field_angle=checks["max_field_angle"],
         cycle_spread=checks["cycle_spread"],
-        orbit_residual=orbit_residual, orbit_error=orbit_error,
-        orbit_iterations=jnp.asarray(0, jnp.int32) if orbit is None else orbit["iterations"],
+        **orbit_reports(orbit, dtype),
         roll_rate=(jnp.asarray(jnp.nan, dtype) if orbit is None
                    else orbit["roll"] / s.period),
         orbit_state=orbit_state,

@@ -112,6 +112,7 @@ class TetheredResult(eqx.Module):
     #   transient run), as `Result.orbit_residual`
     orbit_error: Array  # the orbit's error bound, scaled units, as `Result.orbit_error` (NaN
     #   unless `PeriodicOrbit(error_check=True)`; above `PeriodicOrbit.max_error`: inaccurate)
+    orbit_iterations: Array  # int32, periods of the periodic-orbit solve (0 for a transient)
     n_transient: int = eqx.field(static=True)
     n_nodes: int = eqx.field(static=True, default=0)  # the resolution it was run at
     steps_per_cycle: int = eqx.field(static=True, default=0)
@@ -120,6 +121,19 @@ class TetheredResult(eqx.Module):
     def status_name(self) -> str:
         """'ok', or the failure (a single, unbatched result)."""
         return Status(int(self.status)).name
+
+
+# The periodic-orbit engine's warm-up of a tethered run, relaxation times (`tethered_transient`):
+# one, not a free run's `PeriodicOrbit.warmup_decay` (0.5). The pinned robot's start-up is
+# more nonlinear: at planar 5 Pa s, 4 Hz (16 x 64) a plain iteration of the period map from
+# the end of a half-time warm-up (7 periods) grows its residual for 8 more periods. Warm-up +
+# solve periods at 16 x 64, from 0.5 / 1 / 2 relaxation times: planar 5 Pa s, 4 Hz 65 / 66 /
+# 42 (the solve's 58 at 0.5 did not converge within 60 under the test suite's XLA flags; 53
+# at 1); helical 5 Pa s, 4 Hz 29 / 36 / 41; helical 10 Pa s, 8 Hz not converged within 150
+# / 88 / 127; planar 10 Pa s, 8 Hz not converged / 105 / 134 (a tethered run has no
+# fallback: one that does not converge is `not_converged`). A prescribed angle's solve (3
+# iterations) does not depend on it.
+WARMUP_DECAY = 1.0
 
 
 def tethered_transient(robot, fluid, drive, decay=10.0, max_cycles=400):
@@ -187,7 +201,6 @@ def _run_tethered(robot, fluid, drive, config, n_transient, start=None):
     checks = _status_checks(s, field, grid, config, saved, monitor, times, mean_thrust, cycle,
                             floor, orbit)
     status, failure_time = first_failure(checks["checks"], dtype)
-    orbit_residual, orbit_error = orbit_reports(orbit, dtype)
     return TetheredResult(
         time=times, orientation=saved.rot, tail_shape=shape_body * s.length,
         tail_position=tail_lab, thrust=thrust, tail_thrust_series=tail_series, torque=net_t,
@@ -196,7 +209,7 @@ def _run_tethered(robot, fluid, drive, config, n_transient, start=None):
         max_slope=checks["max_slope"],
         orbit_state=jax.tree_util.tree_map(lambda a: jax.lax.stop_gradient(a[0]), saved),
         thrust_error=jnp.asarray(jnp.nan, dtype),
-        orbit_residual=orbit_residual, orbit_error=orbit_error,
+        **orbit_reports(orbit, dtype),
         n_transient=n_transient,
         n_nodes=config.n_nodes, steps_per_cycle=config.steps_per_cycle)
 
@@ -208,7 +221,9 @@ def tethered(robot, fluid, drive, config=None, *, throw=True) -> TetheredResult:
     - `robot`, `fluid`: as for `simulate`.
     - `drive`: a field (`PlanarField`, `HelicalField`, any `AbstractField`: the magnetic torque
       turns the head about the pin) or a `PrescribedAngle`.
-    - `config`: `SimConfig`; `n_transient=None` uses `tethered_transient`.
+    - `config`: `SimConfig`; `n_transient=None` uses `tethered_transient`: its transient,
+      or for the periodic-orbit engine (the default) a warm-up of one relaxation time
+      (`PeriodicOrbit.warmup` overrides it).
     - `throw`: raise `SimulationError` unless the run is `Status.ok`.
 
     **Returns:** a `TetheredResult` with `mean_thrust`, `tail_thrust` (N), `mean_torque`
@@ -227,7 +242,7 @@ def tethered(robot, fluid, drive, config=None, *, throw=True) -> TetheredResult:
         n_tr = config.n_transient
     elif uses_orbit(drive, config):
         n_tr = (config.steady_state.warmup if config.steady_state.warmup is not None
-                else max(MIN_WARMUP, -(-tethered_transient(robot, fluid, drive) // 20)))
+                else max(MIN_WARMUP, tethered_transient(robot, fluid, drive, WARMUP_DECAY)))
     else:
         n_tr = tethered_transient(robot, fluid, drive)
     plain = dataclasses.replace(config, accuracy=None)  # one program for any target

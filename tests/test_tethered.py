@@ -87,13 +87,15 @@ def test_a_tethered_orbit_thrust_is_the_long_transients():
     robot, fluid = rsj.Robot(), rsj.Fluid(viscosity=5.0, gravity=0.0)
     field = rsj.PlanarField(frequency=4.0)
     base = dict(n_nodes=16, steps_per_cycle=64, shapes_per_cycle=16, accuracy=None)
-    # 300 iterations: under the suite's XLA flags (conftest) Anderson needs more than its
-    # default 60 here (residual 0.04 after 60; 7 with XLA's defaults), a sensitivity of the
-    # solve to rounding that this test is not about.
+    # Without the fallback: the solve itself converges here (from a warm-up of one relaxation
+    # time, `_tethered.WARMUP_DECAY`; from half of one it did not within 60 periods under the
+    # suite's XLA flags).
     orbit = rsj.tethered(robot, fluid, field, rsj.SimConfig(
-        **base, steady_state=rsj.PeriodicOrbit(max_iterations=300)))
+        **base, steady_state=rsj.PeriodicOrbit(fallback=False)))
+    assert orbit.status_name == "ok" and 0 < int(orbit.orbit_iterations) <= 60
     long = rsj.tethered(robot, fluid, field, rsj.SimConfig(
         **base, steady_state=rsj.Transient(), n_transient=400))
+    assert int(long.orbit_iterations) == 0
     assert float(orbit.mean_thrust) == pytest.approx(float(long.mean_thrust), rel=1e-6)
     np.testing.assert_allclose(np.asarray(orbit.thrust[-17:]), np.asarray(long.thrust[-17:]),
                                rtol=1e-6, atol=1e-6 * float(jnp.max(jnp.abs(long.thrust))))
