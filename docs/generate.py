@@ -336,7 +336,7 @@ def bench(name, args, quick_args=()):
 
 GENERATORS = {
     "animation": (gen_animation, "1 min"),
-    "examples": (gen_examples, "10 min / 3 min quick"),
+    "examples": (gen_examples, "40 min / 3 min quick"),
     "reproduce": (gen_reproduce, "15 min / 3 min quick"),
     "validation_checks": (gen_validation_checks, "3 min"),
     "weak_field": (gen_weak_field, "3 min / 1 min quick"),
