@@ -102,7 +102,8 @@ class PeriodicOrbit(eqx.Module):
       The two give the same gradient (`tests/test_periodic.py`).
     - `fallback`: settle a concrete run that does not converge by a long transient and a
       second solve from its end (`_simulate.asynchronous_fallback`: ok, or
-      `Status.asynchronous` for a motion that is not period-T). Default True; False leaves
+      `Status.asynchronous` for a motion that is not period-T; a tethered run's,
+      `_tethered._settled`, has no asynchronous verdict). Default True; False leaves
       such a run `not_converged` at the cost of the engine alone.
     - `error_check`: bound the orbit's error by its residual times the period map's
       amplification (module docstring; `Result.orbit_error`, in the residual's scaled units),

@@ -31,6 +31,7 @@ from ._fields import AbstractField, _arr
 from ._hydro import rft_coefficients
 from ._integrate import initial_state
 from ._params import SimConfig
+from ._periodic import Transient
 from ._simulate import (
     MIN_WARMUP,
     _guarded,
@@ -130,9 +131,9 @@ class TetheredResult(eqx.Module):
 # solve periods at 16 x 64, from 0.5 / 1 / 2 relaxation times: planar 5 Pa s, 4 Hz 65 / 66 /
 # 42 (the solve's 58 at 0.5 did not converge within 60 under the test suite's XLA flags; 53
 # at 1); helical 5 Pa s, 4 Hz 29 / 36 / 41; helical 10 Pa s, 8 Hz not converged within 150
-# / 88 / 127; planar 10 Pa s, 8 Hz not converged / 105 / 134 (a tethered run has no
-# fallback: one that does not converge is `not_converged`). A prescribed angle's solve (3
-# iterations) does not depend on it.
+# / 88 / 127; planar 10 Pa s, 8 Hz not converged / 105 / 134 (a solve that does not converge
+# costs the fallback's long transient, `_settled`). A prescribed angle's solve (3 iterations)
+# does not depend on it.
 WARMUP_DECAY = 1.0
 
 
@@ -246,13 +247,45 @@ def tethered(robot, fluid, drive, config=None, *, throw=True) -> TetheredResult:
     else:
         n_tr = tethered_transient(robot, fluid, drive)
     plain = dataclasses.replace(config, accuracy=None)  # one program for any target
-    res = _run_tethered(robot, fluid, drive, plain, n_tr)
+    res = _settled(robot, fluid, drive, plain, n_tr, _run_tethered(robot, fluid, drive, plain,
+                                                                   n_tr))
     if (config.accuracy_target is not None and uses_orbit(drive, config)
             and _accuracy.concrete((robot, fluid, drive)) and int(res.status) == Status.ok):
         res = _controlled(robot, fluid, drive, config, res)
     if throw:  # attached to the thrust, so that under jit the check is part of the output
         checked = _raise_or_flag(res.mean_thrust, res.status, res.failure_time)
         res = eqx.tree_at(lambda r: r.mean_thrust, res, checked)
+    return res
+
+
+def _settled(robot, fluid, drive, config, n_transient, res):
+    """A concrete tethered run `res` that the periodic-orbit engine did not converge on,
+    settled as `simulate`'s are (`_simulate.asynchronous_fallback`) but without its verdict
+    on asynchronous motion: a long transient (the warm-up plus the engine's budget of
+    periods or `tethered_transient`, whichever is longer, rounded up to a multiple of 64),
+    then a second solve from its end. Returns that solve's run where it converges (ok, or
+    `inaccurate` where its error bound is too large); else the transient where it failed
+    (diverged, large slope), or where its cycles repeat within `SimConfig.periodic_tol` and
+    it lasted at least one relaxation time; else `res` (`not_converged`). Without
+    `PeriodicOrbit.fallback`, or for a run that converged, `res` as it is."""
+    if (not uses_orbit(drive, config) or not config.steady_state.fallback
+            or not _accuracy.concrete((robot, fluid, drive))
+            or Status(int(res.status)) is not Status.not_converged):
+        return res
+    budget = max(n_transient + config.steady_state.max_iterations,
+                 tethered_transient(robot, fluid, drive))
+    n_long = 64 * -(-budget // 64)
+    long = _run_tethered(robot, fluid, drive, dataclasses.replace(
+        config, steady_state=Transient(), periodic_tol=config.periodic_tol or 0.01), n_long)
+    if Status(int(long.status)) in (Status.diverged, Status.large_slope):
+        return long
+    again = _run_tethered(robot, fluid, drive, config, 0, start=long.orbit_state)
+    if Status(int(again.status)) in (Status.ok, Status.inaccurate):
+        return again
+    relaxation = tethered_transient(robot, fluid, drive, decay=1.0,
+                                    max_cycles=np.iinfo(np.int32).max)
+    if Status(int(long.status)) is Status.ok and n_long >= relaxation:
+        return long
     return res
 
 

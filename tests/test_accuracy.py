@@ -334,7 +334,7 @@ def test_a_tethered_thrust_is_within_its_target_of_a_refined_run():
     res = rsj.tethered(robot, fluid, field, ENTRY)
     # The reference starts from rest at the refined resolution (tethered takes no start
     # state), where the solve needs more than its default 60 periods here (95 x 1024: not
-    # converged in 60; tethered runs have no fallback): given 200, it is converged.
+    # converged in 60): given 200, it converges without the fallback's long transient.
     ref_cfg = dataclasses.replace(_accuracy.at_resolution(
         ENTRY, 2 * (res.n_nodes - 1) + 1, 2 * res.steps_per_cycle),
         steady_state=rsj.PeriodicOrbit(max_iterations=200))

@@ -101,6 +101,24 @@ def test_a_tethered_orbit_thrust_is_the_long_transients():
                                rtol=1e-6, atol=1e-6 * float(jnp.max(jnp.abs(long.thrust))))
 
 
+def test_a_tethered_solve_cut_short_is_settled_by_the_fallback():
+    """At planar 5 Pa s, 4 Hz the solve needs ~50 periods: given 10, it ends not_converged
+    without the fallback, and with it (the default) the long transient and a second solve
+    from its end (192 periods) give the periodic thrust, that of a 400-period transient."""
+    robot, fluid = rsj.Robot(), rsj.Fluid(viscosity=5.0, gravity=0.0)
+    field = rsj.PlanarField(frequency=4.0)
+    base = dict(n_nodes=16, steps_per_cycle=64, shapes_per_cycle=16, accuracy=None)
+    cut = rsj.tethered(robot, fluid, field, rsj.SimConfig(
+        **base, steady_state=rsj.PeriodicOrbit(max_iterations=10, fallback=False)), throw=False)
+    assert cut.status_name == "not_converged" and int(cut.orbit_iterations) == 10
+    settled = rsj.tethered(robot, fluid, field, rsj.SimConfig(
+        **base, steady_state=rsj.PeriodicOrbit(max_iterations=10)))
+    assert settled.status_name == "ok" and 0 < int(settled.orbit_iterations) < 10
+    long = rsj.tethered(robot, fluid, field, rsj.SimConfig(
+        **base, steady_state=rsj.Transient(), n_transient=400))
+    assert float(settled.mean_thrust) == pytest.approx(float(long.mean_thrust), rel=1e-6)
+
+
 def test_tethered_inputs_and_status():
     with pytest.raises(ValueError, match="PrescribedAngle.amplitude"):
         rsj.PrescribedAngle(amplitude=2.0)
