@@ -224,7 +224,8 @@ def tethered(robot, fluid, drive, config=None, *, throw=True) -> TetheredResult:
       turns the head about the pin) or a `PrescribedAngle`.
     - `config`: `SimConfig`; `n_transient=None` uses `tethered_transient`: its transient,
       or for the periodic-orbit engine (the default) a warm-up of one relaxation time
-      (`PeriodicOrbit.warmup` overrides it).
+      (`PeriodicOrbit.warmup` overrides it). A solve that does not converge is settled by
+      a long transient and a second solve (`PeriodicOrbit.fallback`; `_settled`).
     - `throw`: raise `SimulationError` unless the run is `Status.ok`.
 
     **Returns:** a `TetheredResult` with `mean_thrust`, `tail_thrust` (N), `mean_torque`
