@@ -569,6 +569,14 @@ def _concrete_status(status):
     return Status(int(status))
 
 
+def fallback_periods(n_transient, config, transient):
+    """The fallback's long transient, periods: the warm-up `n_transient` plus the engine's
+    budget (`PeriodicOrbit.max_iterations`) or `transient` (the physics' transient),
+    whichever is longer, rounded up to a multiple of 64 so that few programs are compiled."""
+    budget = max(n_transient + config.steady_state.max_iterations, transient)
+    return 64 * -(-budget // 64)
+
+
 def asynchronous_fallback(robot, fluid, field, config, n_transient):
     """Settle a concrete run that the periodic-orbit engine did not converge on.
 
@@ -589,8 +597,7 @@ def asynchronous_fallback(robot, fluid, field, config, n_transient):
     stiff, long tail in 20 Pa s at 100 Hz: relaxation ~1e4 periods, its cycles agree within
     0.1 % of the speed floor after 512 periods at 3.0 um/s, and the transient is at 0.13 um/s
     after 24 000)."""
-    budget = max(n_transient + config.steady_state.max_iterations,
-                 transient_cycles(robot, fluid, field))
+    first = fallback_periods(n_transient, config, transient_cycles(robot, fluid, field))
     long_config = dataclasses.replace(config, steady_state=Transient(), n_cycles=ASYNC_CYCLES,
                                       periodic_tol=None)
     floor = SPEED_FLOOR * float(np.asarray(robot.tail_length)) * float(
@@ -600,7 +607,7 @@ def asynchronous_fallback(robot, fluid, field, config, n_transient):
     relaxation = transient_cycles(robot, fluid, field, decay=1.0, max_cycles=np.iinfo(
         np.int32).max)
     # A transient still drifting after the first long run gets one four times as long.
-    for n_long in (64 * -(-budget // 64), 256 * -(-budget // 64)):
+    for n_long in (first, 4 * first):
         long = _run(robot, fluid, field, long_config, n_long, full=True)
         if Status(int(long.status)) is not Status.ok:
             return long

@@ -40,6 +40,7 @@ from ._simulate import (
     _status_checks,
     across_heading,
     body_shapes,
+    fallback_periods,
     orbit_reports,
     steady_run,
     tail_setup,
@@ -273,11 +274,10 @@ def _settled(robot, fluid, drive, config, n_transient, res):
             or not _accuracy.concrete((robot, fluid, drive))
             or Status(int(res.status)) is not Status.not_converged):
         return res
-    budget = max(n_transient + config.steady_state.max_iterations,
-                 tethered_transient(robot, fluid, drive))
-    n_long = 64 * -(-budget // 64)
+    n_long = fallback_periods(n_transient, config, tethered_transient(robot, fluid, drive))
     long = _run_tethered(robot, fluid, drive, dataclasses.replace(
-        config, steady_state=Transient(), periodic_tol=config.periodic_tol or 0.01), n_long)
+        config, steady_state=Transient(),
+        periodic_tol=config.periodic_tol or SimConfig.periodic_tol), n_long)
     if Status(int(long.status)) in (Status.diverged, Status.large_slope):
         return long
     again = _run_tethered(robot, fluid, drive, config, 0, start=long.orbit_state)
