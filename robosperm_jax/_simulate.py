@@ -192,8 +192,22 @@ def _resolve_start(robot, fluid, field, config, start):
     """(transient or warm-up periods, start state): no warm-up when the orbit is continued
     from `start`; a transient run ignores `start`."""
     if start is not None and uses_orbit(field, config):
+        check_start(start, config)
         return 0, start
     return _resolve_transient(robot, fluid, field, config), None
+
+
+def check_start(start, config):
+    """A continuation's `start` (an `orbit_state`) must be at the run's resolution: the tail's
+    unknowns are `config.n_nodes` - 1 nodes (or links) by 2, else a ValueError. An error-
+    controlled run may have been refined: its `orbit_state` is at its `n_nodes` and
+    `steps_per_cycle`, which the continued run's config must then set."""
+    shape, want = tuple(start.phi.shape[-2:]), (config.n_nodes - 1, 2)
+    if shape != want:
+        raise ValueError(
+            f"start is an orbit_state with {shape[0] + 1} nodes, the run has "
+            f"SimConfig.n_nodes = {config.n_nodes}: continue from a run at the same resolution "
+            "(a refined run's n_nodes and steps_per_cycle, with accuracy=None)")
 
 
 def _check_switch(field, config, n_transient):

@@ -40,6 +40,7 @@ from ._simulate import (
     _status_checks,
     across_heading,
     body_shapes,
+    check_start,
     fallback_periods,
     orbit_reports,
     steady_run,
@@ -216,7 +217,7 @@ def _run_tethered(robot, fluid, drive, config, n_transient, start=None):
         n_nodes=config.n_nodes, steps_per_cycle=config.steps_per_cycle)
 
 
-def tethered(robot, fluid, drive, config=None, *, throw=True) -> TetheredResult:
+def tethered(robot, fluid, drive, config=None, *, throw=True, start=None) -> TetheredResult:
     """Simulate the robot held at its head-tail junction (see the module docstring).
 
     **Arguments:**
@@ -228,6 +229,10 @@ def tethered(robot, fluid, drive, config=None, *, throw=True) -> TetheredResult:
       (`PeriodicOrbit.warmup` overrides it). A solve that does not converge is settled by
       a long transient and a second solve (`PeriodicOrbit.fallback`; `_settled`).
     - `throw`: raise `SimulationError` unless the run is `Status.ok`.
+    - `start`: `TetheredResult.orbit_state` of a tethered run at nearby parameters (the same
+      drive kind and resolution): the periodic-orbit solve starts from it instead of from a
+      warm-up at rest (continuation along a frequency or viscosity line; `PeriodicOrbit`
+      only, a transient run ignores it).
 
     **Returns:** a `TetheredResult` with `mean_thrust`, `tail_thrust` (N), `mean_torque`
     (N m) and `tip_amplitude` (m), their time series and the tail's shapes.
@@ -241,7 +246,10 @@ def tethered(robot, fluid, drive, config=None, *, throw=True) -> TetheredResult:
     config = SimConfig() if config is None else config
     if not isinstance(drive, (AbstractField, PrescribedAngle)):
         raise ValueError(f"drive must be a field or a PrescribedAngle, got {type(drive).__name__}")
-    if config.n_transient is not None:
+    if start is not None and uses_orbit(drive, config):
+        check_start(start, config)
+        n_tr = 0
+    elif config.n_transient is not None:
         n_tr = config.n_transient
     elif uses_orbit(drive, config):
         n_tr = (config.steady_state.warmup if config.steady_state.warmup is not None
@@ -249,8 +257,9 @@ def tethered(robot, fluid, drive, config=None, *, throw=True) -> TetheredResult:
     else:
         n_tr = tethered_transient(robot, fluid, drive)
     plain = dataclasses.replace(config, accuracy=None)  # one program for any target
-    res = _settled(robot, fluid, drive, plain, n_tr, _run_tethered(robot, fluid, drive, plain,
-                                                                   n_tr))
+    start = start if uses_orbit(drive, config) else None
+    res = _settled(robot, fluid, drive, plain, n_tr,
+                   _run_tethered(robot, fluid, drive, plain, n_tr, start))
     if (config.accuracy_target is not None and uses_orbit(drive, config)
             and _accuracy.concrete((robot, fluid, drive)) and int(res.status) == Status.ok):
         res = _controlled(robot, fluid, drive, config, res)

@@ -101,6 +101,31 @@ def test_a_tethered_orbit_thrust_is_the_long_transients():
                                rtol=1e-6, atol=1e-6 * float(jnp.max(jnp.abs(long.thrust))))
 
 
+def test_a_tethered_run_continued_from_a_nearby_orbit_has_the_thrust_of_one_from_rest():
+    """Continuation (`start=`): at helical 5 Pa s, 4.4 Hz, started from the orbit at 4 Hz,
+    the solve needs no warm-up and 10 periods where from rest it needs 15 of warm-up and 23
+    (16 x 64, XLA's default flags), and finds the same orbit: the thrusts agree to 1e-5 (the
+    solve's 1e-8 residual, amplified by the slow alignment; 1.2e-7 measured). A start at
+    another resolution is refused."""
+    robot, fluid = rsj.Robot(), rsj.Fluid(viscosity=5.0, gravity=0.0)
+    cfg = rsj.SimConfig(n_nodes=16, steps_per_cycle=64, shapes_per_cycle=16, accuracy=None,
+                        steady_state=rsj.PeriodicOrbit(fallback=False))
+    near = rsj.tethered(robot, fluid, rsj.HelicalField(frequency=4.0), cfg)
+    field = rsj.HelicalField(frequency=4.4)
+    rest = rsj.tethered(robot, fluid, field, cfg)
+    continued = rsj.tethered(robot, fluid, field, cfg, start=near.orbit_state)
+    print(f"from rest {rest.n_transient} + {int(rest.orbit_iterations)} periods, continued "
+          f"{continued.n_transient} + {int(continued.orbit_iterations)}")
+    assert continued.status_name == "ok" and continued.n_transient == 0
+    assert int(continued.orbit_iterations) <= 15
+    assert int(continued.orbit_iterations) < rest.n_transient + int(rest.orbit_iterations)
+    assert float(continued.mean_thrust) == pytest.approx(float(rest.mean_thrust), rel=1e-5)
+    with pytest.raises(ValueError, match="orbit_state with 16 nodes"):
+        rsj.tethered(robot, fluid, field, rsj.SimConfig(accuracy=None), start=near.orbit_state)
+    with pytest.raises(ValueError, match="orbit_state with 16 nodes"):
+        rsj.simulate(robot, fluid, field, start=near.orbit_state)
+
+
 def test_a_tethered_solve_cut_short_is_settled_by_the_fallback():
     """At planar 5 Pa s, 4 Hz the solve needs ~50 periods: given 10, it ends not_converged
     without the fallback, and with it (the default) the long transient and a second solve
