@@ -332,13 +332,14 @@ def test_a_tethered_thrust_is_within_its_target_of_a_refined_run():
     robot, fluid, field = rsj.Robot(), rsj.Fluid(viscosity=5.0, gravity=0.0), rsj.PlanarField(
         frequency=4.0)
     res = rsj.tethered(robot, fluid, field, ENTRY)
-    # The reference starts from rest at the refined resolution (tethered takes no start
-    # state), where the solve needs more than its default 60 periods here (95 x 1024: not
-    # converged in 60): given 200, it converges without the fallback's long transient.
-    ref_cfg = dataclasses.replace(_accuracy.at_resolution(
-        ENTRY, 2 * (res.n_nodes - 1) + 1, 2 * res.steps_per_cycle),
-        steady_state=rsj.PeriodicOrbit(max_iterations=200))
-    ref = rsj.tethered(robot, fluid, field, ref_cfg)
+    # The reference continues from the run's orbit carried to the refined resolution (as the
+    # free swimmer's property test does): from rest at 95 x 1024 its solve needed more than
+    # its default 60 periods.
+    ref_cfg = _accuracy.at_resolution(ENTRY, 2 * (res.n_nodes - 1) + 1, 2 * res.steps_per_cycle)
+    ref = rsj.tethered(robot, fluid, field, ref_cfg, start=_accuracy.regrid(
+        res.orbit_state, _accuracy.at_resolution(ENTRY, res.n_nodes, res.steps_per_cycle),
+        ref_cfg))
+    assert int(ref.orbit_iterations) > 0  # an orbit solve, not the fallback's long transient
     f, f_ref = float(res.mean_thrust), float(ref.mean_thrust)
     print(f"thrust {f:.6e} N at {res.n_nodes} x {res.steps_per_cycle}, refined {f_ref:.6e} N, "
           f"bound {float(res.thrust_error) / abs(f):.3%}")
