@@ -22,7 +22,9 @@ jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp  # noqa: E402
 
 import robosperm_jax as rsj  # noqa: E402
-from robosperm_jax._simulate import orbit_warmup  # noqa: E402
+from robosperm_jax import _periodic  # noqa: E402
+from robosperm_jax._integrate import initial_state  # noqa: E402
+from robosperm_jax._simulate import orbit_warmup, tail_setup, warm_up  # noqa: E402
 
 
 def speed(params, fluid, config):
@@ -48,6 +50,42 @@ def best_times(fns, args, repeats):
             jax.block_until_ready(fn(*args))
             ts.append(time.perf_counter() - t0)
     return [(min(ts), statistics.median(ts)) for ts in times]
+
+
+def period_passes(fluid, field, config, warmup, repeats):
+    """Best-of-`repeats` wall times (s) of the passes through one period that a gradient of
+    the engine is made of, at `config`'s resolution from the state after `warmup` periods:
+    the period map's forward pass, a tangent (JVP), a linearisation that keeps every step's
+    residuals with one cotangent (`jax.vjp` and its first application), and each further
+    cotangent (from four applications against one). Returns a dict."""
+    th = (rsj.Robot(), fluid, field)
+    steps, shapes = config.steps_per_cycle, config.shapes_per_cycle
+    dtype = jnp.float64
+
+    def make_step(t):
+        return tail_setup(*t, config, dtype)[2]
+
+    state, _ = jax.jit(lambda s: warm_up(make_step(th), s, warmup, shapes, steps // shapes))(
+        initial_state(field, config.n_nodes - 1, dtype))
+    z = _periodic.pack(state, state.rot, steps)
+
+    def phi(u, t):
+        return _periodic.period_map(make_step(t), steps, shapes, state.rot, state)(u)[0]
+
+    def cotangents(u, t, k):
+        pull = jax.vjp(phi, u, t)[1]
+        v = u
+        for _ in range(k):
+            v = pull(v)[0]
+        return v
+
+    fns = [jax.jit(lambda u, t: phi(u, t)),
+           jax.jit(lambda u, t: jax.jvp(lambda w: phi(w, t), (u,), (u,))[1]),
+           jax.jit(lambda u, t: cotangents(u, t, 1)),
+           jax.jit(lambda u, t: cotangents(u, t, 4))]
+    (t_f, _), (t_jvp, _), (t_v1, _), (t_v4, _) = best_times(fns, (z, th), repeats)
+    more = (t_v4 - t_v1) / 3
+    return {"forward": t_f, "tangent": t_jvp, "linearise": t_v1 - more, "cotangent": more}
 
 
 def main():
@@ -88,6 +126,29 @@ def main():
         print(f"| {name} | {t_f * 1e3:.1f} ms | {t_g * 1e3:.1f} ms | {t_g / t_f:.2f} | "
               f"{med_g / med_f:.2f} | {m_f / 2**10:.1f} KiB | {m_g / 2**10:.1f} KiB | "
               f"{m_g / m_f:.1f} |")
+    # Where the engine's gradient spends its time: passes through one period.
+    engine = next(iter(configs.values()))
+    field = rsj.PlanarField(frequency=1.0)
+    res = rsj.simulate(rsj.Robot(), fluid, field, engine)
+    periods = res.n_transient + int(res.orbit_iterations) + 1
+    passes = period_passes(fluid, field, engine, warmup, args.repeats)
+    print()
+    print(f"Passes through one period at this point (best of {args.repeats}); the engine's "
+          f"forward pass runs {periods} periods ({res.n_transient} of warm-up, "
+          f"{int(res.orbit_iterations)} of the solve, the reported one).")
+    print()
+    print("| pass through one period | time | / forward period |")
+    print("|---|---:|---:|")
+    labels = {"forward": "forward (the period map)", "tangent": "tangent (JVP)",
+              "linearise": "linearisation keeping every step's residuals",
+              "cotangent": "each cotangent (VJP) from it"}
+    for key, label in labels.items():
+        print(f"| {label} | {passes[key] * 1e3:.1f} ms | "
+              f"{passes[key] / passes['forward']:.1f} |")
+    print()
+    print("The implicit gradient takes the linearisation once, then a cotangent for the "
+          "reported period, one per Krylov step of the adjoint solve and one for the "
+          "parameters: with the forward pass's periods, that sets the ratio above.")
     print()
     print("The engine's gradient solves the adjoint of one period with VJPs through it; by "
           "default it keeps that period's linearisation (every step's residuals: its memory "
