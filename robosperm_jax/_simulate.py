@@ -202,12 +202,13 @@ def check_start(start, config):
     unknowns are `config.n_nodes` - 1 nodes (or links) by 2, else a ValueError. An error-
     controlled run may have been refined: its `orbit_state` is at its `n_nodes` and
     `steps_per_cycle`, which the continued run's config must then set."""
-    shape, want = tuple(start.phi.shape[-2:]), (config.n_nodes - 1, 2)
+    shape, want = tuple(start.phi.shape), (config.n_nodes - 1, 2)
     if shape != want:
         raise ValueError(
-            f"start is an orbit_state with {shape[0] + 1} nodes, the run has "
-            f"SimConfig.n_nodes = {config.n_nodes}: continue from a run at the same resolution "
-            "(a refined run's n_nodes and steps_per_cycle, with accuracy=None)")
+            f"start is an orbit_state whose tail unknowns have shape {shape}, the run's are "
+            f"{want} (SimConfig.n_nodes = {config.n_nodes}): continue from one unbatched run "
+            "at the same resolution (a refined run's n_nodes and steps_per_cycle, with "
+            "accuracy=None)")
 
 
 def _check_switch(field, config, n_transient):
@@ -731,7 +732,9 @@ def simulate(robot, fluid, field, config=None, *, throw=True, start=None) -> Res
       `throw=False` the `Result` is returned as computed: check `Result.status` before using
       its numbers.
     - `start`: `Result.orbit_state` of a run at nearby parameters: the periodic-orbit solve
-      starts from it instead of from a warm-up at rest (continuation; `PeriodicOrbit` only).
+      starts from it instead of from a warm-up at rest (continuation; `PeriodicOrbit` only;
+      `n_transient` and `PeriodicOrbit.warmup` are then not used). It must have the run's
+      `n_nodes` (a ValueError otherwise); at other steps per cycle it is a poorer first guess.
 
     **Returns:** a `Result` with the trajectory, orientation, tail shapes of the averaged
     cycles, the diagnostics of SPEC 1.9 and the failure status. `Result.n_transient` records

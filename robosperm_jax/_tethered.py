@@ -232,7 +232,8 @@ def tethered(robot, fluid, drive, config=None, *, throw=True, start=None) -> Tet
     - `start`: `TetheredResult.orbit_state` of a tethered run at nearby parameters (the same
       drive kind and resolution): the periodic-orbit solve starts from it instead of from a
       warm-up at rest (continuation along a frequency or viscosity line; `PeriodicOrbit`
-      only, a transient run ignores it).
+      only, a transient run ignores it; `n_transient` and `PeriodicOrbit.warmup` are then
+      not used). It must have the run's `n_nodes`, as for `simulate`.
 
     **Returns:** a `TetheredResult` with `mean_thrust`, `tail_thrust` (N), `mean_torque`
     (N m) and `tip_amplitude` (m), their time series and the tail's shapes.

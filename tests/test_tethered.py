@@ -120,9 +120,9 @@ def test_a_tethered_run_continued_from_a_nearby_orbit_has_the_thrust_of_one_from
     assert int(continued.orbit_iterations) <= 15
     assert int(continued.orbit_iterations) < rest.n_transient + int(rest.orbit_iterations)
     assert float(continued.mean_thrust) == pytest.approx(float(rest.mean_thrust), rel=1e-5)
-    with pytest.raises(ValueError, match="orbit_state with 16 nodes"):
+    with pytest.raises(ValueError, match=r"shape \(15, 2\), the run's are \(23, 2\)"):
         rsj.tethered(robot, fluid, field, rsj.SimConfig(accuracy=None), start=near.orbit_state)
-    with pytest.raises(ValueError, match="orbit_state with 16 nodes"):
+    with pytest.raises(ValueError, match=r"shape \(15, 2\), the run's are \(23, 2\)"):
         rsj.simulate(robot, fluid, field, start=near.orbit_state)
 
 
