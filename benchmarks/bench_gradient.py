@@ -79,7 +79,7 @@ def period_passes(fluid, field, config, warmup, repeats):
             v = pull(v)[0]
         return v
 
-    fns = [jax.jit(lambda u, t: phi(u, t)),
+    fns = [jax.jit(phi),
            jax.jit(lambda u, t: jax.jvp(lambda w: phi(w, t), (u,), (u,))[1]),
            jax.jit(lambda u, t: cotangents(u, t, 1)),
            jax.jit(lambda u, t: cotangents(u, t, 4))]

@@ -188,13 +188,14 @@ def _resolve_transient(robot, fluid, field, config):
     return n
 
 
-def _resolve_start(robot, fluid, field, config, start):
+def resolve_start(field, config, start, transient):
     """(transient or warm-up periods, start state): no warm-up when the orbit is continued
-    from `start`; a transient run ignores `start`."""
+    from `start` (checked by `check_start`); otherwise `transient()` periods and no start (a
+    transient run ignores `start`). Shared by `simulate`, `mean_speed` and `tethered`."""
     if start is not None and uses_orbit(field, config):
         check_start(start, config)
         return 0, start
-    return _resolve_transient(robot, fluid, field, config), None
+    return transient(), None
 
 
 def check_start(start, config):
@@ -746,7 +747,8 @@ def simulate(robot, fluid, field, config=None, *, throw=True, start=None) -> Res
     (`Result.n_nodes`, `Result.steps_per_cycle`) with its `speed_error`, or `inaccurate`.
     """
     config = SimConfig() if config is None else config
-    n_tr, start = _resolve_start(robot, fluid, field, config, start)
+    n_tr, start = resolve_start(field, config, start,
+                                lambda: _resolve_transient(robot, fluid, field, config))
     result = _run(robot, fluid, field, config, n_tr, full=True, start=start)
     settled = _settle(robot, fluid, field, config, n_tr, result.status)
     result = result if settled is None else settled
@@ -775,7 +777,8 @@ def mean_speed(robot, fluid, field, config=None, *, throw=True, start=None):
     `simulate` (the speed is the refined run's). `start`: as for `simulate`.
     """
     config = SimConfig() if config is None else config
-    n_tr, start = _resolve_start(robot, fluid, field, config, start)
+    n_tr, start = resolve_start(field, config, start,
+                                lambda: _resolve_transient(robot, fluid, field, config))
     out = _run(robot, fluid, field, config, n_tr, full=False, start=start)
     settled = _settle(robot, fluid, field, config, n_tr, out.status)
     speed, status, failure_time = (out.speed, out.status, out.failure_time) if settled is None \

@@ -40,9 +40,9 @@ from ._simulate import (
     _status_checks,
     across_heading,
     body_shapes,
-    check_start,
     fallback_periods,
     orbit_reports,
+    resolve_start,
     steady_run,
     tail_setup,
     transient_cycles,
@@ -247,18 +247,17 @@ def tethered(robot, fluid, drive, config=None, *, throw=True, start=None) -> Tet
     config = SimConfig() if config is None else config
     if not isinstance(drive, (AbstractField, PrescribedAngle)):
         raise ValueError(f"drive must be a field or a PrescribedAngle, got {type(drive).__name__}")
-    if start is not None and uses_orbit(drive, config):
-        check_start(start, config)
-        n_tr = 0
-    elif config.n_transient is not None:
-        n_tr = config.n_transient
-    elif uses_orbit(drive, config):
-        n_tr = (config.steady_state.warmup if config.steady_state.warmup is not None
-                else max(MIN_WARMUP, tethered_transient(robot, fluid, drive, WARMUP_DECAY)))
-    else:
-        n_tr = tethered_transient(robot, fluid, drive)
+
+    def transient():
+        if config.n_transient is not None:
+            return config.n_transient
+        if uses_orbit(drive, config):
+            return (config.steady_state.warmup if config.steady_state.warmup is not None
+                    else max(MIN_WARMUP, tethered_transient(robot, fluid, drive, WARMUP_DECAY)))
+        return tethered_transient(robot, fluid, drive)
+
+    n_tr, start = resolve_start(drive, config, start, transient)
     plain = dataclasses.replace(config, accuracy=None)  # one program for any target
-    start = start if uses_orbit(drive, config) else None
     res = _settled(robot, fluid, drive, plain, n_tr,
                    _run_tethered(robot, fluid, drive, plain, n_tr, start))
     if (config.accuracy_target is not None and uses_orbit(drive, config)
