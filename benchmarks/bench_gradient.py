@@ -146,9 +146,12 @@ def main():
         print(f"| {label} | {passes[key] * 1e3:.1f} ms | "
               f"{passes[key] / passes['forward']:.1f} |")
     print()
-    print("The implicit gradient takes the linearisation once, then a cotangent for the "
-          "reported period, one per Krylov step of the adjoint solve and one for the "
-          "parameters: with the forward pass's periods, that sets the ratio above.")
+    print("The implicit gradient linearises the period map once at the orbit (in the state "
+          "and the parameters together), then applies one cotangent of that linearisation per "
+          "Krylov step of the adjoint solve and one for the parameters. The reported period, "
+          "from which the mean speed is taken, is a separate checkpointed scan: its reverse "
+          "pass recomputes it and takes its own cotangent. With the forward pass's periods, "
+          "these set the ratio above.")
     print()
     print("The engine's gradient solves the adjoint of one period with VJPs through it; by "
           "default it keeps that period's linearisation (every step's residuals: its memory "

@@ -30,7 +30,10 @@ rest. The period map is strongly contracting except for a few slow modes (the ma
 alignment: multiplier ~0.9 per period at 5 Pa s), which Anderson's least-squares
 extrapolation removes in a handful of periods where plain iteration (the transient) needs
 hundreds (measured against Newton-GMRES, which cost 174 period-equivalents at planar 5 Pa s,
-4 Hz where Anderson took 27, and diverged at helical 10 Pa s, 8 Hz). Gradients follow by the
+4 Hz where Anderson took 27 with its warm-up, and diverged at helical 10 Pa s, 8 Hz). Its
+least squares fits the shape and the orientation, not the BDF increments slaved to them
+(`fitted_components`): 23 periods there, and a third fewer solve periods at the slowest
+points. Gradients follow by the
 implicit function theorem (`attach_implicit_gradient`, a `jax.custom_jvp`): the tangent system
 (I - dPhi/dz) dz = (dPhi/dtheta) dtheta is solved by GMRES on Phi linearised once at z*, one
 tangent pass (or, transposed in reverse mode, one cotangent pass) through a period per Krylov
@@ -74,9 +77,10 @@ class PeriodicOrbit(eqx.Module):
       the physics, `warmup_decay` times the slowest relaxation time (`transient_cycles`
       with decay = `warmup_decay`), at least 4 periods, rounded up to a bucket of
       `_batch.TRANSIENT_BUCKETS` so that batches share their scan lengths.
-    - `warmup_decay`: relaxation times of warm-up, -. Default 0.5: measured over the hardest
-      points of the 512-point benchmark grid (10 Pa s, 6-8 Hz), warm-up + solve periods are
-      70-90 at 0.5 and 1, 120 at 2, and the solve fails within 60 iterations from 4 periods.
+    - `warmup_decay`: relaxation times of warm-up, -. Default 0.5: measured at the hardest
+      points of the 512-point benchmark grid (10 Pa s, 6 and 8 Hz, both modes), warm-up +
+      solve periods are 42-54 at 0.5 and 62-84 at 1; at 0.25 the planar solves are shorter
+      (34-43) but the helical ones fail within 60 iterations (and at 5 Pa s, 8 Hz).
       A tethered run (`tethered`) warms up for one relaxation time instead
       (`_tethered.WARMUP_DECAY`, measured there).
     - `tol`: the fixed point's residual max |Phi(z) - z| in scaled units (tail lengths,
@@ -245,6 +249,19 @@ def residual_weights(n, steps, dtype):
     return w.at[n:3 * n + 12].set(1.0 / steps)
 
 
+def fitted_components(n, dtype):
+    """Where Anderson's least squares fits the residual (`anderson`'s `fit`): 1 on the shape
+    and the orientation, 0 on the BDF increments. Those are slaved to the shape, and their
+    rates (increments x steps per period) would dominate the fit's 2-norm. Measured over ten
+    points (planar and helical; 1 Pa s 1 Hz, 5 Pa s 4 and 8 Hz, 10 Pa s 6 and 8 Hz; the
+    default robot, resolution and warm-up), the solves took 157 periods in all, against 254
+    with every component fitted alike; weighting the increments by 1 / steps took 173, by
+    its square root 223, by its square 157 (as leaving them out), and with that square
+    Anderson memories 5 and 8 took 158 and 173 (memory 6, the default, 157)."""
+    w = jnp.ones(3 * n + 14, dtype)
+    return w.at[n:3 * n + 12].set(0.0)
+
+
 def unpack(z, rot_ref, steps, like):
     """The integrator `State` of unknowns `z` (the inverse of `pack`), junction at the origin;
     `like` gives the shapes."""
@@ -328,15 +345,17 @@ def amplification(tangent, weights, steps=ARNOLDI_STEPS):
     return 1.0 / sigma[-1]
 
 
-def anderson(g, z0, tol, max_iterations, memory, weights=None):
+def anderson(g, z0, tol, max_iterations, memory, weights=None, fit=None):
     """Type-II Anderson acceleration of z -> g(z) (Walker & Ni 2011) with mixing 1: the next
     iterate is the combination of the last `memory` images whose residuals best cancel in the
-    least-squares sense. Stops at max |weights (g(z) - z)| <= tol, a non-finite residual, or
-    `max_iterations` evaluations; under `vmap` each point stops on its own (the loop's
-    batched predicate freezes converged points)."""
+    least-squares sense, over the components where `fit` (default all) is 1 (0: left out of
+    the fit, carried along by the same combination). Stops at max |weights (g(z) - z)| <= tol,
+    a non-finite residual, or `max_iterations` evaluations; under `vmap` each point stops on
+    its own (the loop's batched predicate freezes converged points)."""
     d = z0.shape[0]
     dtype = z0.dtype
     weights = jnp.ones(d, dtype) if weights is None else weights
+    fit = jnp.ones(d, dtype) if fit is None else fit
     big = jnp.asarray(jnp.finfo(dtype).max, dtype)  # "not evaluated yet" (finite)
 
     def cond(c):
@@ -352,8 +371,9 @@ def anderson(g, z0, tol, max_iterations, memory, weights=None):
         fill = k > 0
         df = jnp.where(fill, df.at[slot].set(f - f_old), df)
         dg = jnp.where(fill, dg.at[slot].set(gz - g_old), dg)
-        # min |f - df^T gamma| over the filled columns (the empty ones are zero rows).
-        gamma = jnp.linalg.lstsq(df.T, f)[0]
+        # min |fit (f - df^T gamma)| over the filled columns (the empty ones are zero
+        # rows).
+        gamma = jnp.linalg.lstsq((fit * df).T, fit * f)[0]
         z_next = gz - dg.T @ gamma
         z_next = jnp.where(jnp.all(jnp.isfinite(z_next)), z_next, gz)
         done = ~(res > tol)
@@ -494,7 +514,7 @@ def solve_orbit(make_step, theta, warm_state, steps, shapes, orbit: PeriodicOrbi
     frame = (rot_ref, like)
     weights = residual_weights(warm.phi.size, steps, z0.dtype)
     out = anderson(lambda z: phi(z, const, frame), z0, tol, orbit.max_iterations, orbit.memory,
-                   weights)
+                   weights, fitted_components(warm.phi.size, z0.dtype))
     out = jax.lax.stop_gradient(out)
     if orbit.error_check:
         def g(z):

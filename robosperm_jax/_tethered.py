@@ -130,12 +130,11 @@ class TetheredResult(eqx.Module):
 # one, not a free run's `PeriodicOrbit.warmup_decay` (0.5). The pinned robot's start-up is
 # more nonlinear: at planar 5 Pa s, 4 Hz (16 x 64) a plain iteration of the period map from
 # the end of a half-time warm-up (7 periods) grows its residual for 8 more periods. Warm-up +
-# solve periods at 16 x 64, from 0.5 / 1 / 2 relaxation times: planar 5 Pa s, 4 Hz 65 / 66 /
-# 42 (the solve's 58 at 0.5 did not converge within 60 under the test suite's XLA flags; 53
-# at 1); helical 5 Pa s, 4 Hz 29 / 36 / 41; helical 10 Pa s, 8 Hz not converged within 150
-# / 88 / 127; planar 10 Pa s, 8 Hz not converged / 105 / 134 (a solve that does not converge
-# costs the fallback's long transient, `_settled`). A prescribed angle's solve (3 iterations)
-# does not depend on it.
+# solve periods at 16 x 64 (XLA's default flags), from 0.5 / 1 / 2 relaxation times: planar
+# 5 Pa s, 4 Hz 27 / 46 / 42; helical 5 Pa s, 4 Hz 31 / 32 / 39; helical 10 Pa s, 8 Hz not
+# converged within 150 / 72 / 119; planar 10 Pa s, 8 Hz 71 / 78 / 131 (a solve that does not
+# converge costs the fallback's long transient, `_settled`). A prescribed angle's solve (3
+# iterations) does not depend on it.
 WARMUP_DECAY = 1.0
 
 

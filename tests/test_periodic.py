@@ -109,6 +109,33 @@ def test_anderson_solves_a_linear_map_with_slow_modes():
     assert np.max(np.abs(np.asarray(out.z) - exact)) < 1e-7
 
 
+def test_anderson_carries_the_components_its_least_squares_leaves_out():
+    """With `fit` 0 on a part of the unknowns (as the engine leaves out the BDF increments,
+    `_periodic.fitted_components`), that part is combined with the same coefficients but not
+    fitted: it still converges to the fixed point, as the fitted part does."""
+    rng = np.random.default_rng(1)
+    n = 20
+    q, _ = np.linalg.qr(rng.normal(size=(n, n)))
+    a = jnp.asarray(q @ np.diag(np.concatenate([[0.99, 0.95, 0.9], 0.3 * rng.random(n - 3)]))
+                    @ q.T)
+    b = jnp.asarray(rng.normal(size=n))
+    c = jnp.asarray(128.0 * rng.normal(size=(2 * n, n)))  # a large-scale part slaved to u
+
+    def g(z):
+        u = a @ z[:n] + b
+        return jnp.concatenate([u, c @ (u - z[:n]) + jnp.tile(jnp.tanh(u), 2)])
+
+    fit = jnp.concatenate([jnp.ones(n), jnp.zeros(2 * n)])
+    weights = jnp.concatenate([jnp.ones(n), jnp.full(2 * n, 1 / 128)])
+    out = _periodic.anderson(g, jnp.zeros(3 * n), 1e-10, 80, 6, weights, fit)
+    u = np.linalg.solve(np.eye(n) - np.asarray(a), np.asarray(b))
+    exact = np.concatenate([u, np.tile(np.tanh(u), 2)])
+    assert float(out.residual) <= 1e-10
+    err = np.abs(np.asarray(out.z) - exact)
+    # u as in the test above; v through its slaving, whose scale is 128 times u's.
+    assert np.max(err[:n]) < 1e-7 and np.max(err[n:]) < 128 * 1e-7
+
+
 def test_gmres_meets_its_tolerance_across_restarts_at_one_product_per_step():
     """`gmres` on a nonsymmetric 40 x 40 system I - A (multipliers of A up to 0.99, the
     period map's at a slow alignment): with a Krylov size of 5 it needs several restarts,
