@@ -21,7 +21,8 @@ test: $(STAMP)
 	$(BIN)/python -m pytest -q -n 2 --durations=25 -m "not nightly"
 	NO_MKDOCS_2_WARNING=1 $(BIN)/python -m mkdocs build --strict --quiet
 
-# Everything, the nightly checks included (about 40 min on 2 cores). For the property tests'
+# Everything, the nightly checks included (not timed as a whole: each nightly test takes
+# seconds to minutes on 2 cores, and --durations lists the slowest). For the property tests'
 # many-draw profile add `--hypothesis-profile=nightly` (hours).
 test-full: $(STAMP)
 	$(BIN)/python -m pytest -q -n 2 --durations=25

@@ -7,8 +7,10 @@ integrates the same semi-discrete equations (the library's RFT / beam balance of
 `_model.solve_velocities`, Eqs 3-13), so each is compared with one reference: the engine at
 the same nodes and 2048 steps per period (its time error is printed against 1024).
 
-- ours: `rsj.mean_speed(robot, fluid, field)` with the default `SimConfig` (engine, BDF3 at
-  128 steps per period), timed after compilation (compilation reported apart);
+- ours: `rsj.mean_speed(robot, fluid, field, SimConfig(accuracy=None))`: the default engine
+  and resolution (BDF3 at 128 steps per period) without the error control, which would refine
+  the nodes and so solve other semi-discrete equations than SciPy's; timed after compilation
+  (compilation reported apart);
 - SciPy: `solve_ivp` (BDF and Radau) on the state (phi, junction position, orientation
   quaternion) with a jitted JAX right-hand side and its jitted forward-mode Jacobian, from
   rest through `rsj.transient_cycles` periods, then 5 periods averaged (SPEC 1.9), at a
@@ -120,15 +122,18 @@ def main(argv=None):
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--out", default="results")
     args = ap.parse_args(argv)
-    ref_cfg = rsj.SimConfig(steps_per_cycle=2048, shapes_per_cycle=32)
+    # Every engine run at NODES nodes (accuracy=None: no refinement), as SciPy's.
+    ours_cfg = rsj.SimConfig(accuracy=None)
+    ref_cfg = rsj.SimConfig(steps_per_cycle=2048, shapes_per_cycle=32, accuracy=None)
     reference = float(rsj.mean_speed(ROBOT, FLUID, FIELD, ref_cfg))
-    check = float(rsj.mean_speed(ROBOT, FLUID, FIELD, rsj.SimConfig(steps_per_cycle=1024)))
+    check = float(rsj.mean_speed(ROBOT, FLUID, FIELD,
+                                 rsj.SimConfig(steps_per_cycle=1024, accuracy=None)))
     err = lambda u: abs(u / reference - 1)  # noqa: E731
 
     start = time.perf_counter()
-    ours = float(rsj.mean_speed(ROBOT, FLUID, FIELD))
+    ours = float(rsj.mean_speed(ROBOT, FLUID, FIELD, ours_cfg))
     compile_s = time.perf_counter() - start
-    ours_s = timed(lambda: rsj.mean_speed(ROBOT, FLUID, FIELD), args.repeats)
+    ours_s = timed(lambda: rsj.mean_speed(ROBOT, FLUID, FIELD, ours_cfg), args.repeats)
     ours_err = err(ours)
 
     n_tr = rsj.transient_cycles(ROBOT, FLUID, FIELD)
@@ -142,7 +147,7 @@ def main(argv=None):
             u, secs, nfev = scipy_speed(method, rtol, n_tr, problem)
             rows.append((method, rtol, u, err(u), secs, nfev))
             print(f"{method} rtol {rtol:g}: {u * 1e6:.5f} um/s, error {err(u):.2e}, "
-                  f"{secs:.2f} s, {nfev} RHS calls", flush=True)
+                  f"{secs:.2f} s, {nfev} RHS calls", file=sys.stderr, flush=True)
     good = [r for r in rows if r[3] <= ours_err]
     best = min(good, key=lambda r: r[4]) if good else None
     lines = [
@@ -159,7 +164,8 @@ def main(argv=None):
         "",
         "| tool | setting | mean speed (um/s) | error | time (s) | RHS calls |",
         "|---|---|---|---|---|---|",
-        f"| ours (engine, default) | BDF3, 128 steps/period | {ours * 1e6:.5f} | "
+        f"| ours (engine, default resolution, accuracy=None) | BDF3, 128 steps/period | "
+        f"{ours * 1e6:.5f} | "
         f"{ours_err:.2e} | {ours_s:.4f} (compile {compile_s:.1f}) | - |",
     ]
     for method, rtol, u, e, secs, nfev in rows:

@@ -344,7 +344,7 @@ GENERATORS = {
     "accuracy": (gen_accuracy, "15 min / 5 min quick"),
     "accuracy_box": (gen_accuracy_box, "60 min / 12 min quick"),
     "large_deflection": (gen_large_deflection, "15 min / 4 min quick"),
-    "sperm_number_map": (gen_sperm_number_map, "over 60 min / 5 min quick"),
+    "sperm_number_map": (gen_sperm_number_map, "over 2 h / 5 min quick"),
     "sperm_number_map_nonlocal": (gen_sperm_number_map_nonlocal, "60 min / 10 min quick"),
     "calibration": (gen_calibration, "over 90 min / 5 min quick"),
     "calibration_nonlocal": (gen_calibration_nonlocal, "60 min / 15 min quick"),
@@ -355,11 +355,11 @@ GENERATORS = {
     "nonlocal_box": (experiment_fragment("nonlocal_box"), "over 90 min / over 15 min quick"),
     "float32_box": (experiment_fragment("float32_box"), "8 min / 3 min quick"),
     "bench_simulate": (bench("bench_simulate", []), "2 min (the paper's preset included)"),
-    "bench_gradient": (bench("bench_gradient", []), "6 min"),
+    "bench_gradient": (bench("bench_gradient", []), "8 min"),
     "bench_rod": (bench("bench_rod", []), "2 min"),
     "bench_nonlocal": (bench("bench_nonlocal", [], ["--repeats", "1", "--frequencies", "2"]),
                        "10 min / 4 min quick"),
-    "bench_orbit": (bench("bench_orbit", ["--grid"], ["--repeats", "1"]), "20 min"),
+    "bench_orbit": (bench("bench_orbit", ["--grid"], ["--repeats", "1"]), "over 40 min"),
     "bench_throughput": (bench("bench_throughput", []), "5 min"),
     "bench_profile": (bench("bench_profile", []), "3 min"),
     "bench_compile": (bench("bench_compile", []), "6 min"),
@@ -368,7 +368,7 @@ GENERATORS = {
     "bench_baselines": (bench("bench_baselines", [], ["--quick"]), "15 min / 3 min quick"),
     "bench_pyelastica": (bench("bench_pyelastica", []),
                          "3 min; needs the `bench` extra: pip install -e '.[bench]'"),
-    "bench_scipy_orbit": (bench("bench_scipy_orbit", [], ["--quick"]), "3 min / 1 min quick"),
+    "bench_scipy_orbit": (bench("bench_scipy_orbit", [], ["--quick"]), "6-10 min / 2 min quick"),
 }
 
 

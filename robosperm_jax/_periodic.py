@@ -32,8 +32,8 @@ extrapolation removes in a handful of periods where plain iteration (the transie
 hundreds (measured against Newton-GMRES, which cost 174 period-equivalents at planar 5 Pa s,
 4 Hz where Anderson took 27 with its warm-up, and diverged at helical 10 Pa s, 8 Hz). Its
 least squares fits the shape and the orientation, not the BDF increments slaved to them
-(`fitted_components`): 23 periods there, and a third fewer solve periods at the slowest
-points. Gradients follow by the
+(`fitted_components`): 23 periods there, and about half the solve periods at the slowest
+points (10 Pa s, 6-8 Hz). Gradients follow by the
 implicit function theorem (`attach_implicit_gradient`, a `jax.custom_jvp`): the tangent system
 (I - dPhi/dz) dz = (dPhi/dtheta) dtheta is solved by GMRES on Phi linearised once at z*, one
 tangent pass (or, transposed in reverse mode, one cotangent pass) through a period per Krylov
