@@ -245,8 +245,13 @@ def residual_weights(n, steps, dtype):
     """Weights of the residual's max-norm: 1 on the shape and the orientation, 1 / steps on
     the increments (stored as rates per period): those are slaved to the shape, and in float32
     the step's solve leaves their rates noisier than the shape by about the steps per period."""
-    w = jnp.ones(3 * n + 14, dtype)
-    return w.at[n:3 * n + 12].set(1.0 / steps)
+    return jnp.ones(3 * n + 14, dtype).at[_increments(n)].set(1.0 / steps)
+
+
+def _increments(n):
+    """Where `pack` puts the BDF increments (of phi, theta and x) among the 3 n + 14 unknowns
+    of a tail with n lateral unknowns: after the shape, before the swing."""
+    return slice(n, 3 * n + 12)
 
 
 def fitted_components(n, dtype):
@@ -258,8 +263,7 @@ def fitted_components(n, dtype):
     with every component fitted alike; weighting the increments by 1 / steps took 173, by
     its square root 223, by its square 157 (as leaving them out), and with that square
     Anderson memories 5 and 8 took 158 and 173 (memory 6, the default, 157)."""
-    w = jnp.ones(3 * n + 14, dtype)
-    return w.at[n:3 * n + 12].set(0.0)
+    return jnp.ones(3 * n + 14, dtype).at[_increments(n)].set(0.0)
 
 
 def unpack(z, rot_ref, steps, like):
