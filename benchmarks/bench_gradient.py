@@ -140,7 +140,7 @@ def main():
     print("| pass through one period | time | / forward period |")
     print("|---|---:|---:|")
     labels = {"forward": "forward (the period map)", "tangent": "tangent (JVP)",
-              "linearise": "linearisation keeping every step's residuals",
+              "linearise": "linearisation keeping each step's residuals",
               "cotangent": "each cotangent (VJP) from it"}
     for key, label in labels.items():
         print(f"| {label} | {passes[key] * 1e3:.1f} ms | "
@@ -149,13 +149,13 @@ def main():
     print("The implicit gradient linearises the period map once at the orbit (in the state "
           "and the parameters together), then applies one cotangent of that linearisation per "
           "Krylov step of the adjoint solve and one for the parameters. The reported period, "
-          "from which the mean speed is taken, is a separate checkpointed scan: its reverse "
-          "pass recomputes it and takes its own cotangent. With the forward pass's periods, "
-          "these set the ratio above.")
+          "from which the mean speed is taken, is an output of that same linearisation: one "
+          "more cotangent, no recomputation. With the forward pass's periods, these set the "
+          "ratio above.")
     print()
     print("The engine's gradient solves the adjoint of one period with VJPs through it; by "
-          "default it keeps that period's linearisation (every step's residuals: its memory "
-          "does not grow with the transient, but with the steps of a period), and with "
+          "default it keeps that period's linearisation (each step's matrix products: its "
+          "memory does not grow with the transient, but with the steps of a period), and with "
           "store_period=False it recomputes the period at each Krylov step from checkpoints; "
           "the transient's gradient keeps the scan's checkpoints. Gradients at slow-alignment "
           "points: bench_orbit.py.")

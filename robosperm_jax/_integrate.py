@@ -196,6 +196,16 @@ def deflection_monitor(state):
     return jnp.max(jnp.abs(st.phi)) + 0.0 * (jnp.sum(st.x) + jnp.sum(st.rot))
 
 
+# What a stored period keeps of each step for its linearisation (`scan_steps(remat=False)`):
+# the outputs of the matrix products, not the elementwise intermediates, which the tangent and
+# cotangent passes recompute. Measured with the implicit gradient at planar 1 Pa s, 1 Hz and
+# 5 Pa s, 4 Hz (default resolution): the value+grad memory plan is 706 KiB instead of
+# 6468 KiB, at the same time within the noise (433 against 440 ms at 5 Pa s, 4 Hz; keeping
+# only the products without batch dimensions, 660 KiB, took 492 ms; keeping nothing makes
+# each cotangent 1.4x slower).
+STORED_STEP_POLICY = jax.checkpoint_policies.dots_saveable
+
+
 def scan_steps(step, state, first_step, n_outer, n_inner, save, remat=True):
     """Run n_outer blocks of n_inner steps from global step index `first_step`.
 
@@ -204,11 +214,14 @@ def scan_steps(step, state, first_step, n_outer, n_inner, save, remat=True):
     and one step's residuals (the Cholesky factor), for two forward recomputations.
     Returns the end state and, if `save`, the states after each block; otherwise each
     block's `deflection_monitor` (for the failure status, without storing states).
-    `remat=False` stores every step's residuals instead: for one period of the periodic-orbit
-    engine, whose linearisation is applied many times (one Krylov step each) and would
-    otherwise recompute the period at every application.
+    `remat=False` stores each step's residuals instead (those `STORED_STEP_POLICY` keeps, the
+    rest recomputed within the step): for one period of the periodic-orbit engine, whose
+    linearisation is applied many times (one Krylov step each) and would otherwise recompute
+    the period at every application.
     """
     if not remat:
+        step = jax.checkpoint(step, policy=STORED_STEP_POLICY)
+
         def plain_block(st, i):
             ks = first_step + i * n_inner + jnp.arange(n_inner)
             st, _ = jax.lax.scan(lambda c, k: (step(c, k), None), st, ks)

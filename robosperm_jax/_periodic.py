@@ -98,12 +98,12 @@ class PeriodicOrbit(eqx.Module):
     - `gmres_tol`, `gmres_restart`, `gmres_maxiter`: the implicit gradient's Krylov solve
       (relative tolerance, Krylov size, restarts). Defaults 1e-8, 20, 3.
     - `store_period`: how the implicit gradient applies the period's linearisation at each
-      Krylov step. True (default): linearised once, every step's residuals stored (memory
-      ~ steps x the step's factorisations, tens of times the forward pass's at the default
-      resolution, `benchmarks/bench_gradient.py`; a vmapped gradient multiplies it by the
-      batch). False: rematerialised (`jax.checkpoint`, as the transient's gradient), memory
-      ~2 sqrt(steps) states, at the cost of recomputing the period at every Krylov step.
-      The two give the same gradient (`tests/test_periodic.py`).
+      Krylov step. True (default): linearised once, each step's matrix products stored
+      (`_integrate.STORED_STEP_POLICY`; memory ~ steps x those products, several times the
+      forward pass's at the default resolution, `benchmarks/bench_gradient.py`; a vmapped
+      gradient multiplies it by the batch). False: rematerialised (`jax.checkpoint`, as the
+      transient's gradient), memory ~2 sqrt(steps) states, at the cost of recomputing the
+      period at every Krylov step. The two give the same gradient (`tests/test_periodic.py`).
     - `fallback`: settle a concrete run that does not converge by a long transient and a
       second solve from its end (`_simulate.asynchronous_fallback`: ok, or
       `Status.asynchronous` for a motion that is not period-T; a tethered run's,
@@ -287,18 +287,20 @@ def unpack(z, rot_ref, steps, like):
                  tail_force=like.tail_force)
 
 
-def period_map(step, steps, shapes, rot_ref, like, remat=False):
+def period_map(step, steps, shapes, rot_ref, like, remat=False, save=False):
     """z -> (Phi(z), the period's roll angle a (rad), its end state before the roll is
-    removed): one period of the full-order scheme (step indices from `steps` on, so that
-    every step is BDF of the configured order and the field's phase starts at 0); `remat`:
-    differentiated with `scan_steps`' checkpoints instead of every step's residuals."""
+    removed, and with `save` the states after each of its `shapes` blocks): one period of the
+    full-order scheme (step indices from `steps` on, so that every step is BDF of the
+    configured order and the field's phase starts at 0); `remat`: differentiated with
+    `scan_steps`' checkpoints instead of every step's residuals."""
     inner = steps // shapes
 
     def phi_map(z):
         start = unpack(z, rot_ref, steps, like)
-        end, _ = scan_steps(step, start, steps, shapes, inner, save=False, remat=remat)
+        end, saved = scan_steps(step, start, steps, shapes, inner, save=save, remat=remat)
         canon, angle = canonical(end, rot_ref)
-        return pack(canon, rot_ref, steps), angle, end
+        out = pack(canon, rot_ref, steps), angle, end
+        return out + (saved,) if save else out
 
     return phi_map
 
@@ -448,25 +450,28 @@ def gmres(linear, b, tol, restart, max_restarts):
     return x
 
 
-def _fixed_point_jvp(phi, orbit, primals, tangents):
+def _fixed_point_jvp(period, orbit, primals, tangents):
     """Implicit function theorem: dz* = (I - dPhi/dz)^-1 (dPhi/dtheta) dtheta, the linear
     system by GMRES with one JVP through a period per Krylov step; in reverse mode JAX
-    transposes it into the adjoint (I - dPhi/dz)^T lambda = dJ/dz, one VJP per step."""
+    transposes it into the adjoint (I - dPhi/dz)^T lambda = dJ/dz, one VJP per step. The
+    reported period's states follow from the same linearisation: d saved = (d saved/dz) dz* +
+    (d saved/dtheta) dtheta."""
     z_star, theta, frame = primals
     _, dtheta, _ = tangents
-    # Linearised once, in z and theta together: the right-hand side is its theta part, and
-    # every Krylov step costs a tangent (or, transposed, a cotangent) pass through the
-    # period's stored residuals, not a recomputation of the period (with
-    # `PeriodicOrbit(store_period=False)` `phi` is checkpointed: a recomputation, no store).
-    # One linearisation, not one for each argument: a reverse-mode gradient then passes
-    # through the period once fewer (benchmarks/bench_gradient.py times it).
-    _, lin = jax.linearize(lambda z, th: phi(z, th, frame), z_star, theta)
-    rhs = lin(jnp.zeros_like(z_star), dtheta)
+    # Linearised once, in z and theta together, with the period's saved states as a second
+    # output: the right-hand side is its theta part, every Krylov step costs a tangent (or,
+    # transposed, a cotangent) pass through the period's stored residuals, not a
+    # recomputation of the period (with `PeriodicOrbit(store_period=False)` `period` is
+    # checkpointed: a recomputation, no store), and the reported period, from which the
+    # diagnostics are taken, is neither integrated nor linearised a second time.
+    # benchmarks/bench_gradient.py times the passes.
+    (_, saved), lin = jax.linearize(lambda z, th: period(z, th, frame), z_star, theta)
+    rhs = lin(jnp.zeros_like(z_star), dtheta)[0]
     no_dtheta = jax.tree_util.tree_map(
         lambda t: t if t.dtype == jax.dtypes.float0 else jnp.zeros_like(t), dtheta)
 
     def phi_z(v):
-        return lin(v, no_dtheta)
+        return lin(v, no_dtheta)[0]
 
     def matvec(v):
         return v - phi_z(v)
@@ -475,19 +480,20 @@ def _fixed_point_jvp(phi, orbit, primals, tangents):
         return gmres(linear, b, orbit.gmres_tol, orbit.gmres_restart, orbit.gmres_maxiter)
 
     dz = jax.lax.custom_linear_solve(matvec, rhs, solve=solve, transpose_solve=solve)
-    return z_star, dz
+    return (z_star, saved), (dz, lin(dz, dtheta)[1])
 
 
-def attach_implicit_gradient(phi, orbit, z_star, theta, frame):
-    """`z_star` (a fixed point of z -> phi(z, theta, frame), found without differentiation)
-    with the derivatives of the implicit function theorem with respect to the pytree `theta`
+def attach_implicit_gradient(period, orbit, z_star, theta, frame):
+    """(`z_star`, the states `period` saves along the period from it): `z_star` is a fixed
+    point of z -> period(z, theta, frame)[0] (found without differentiation), and both carry
+    the derivatives of the implicit function theorem with respect to the pytree `theta`
     (`frame`: constants of the map, not differentiated; custom rules take no closures over
     traced values)."""
-    fn = jax.custom_jvp(lambda z, th, fr: z)
+    fn = jax.custom_jvp(lambda z, th, fr: (z, period(z, th, fr)[1]))
 
     @fn.defjvp
     def _jvp(primals, tangents):
-        return _fixed_point_jvp(phi, orbit, primals, tangents)
+        return _fixed_point_jvp(period, orbit, primals, tangents)
 
     return fn(jax.lax.stop_gradient(z_star), theta, jax.lax.stop_gradient(frame))
 
@@ -498,8 +504,9 @@ def solve_orbit(make_step, theta, warm_state, steps, shapes, orbit: PeriodicOrbi
     `make_step(theta)` builds the BDF step from the parameters `theta` (a pytree). Anderson
     runs on stop-gradient parameters (its loop is never differentiated); the solution then
     carries the implicit function theorem's derivatives (`attach_implicit_gradient`).
-    Returns (start state of the periodic orbit (canonical, junction at 0), the solver's
-    `AndersonResult` (not differentiated; its `amplification` NaN unless
+    Returns (start state of the periodic orbit (canonical, junction at 0), the states after
+    each of the `shapes` blocks of one period from it (as `scan_steps` saves them), the
+    solver's `AndersonResult` (not differentiated; its `amplification` NaN unless
     `orbit.error_check`), the reference orientation R_ref)."""
     warm = jax.lax.stop_gradient(warm_state)
     rot_ref = warm.rot
@@ -513,6 +520,12 @@ def solve_orbit(make_step, theta, warm_state, steps, shapes, orbit: PeriodicOrbi
 
     def phi_differentiated(z, th, frame):
         return phi(z, th, frame, remat=not orbit.store_period)
+
+    def period(z, th, frame):  # (Phi(z), the period's saved states), as differentiated
+        ref, shapes_like = frame
+        out = period_map(make_step(th), steps, shapes, ref, shapes_like,
+                         remat=not orbit.store_period, save=True)(z)
+        return out[0], out[3]
 
     const = jax.lax.stop_gradient(theta)
     frame = (rot_ref, like)
@@ -531,5 +544,5 @@ def solve_orbit(make_step, theta, warm_state, steps, shapes, orbit: PeriodicOrbi
                 return jax.jvp(g, (out.z,), (v,))[1]
         amp = jax.lax.stop_gradient(amplification(tangent, weights))
         out = eqx.tree_at(lambda o: o.amplification, out, amp)
-    z_star = attach_implicit_gradient(phi_differentiated, orbit, out.z, theta, frame)
-    return unpack(z_star, rot_ref, steps, like), out, rot_ref
+    z_star, saved = attach_implicit_gradient(period, orbit, out.z, theta, frame)
+    return unpack(z_star, rot_ref, steps, like), saved, out, rot_ref

@@ -361,10 +361,16 @@ def steady_run(step, state, config, n_transient, field, make_step=None, theta=No
         # from the parameters without their derivatives.
         fixed = make_step(jax.tree_util.tree_map(jax.lax.stop_gradient, theta))
         state, monitor = warm_up(fixed, state, n_transient, shapes, inner)
-    start, sol, rot_ref = _periodic.solve_orbit(make_step, theta, state, steps, shapes, orbit)
-    # Step indices from one period on: every step is full order, the field's phase from 0.
-    _, saved = scan_steps(step, start, steps, config.averaged_cycles(True) * shapes, inner,
-                          save=True)
+    # The first reported period comes with the solve, from the linearisation its implicit
+    # gradient makes anyway (`_periodic.solve_orbit`); any further ones are integrated on.
+    start, saved, sol, rot_ref = _periodic.solve_orbit(make_step, theta, state, steps, shapes,
+                                                       orbit)
+    more = config.averaged_cycles(True) - 1
+    if more > 0:
+        # Step indices from a period on: every step is full order, the field's phase from 0.
+        end = jax.tree_util.tree_map(lambda a: a[-1], saved)
+        _, later = scan_steps(step, end, 2 * steps, more * shapes, inner, save=True)
+        saved = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b]), saved, later)
     saved = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[None], b]), start, saved)
     stop = jax.lax.stop_gradient
     end = jax.tree_util.tree_map(lambda a: stop(a[shapes]), saved)

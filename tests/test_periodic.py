@@ -246,9 +246,9 @@ def test_implicit_gradient_matches_finite_differences_at_slow_alignment(mode, mu
 @pytest.mark.nightly  # the checkpointed scan itself is CI's (the transient's gradients)
 def test_a_rematerialised_period_gives_the_same_gradient_in_less_memory():
     """PeriodicOrbit(store_period=False): the implicit gradient through a checkpointed period
-    equals the stored one's (measured 4e-13 apart) with a far smaller memory plan (measured
-    119 KiB against 3.2 MiB here; 298 KiB against 12 MiB at the default resolution,
-    benchmarks/bench_gradient.py)."""
+    equals the stored one's (measured 2e-12 apart) with a smaller memory plan (measured
+    111 KiB against 263 KiB here, the forward pass's 48 KiB; 201 KiB against 634 KiB at the
+    default resolution, the forward's 101 KiB; benchmarks/bench_gradient.py)."""
     fluid = rsj.Fluid(viscosity=1.0)
     logp = jnp.log(jnp.array([300e-6, 0.58e9, 1.0]))
     grads, plans = [], []
@@ -267,7 +267,7 @@ def test_a_rematerialised_period_gives_the_same_gradient_in_less_memory():
         plans.append(plan.argument_size_in_bytes + plan.output_size_in_bytes
                      + plan.temp_size_in_bytes)
     np.testing.assert_allclose(grads[1], grads[0], rtol=1e-9)
-    assert plans[1] < plans[0] / 5
+    assert plans[1] < plans[0] / 2
 
 
 def test_vmap_converges_per_point():
