@@ -514,12 +514,9 @@ def solve_orbit(make_step, theta, warm_state, steps, shapes, orbit: PeriodicOrbi
     z0 = pack(warm, rot_ref, steps)  # the warm state is canonical for R_ref = its rotation
     tol = orbit.tolerance(z0.dtype)
 
-    def phi(z, th, frame, remat=False):
+    def phi(z, th, frame):  # Anderson's map, not differentiated
         ref, shapes_like = frame
-        return period_map(make_step(th), steps, shapes, ref, shapes_like, remat)(z)[0]
-
-    def phi_differentiated(z, th, frame):
-        return phi(z, th, frame, remat=not orbit.store_period)
+        return period_map(make_step(th), steps, shapes, ref, shapes_like)(z)[0]
 
     def period(z, th, frame):  # (Phi(z), the period's saved states), as differentiated
         ref, shapes_like = frame
@@ -535,7 +532,7 @@ def solve_orbit(make_step, theta, warm_state, steps, shapes, orbit: PeriodicOrbi
     out = jax.lax.stop_gradient(out)
     if orbit.error_check:
         def g(z):
-            return phi_differentiated(z, const, frame)
+            return period(z, const, frame)[0]
 
         if orbit.store_period:  # linearised once, as the implicit gradient's Krylov steps
             tangent = jax.linearize(g, out.z)[1]
