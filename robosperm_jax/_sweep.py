@@ -33,6 +33,8 @@ from ._params import Fluid, Robot, SimConfig
 from ._simulate import _run, _settle, transient_arguments, uses_orbit
 from ._status import Status
 
+CONTROL_BLOCKS = 4  # chunks of ok points per batched error control (`sweep`)
+
 # Diagnostics of `Result` a sweep can store: name -> (unit, description).
 DIAGNOSTICS = {
     "mean_speed": ("m/s", "mean swimming speed along the heading"),
@@ -122,15 +124,16 @@ def sweep(
     - `config`: resolution; `n_transient=None` chooses each point's transient from the
       physics (`transient_cycles`, rounded up to a bucket); the value used is stored. With an
       accuracy target (`SimConfig.accuracy`, default "auto") every ok point is error-
-      controlled as in `simulate`, batched by resolution: `speed_error` (m/s), `n_nodes`
-      and `steps_per_cycle` are stored per point (and `mean_speed` always).
+      controlled as in `simulate`, after all runs, batched by resolution: `speed_error`
+      (m/s), `n_nodes` and `steps_per_cycle` are stored per point (and `mean_speed` always).
     - `grid`: {parameter name: 1-D values, SI units}: any field of Robot, Fluid or the fields.
       A parameter only some fields have (sweep, cone_angle) leaves the others unchanged.
     - `diagnostics`: names of `DIAGNOSTICS`; `"sperm_number"` adds the standard Sp.
     - `chunk`: simulations per vmapped batch (rounded up to a multiple of the device count).
     - `path`: netCDF file written after every chunk; an existing one made by the same sweep
       is resumed (its finished points are not recomputed).
-    - `callback(done, total)` after every chunk (progress bars).
+    - `callback(done, total)` after every chunk (progress bars); with error control a
+      point counts twice in `total`, for its run and for its control (which follows all runs).
     - `mask_failures`: diagnostics are NaN where the run's `Status` is not usable (default;
       `Status.usable`: ok, or asynchronous, settled by a long transient); with
       False, outside-model values are kept (diverged ones are NaN regardless). The `status`
@@ -200,11 +203,31 @@ def sweep(
         r, f, fl = _build(robot, fluid, fields[mode_names[p[0]]], point_values(p))
         keys.append((p[0], int(transient_for(r, f, fl, config)), False))
     full = any(d != "mean_speed" for d in computed)
-    finished = int(done.sum())
-    if callback is not None:
-        callback(finished, total)
+    mine = np.zeros(shape, dtype=bool)  # the points this process runs (all, in one process)
+
+    def to_control():
+        """The points whose run ended ok: the error control's, after every run (it leaves
+        `n_nodes` set, whatever it decides; only ok runs are controlled)."""
+        return done & ((status == Status.ok) | np.isfinite(values["n_nodes"]))
+
+    def report():
+        """`callback(steps done, steps)`: a point's run is one step, its control another."""
+        if callback is None:
+            return
+        finished = int(done.sum())
+        if controlled:
+            finished += int((done & ~to_control()).sum() + np.isfinite(values["n_nodes"]).sum())
+        callback(finished, total * (2 if controlled else 1))
+
+    report()
     by_device = lambda k: min(chunk, -(-k // ndev) * ndev)  # noqa: E731
     ravel = _state_codec(robot, fluid, fields[mode_names[0]], config)
+
+    def save():
+        if own is not None:
+            _write(_dataset(values, n_tr, status, fail_t, done, axes, mode_names, has_mode,
+                            robot, fluid, fields, config, key_hash, diagnostics, orbit_state),
+                   own)
 
     def run_chunk(key, part, padded):
         """Evaluate the points `part` (padded to `padded`) of one (mode, transient,
@@ -218,7 +241,6 @@ def sweep(
                              *transient_arguments(field, config, n), continued, full,
                              tuple(computed), mask_failures)
         out = {d: np.asarray(v)[:len(part)] for d, v in out.items()}
-        fresh = [p for i, p in enumerate(part) if out["status"][i] == Status.ok]
         for i, p in enumerate(part):
             for d in computed:
                 values[d][p] = out[d][i]
@@ -228,8 +250,6 @@ def sweep(
             done[p] = True
             if status[p] == Status.not_converged:  # a long transient may settle it
                 settle(p, m, n)
-        if controlled:
-            control(fresh, m)
 
     def settle(p, m, n):
         """The asynchronous fallback (`Status.asynchronous`) of an unconverged point."""
@@ -245,19 +265,26 @@ def sweep(
         status[p], fail_t[p] = int(code), float(res.failure_time)
 
     def batched(cfg, m, full_run, vals, starts):
-        """One vmapped run at `cfg` of the points `vals` from `starts` (a batched State),
-        padded to a power of two (few programs); NumPy outputs."""
-        k = len(vals)
-        size = max(ndev, 1 << (k - 1).bit_length())
-        pad = lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], size - k, 0)])  # noqa: E731
-        batch = _shard({n: np.array([v[n] for v in vals] + [vals[-1][n]] * (size - k))
-                        for n in names}, ndev)
-        out = _refined_program(robot, fluid, fields[mode_names[m]], cfg, batch,
-                               jax.tree_util.tree_map(pad, starts), full_run, tuple(computed))
-        return jax.tree_util.tree_map(lambda a: np.asarray(a)[:k], out)
+        """Vmapped runs at `cfg` of the points `vals` from `starts` (a batched State), `chunk`
+        at a time, the last batch padded to a power of two of at least `chunk` / 8: few
+        programs, since on a CPU each batch size's compile costs more than running a batch
+        of `chunk` / 8 at the resolutions the control visits (`benchmarks/bench_orbit.py`'s
+        grid, compile column); NumPy outputs."""
+        def size(k):
+            return min(chunk, max(ndev, chunk // 8, 1 << (k - 1).bit_length()))
+
+        outs = []
+        for _, part, padded in chunks([m] * len(vals), chunk, size):
+            batch = _shard({n: np.array([vals[i][n] for i in padded]) for n in names}, ndev)
+            take, k = jnp.asarray(padded), len(part)
+            out = _refined_program(robot, fluid, fields[mode_names[m]], cfg, batch,
+                                   jax.tree_util.tree_map(lambda a, t=take: a[t], starts),
+                                   full_run, tuple(computed))
+            outs.append(jax.tree_util.tree_map(lambda a, k=k: np.asarray(a)[:k], out))
+        return jax.tree_util.tree_map(lambda *a: np.concatenate(a), *outs)
 
     def control(pts, m):
-        """Error control of a chunk's ok points (`_accuracy.control_batch`)."""
+        """Error control of a block of ok points of mode `m` (`_accuracy.control_batch`)."""
         def run_batch(cfg, group, starts, full_run):
             return batched(cfg, m, full_run and full, [point_values(p) for p in group], starts)
 
@@ -301,16 +328,32 @@ def sweep(
         for key, part, padded in chunks(wave_keys, chunk, by_device):
             part, padded = [points[wave[i]] for i in part], [points[wave[i]] for i in padded]
             index += 1
-            if (index - 1) % nproc != pid or all(done[p] for p in part):
+            if (index - 1) % nproc != pid:
+                continue
+            for p in part:
+                mine[p] = True
+            if all(done[p] for p in part):
                 continue
             run_chunk(key, part, padded)
-            finished += len(part)
-            if own is not None:
-                _write(_dataset(values, n_tr, status, fail_t, done, axes, mode_names, has_mode,
-                                robot, fluid, fields, config, key_hash, diagnostics,
-                                orbit_state), own)
-            if callback is not None:
-                callback(finished, total)
+            save()
+            report()
+    # The error control after all runs, not chunk by chunk: each mode's ok points in blocks
+    # of `CONTROL_BLOCKS` chunks, so that every resolution the control visits is compiled
+    # once, for full batches, rather than for each chunk's few points (a wave of a continued
+    # sweep holds one point per line). The blocks are cut from the points whose run ended
+    # ok, which a resumed sweep finds again; a block is saved once controlled whole.
+    if controlled:
+        for m in range(len(fields)):
+            wanted = mine & to_control()
+            pts = [p for p in points if p[0] == m and wanted[p]]
+            block = CONTROL_BLOCKS * chunk
+            for s in range(0, len(pts), block):
+                part = pts[s:s + block]
+                if all(np.isfinite(values["n_nodes"][p]) for p in part):
+                    continue
+                control(part, m)
+                save()
+                report()
     if nproc > 1:
         values, n_tr, status, fail_t, done = _gather(values, n_tr, status, fail_t, done)
     ds = _dataset(values, n_tr, status, fail_t, done, axes, mode_names, has_mode, robot, fluid,

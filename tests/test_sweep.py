@@ -230,3 +230,34 @@ def test_orbit_sweep_continues_along_frequency_and_resumes_exactly(tmp_path):
                   callback=stop)
     resumed = rsj.sweep(rsj.Robot(), rsj.Fluid(), fields, cfg, grid=grid, chunk=2, path=path)
     assert np.array_equal(resumed.mean_speed.values, ref.mean_speed.values)
+
+
+def test_error_controlled_sweep_controls_after_all_runs_and_resumes_exactly(tmp_path):
+    """The error control of a sweep runs after all its points' runs, block by block of ok
+    points: interrupted in its runs or in its control, a sweep resumes to the same numbers
+    bit for bit, and its progress counts each point's run and control."""
+    cfg = rsj.SimConfig(n_nodes=12, steps_per_cycle=64, shapes_per_cycle=16, accuracy=0.05,
+                        steady_state=rsj.PeriodicOrbit(tol=1e-10))
+    grid = {"viscosity": [1.0, 5.0], "frequency": [1.0, 2.0, 4.0]}
+    args = (rsj.Robot(), rsj.Fluid(), rsj.HelicalField(), cfg)
+    seen = []
+    ref = rsj.sweep(*args, grid=grid, chunk=1, callback=lambda d, t: seen.append((d, t)))
+    assert np.all(ref.status.values == 0) and np.all(np.isfinite(ref.speed_error.values))
+    # 6 runs (a step each), then 2 blocks of the control (4 points, then 2): 12 steps in all.
+    assert seen == [(0, 12), (1, 12), (2, 12), (3, 12), (4, 12), (5, 12), (6, 12), (10, 12),
+                    (12, 12)]
+    for stop_at in (3, 10):  # in the runs; in the control, after its first block
+        path = tmp_path / f"controlled{stop_at}.nc"
+
+        def stop(done, total, stop_at=stop_at):
+            if done == stop_at:
+                raise KeyboardInterrupt
+
+        with pytest.raises(KeyboardInterrupt):
+            rsj.sweep(*args, grid=grid, chunk=1, path=path, callback=stop)
+        again = []
+        resumed = rsj.sweep(*args, grid=grid, chunk=1, path=path,
+                            callback=lambda d, t, again=again: again.append(d))
+        assert again[0] == stop_at  # the saved runs and control blocks were not redone
+        for name in ("mean_speed", "speed_error", "n_nodes", "steps_per_cycle", "status"):
+            assert np.array_equal(resumed[name].values, ref[name].values), (stop_at, name)
