@@ -10,7 +10,8 @@ the two speeds' relative difference.
 `--grid` also runs `rsj.sweep` over the benchmark grid of `bench_throughput.py` (2 modes x 4
 viscosities x 64 frequencies) with each point's own state: the engine with its error control
 (the default: resolution per point for 0.5 %), the engine at the fixed default resolution,
-and the transient, compile included, with the status counts and the resolutions used. The
+and the transient, compile included (and the part of it spent tracing and compiling, from
+JAX's compile events), with the status counts and the resolutions used. The
 last column of the single points times the default, controlled `rsj.mean_speed` (concrete:
 companions and refinement included, after compilation). The transient grid takes ~6 min on
 a 2-core CPU.
@@ -96,20 +97,32 @@ def single_points(repeats):
               f"{o['u'] / t['u'] - 1:+.1e} | {ctl} |", flush=True)
 
 
+COMPILE_EVENTS = ("/jax/core/compile/jaxpr_trace_duration",
+                  "/jax/core/compile/jaxpr_to_mlir_module_duration",
+                  "/jax/core/compile/backend_compile_duration")
+_compile_seconds = [0.0]
+
+
+def _count_compile(event, duration, **_):
+    if event in COMPILE_EVENTS:
+        _compile_seconds[0] += duration
+
+
 def grid(with_transient=True):
     fields = {m: c() for m, c in FIELDS.items()}
-    print("| steady state | rsj.sweep, 512 points, compile included | statuses | "
-          "resolutions (nodes x steps: points) | largest error bound |")
-    print("|---|---:|---|---|---:|")
+    jax.monitoring.register_event_duration_secs_listener(_count_compile)
+    print("| steady state | rsj.sweep, 512 points, compile included | of which tracing and "
+          "compiling | statuses | resolutions (nodes x steps: points) | largest error bound |")
+    print("|---|---:|---:|---|---|---:|")
     ways = (("PeriodicOrbit(), error control (the default)", rsj.SimConfig()),
             ("PeriodicOrbit(), fixed 24 x 128 (accuracy=None)", rsj.SimConfig(accuracy=None)),
             ("Transient()", rsj.SimConfig(steady_state=rsj.Transient())))
     for name, config in ways[:3 if with_transient else 2]:
         jax.clear_caches()  # each way compiles its own programs (see single_points)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), _compile_seconds[0]
         ds = rsj.sweep(rsj.Robot(), rsj.Fluid(), fields, config,
                        grid={"viscosity": list(VISCOSITIES), "frequency": FREQUENCIES})
-        dt = time.perf_counter() - t0
+        dt, compiling = time.perf_counter() - t0, _compile_seconds[0] - c0
         codes, counts = np.unique(ds.status.values, return_counts=True)
         st = ", ".join(f"{rsj.Status(int(c)).name} {k}" for c, k in zip(codes, counts,
                                                                           strict=True))
@@ -121,7 +134,8 @@ def grid(with_transient=True):
             res = ", ".join(f"{a} x {b}: {c}" for (a, b), c in zip(kinds, k, strict=True))
             rel = np.abs(ds.speed_error.values / ds.mean_speed.values)
             worst = f"{np.nanmax(rel):.2%}"
-        print(f"| {name} | {dt:.0f} s | {st} | {res} | {worst} |", flush=True)
+        print(f"| {name} | {dt:.0f} s | {compiling:.0f} s ({compiling / dt:.0%}) | {st} | "
+              f"{res} | {worst} |", flush=True)
 
 
 def main():
