@@ -30,7 +30,7 @@ from . import _accuracy
 from ._batch import chunks, transient_for
 from ._io import atomic_write
 from ._params import Robot, SimConfig
-from ._simulate import _run, transient_arguments, uses_orbit
+from ._simulate import _check_concrete, _run, transient_arguments, uses_orbit
 from ._status import Status
 
 # The physical box (SI units).
@@ -462,6 +462,8 @@ def evaluate_designs(
     m = len(next(iter(cols.values())))
 
     built = [apply_design(robot, field, {n: cols[n][i] for n in names}) for i in range(m)]
+    for r, f in built:  # checked here: the batched program carries no runtime check (`_run`)
+        _check_concrete(r, fluid, f)
     n_tr = np.array([transient_for(r, fluid, f, config) for r, f in built], dtype=int)
     controlled = config.accuracy_target is not None and uses_orbit(field, config)
     pow2 = lambda k: min(chunk, 1 << (k - 1).bit_length())  # noqa: E731
@@ -523,7 +525,7 @@ def _batched_runs(vals, starts, robot, fluid, field, n_transient, config, warmup
 
     def one(v, start):
         r, f = apply_design(robot, field, v)
-        out = _run(r, fluid, f, config, n_transient, full=False, start=start)
+        out = _run(r, fluid, f, config, n_transient, full=False, start=start, checked=True)
         return {"mean_speed": out.speed, "status": out.status, "orbit_state": out.orbit_state}
 
     if starts is None:

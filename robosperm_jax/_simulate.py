@@ -407,17 +407,19 @@ def orbit_reports(orbit, dtype):
                 orbit_iterations=orbit["iterations"])
 
 
-def _run(robot, fluid, field, config, n_transient, full=True, start=None):
+def _run(robot, fluid, field, config, n_transient, full=True, start=None, checked=False):
     """One run at `config`'s resolution (no error control): a `Result` (`full`) or an
     `Outcome`. Compiled once per resolution and options: the accuracy target, which does not
     enter the run, is dropped from the compile key, and so is the engine's warm-up length,
     passed as an array (the transient of a `Transient` run is a scan length, static).
     Concrete parameters are checked here, so that the program carries no runtime check (nor
     its host callback, which would keep it out of JAX's persistent compilation cache); traced
-    ones inside it (`_guarded`)."""
+    ones inside it (`_guarded`), unless the caller has `checked` their values on the host
+    (`_check_concrete`: a sweep checks each point's before batching them)."""
     concrete = _accuracy.concrete((robot, fluid, field))
     if concrete:
         _check_concrete(robot, fluid, field)
+    concrete = concrete or checked
     config = dataclasses.replace(config, accuracy=None)
     static, warmup = transient_arguments(field, config, n_transient)
     if warmup is None:

@@ -30,7 +30,7 @@ from ._fields import AbstractField, HelicalField
 from ._integrate import initial_state
 from ._io import atomic_write
 from ._params import Fluid, Robot, SimConfig
-from ._simulate import _run, _settle, transient_arguments, uses_orbit
+from ._simulate import _check_concrete, _run, _settle, transient_arguments, uses_orbit
 from ._status import Status
 
 CONTROL_BLOCKS = 4  # chunks of ok points per batched error control (`sweep`)
@@ -195,12 +195,15 @@ def sweep(
     def point_values(p):
         return {n: axes[n][p[i + 1]] for i, n in enumerate(names)}
 
-    # Transient per point (concrete values), then groups of one (mode, transient), cut into
-    # chunks from the whole grid: a resumed sweep evaluates exactly the batches an
-    # uninterrupted one would, so its numbers are the same bit for bit.
+    # Every point's values checked here (a ValueError naming the field), so that the batched
+    # programs carry no runtime check, whose host callback would keep them out of JAX's
+    # persistent compilation cache. Transient per point (concrete values), then groups of one
+    # (mode, transient), cut into chunks from the whole grid: a resumed sweep evaluates
+    # exactly the batches an uninterrupted one would, so its numbers are the same bit for bit.
     keys = []
     for p in points:
         r, f, fl = _build(robot, fluid, fields[mode_names[p[0]]], point_values(p))
+        _check_concrete(r, f, fl)
         keys.append((p[0], int(transient_for(r, f, fl, config)), False))
     full = any(d != "mean_speed" for d in computed)
     mine = np.zeros(shape, dtype=bool)  # the points this process runs (all, in one process)
@@ -387,7 +390,7 @@ def _chunk_program(robot, fluid, field, config, batch, starts, n, warmup, contin
     def one(vals, start):
         r, f, fl = _build(robot, fluid, field, vals)
         out = _run(r, f, fl, config, n, full=full,
-                   start=ravel.unravel(start) if continued else None)
+                   start=ravel.unravel(start) if continued else None, checked=True)
         vals = {d: getattr(out, d) for d in computed} if full else {"mean_speed": out.speed}
         bad = out.status != Status.ok if mask_failures else out.status == Status.diverged
         vals = {d: jnp.where(bad, jnp.nan, v) for d, v in vals.items()}
@@ -404,7 +407,7 @@ def _refined_program(robot, fluid, field, config, batch, starts, full, computed)
 
     def one(v, start):
         r, f, fl = _build(robot, fluid, field, v)
-        out = _run(r, f, fl, config, 0, full=full, start=start)
+        out = _run(r, f, fl, config, 0, full=full, start=start, checked=True)
         res = {d: getattr(out, d) for d in computed} if full else {}
         res["mean_speed"] = out.mean_speed if full else out.speed
         return {**res, "status": out.status, "failure_time": out.failure_time,

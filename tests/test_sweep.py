@@ -156,6 +156,13 @@ def test_bad_sweep_requests_raise():
     with pytest.raises(ValueError, match="unknown diagnostic"):
         rsj.sweep(rsj.Robot(), rsj.Fluid(), rsj.PlanarField(), grid={"frequency": [1.0]},
                   diagnostics=("speediness",))
+    # Every point's values are checked before anything runs (the batched programs carry no
+    # runtime check): a bad one is a ValueError naming the field and its value.
+    with pytest.raises(ValueError, match=r"Fluid\.viscosity = -1\.0 is invalid"):
+        rsj.sweep(rsj.Robot(), rsj.Fluid(), rsj.PlanarField(), grid={"viscosity": [1.0, -1.0]})
+    with pytest.raises(ValueError, match=r"PlanarField\.frequency = nan is invalid"):
+        rsj.evaluate_designs(rsj.Robot(), rsj.Fluid(), rsj.PlanarField(), None,
+                             {"frequency": [1.0, float("nan")]})
 
 
 @pytest.mark.nightly
