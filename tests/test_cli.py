@@ -1,6 +1,7 @@
 """The `robosperm` command line: help, one-line errors with exit status 2, simulate, sweep."""
 
 import json
+import os
 import subprocess
 import sys
 
@@ -74,3 +75,36 @@ def test_a_failed_simulation_exits_1_with_one_line_and_keeps_its_record(tmp_path
     assert len(lines) == 1 and "outside_model" in lines[0] and "slope" in lines[0]
     assert "Traceback" not in r.stderr
     assert json.loads((tmp_path / "result.json").read_text())["status"] == "large_slope"
+
+
+def _atimes(folder):
+    """JAX's cache entries in `folder`: {key: last-access stamp} (`-atime` files)."""
+    return {p.name: p.read_bytes() for p in folder.glob("*-atime")}
+
+
+def test_a_second_run_loads_the_first_runs_compiled_programs(tmp_path):
+    """The command line keeps compiled programs in its persistent cache: the first process
+    writes them, the second loads every one of them (JAX stamps an entry's access time when
+    it loads it; a recompiled program would leave its entry as it was) and prints the same
+    numbers; with --no-compilation-cache nothing is written."""
+    cache = tmp_path / "cache"
+    env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
+    env["ROBOSPERM_CACHE_DIR"] = str(cache)
+    run = lambda *a: subprocess.run([sys.executable, "-m", "robosperm_jax.cli", *a],  # noqa: E731
+                                    capture_output=True, text=True, timeout=600, env=env)
+    args = ["simulate", *TINY]
+    first = run(*args)
+    assert first.returncode == 0, first.stderr
+    written = _atimes(cache)
+    assert written  # the run's programs compile for more than a second each
+    second = run(*args)
+    assert second.returncode == 0, second.stderr
+    loaded = _atimes(cache)
+    assert loaded.keys() == written.keys()
+    assert all(loaded[k] != written[k] for k in written)
+    assert second.stdout == first.stdout
+    env["ROBOSPERM_CACHE_DIR"] = str(tmp_path / "unused")
+    off = run("--no-compilation-cache", *args)
+    assert off.returncode == 0, off.stderr
+    assert off.stdout == first.stdout
+    assert not (tmp_path / "unused").exists()
