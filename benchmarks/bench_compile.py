@@ -8,9 +8,12 @@ control's companion runs included) and with each tail model, in a fresh process 
 3. the mean speed, which the flags must leave alone to rounding.
 
 The settings: XLA's defaults; the older loop emitters instead of the fusion emitters
-(`--xla_cpu_use_fusion_emitters=false`); and the test suite's (tests/conftest.py), which also
-turns the backend's optimisation off. Each row's ratios are against the defaults' row of the
-same tail, measured in the same run.
+(`--xla_cpu_use_fusion_emitters=false`); the test suite's (tests/conftest.py), which also
+turns the backend's optimisation off; and XLA's defaults with JAX's persistent compilation
+cache (`rsj.enable_compilation_cache`, which the `robosperm` command turns on) in a new
+folder: a first process, which compiles and writes the programs, then a second, which loads
+them (its "compile" is tracing, lowering and loading). Each row's ratios are against the
+defaults' row of the same tail, measured in the same run.
 """
 
 import argparse
@@ -19,6 +22,7 @@ import os
 import platform
 import subprocess
 import sys
+import tempfile
 import time
 
 SETTINGS = {
@@ -27,15 +31,21 @@ SETTINGS = {
     "the test suite's (also optimisation off)":
         "--xla_backend_optimization_level=0 --xla_cpu_use_fusion_emitters=false",
 }
+CACHED = ("XLA defaults, compilation cache: the first process (writes it)",
+          "XLA defaults, compilation cache: a second process (loads it)")
 TAILS = ("small_deflection", "rod")
 
 
-def child(tail):
-    """One tail's first and second call, in this process: a JSON line."""
+def child(tail, cache):
+    """One tail's first and second call, in this process (with the persistent compilation
+    cache in the folder `cache`, if given): a JSON line."""
     import jax
 
     jax.config.update("jax_enable_x64", True)
     import robosperm_jax as rsj
+
+    if cache:
+        rsj.enable_compilation_cache(cache)
 
     robot, fluid, field = rsj.Robot(), rsj.Fluid(viscosity=1.0), rsj.PlanarField(frequency=1.0)
     config = rsj.SimConfig(tail_model=tail)
@@ -49,27 +59,34 @@ def child(tail):
                       "status": res.status_name, "jax": jax.__version__}))
 
 
-def measure(flags, tail):
+def measure(flags, tail, cache=None):
     env = dict(os.environ, XLA_FLAGS=flags)
-    out = subprocess.run([sys.executable, __file__, "--child", tail], env=env, check=True,
-                         capture_output=True, text=True)
+    env.pop("JAX_COMPILATION_CACHE_DIR", None)
+    out = subprocess.run([sys.executable, __file__, "--child", tail, "--cache", cache or ""],
+                         env=env, check=True, capture_output=True, text=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--child", choices=TAILS, help=argparse.SUPPRESS)
+    ap.add_argument("--cache", default="", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
-        child(args.child)
+        child(args.child, args.cache)
         return
     from tqdm import tqdm
 
     runs = {}
-    with tqdm(total=len(SETTINGS) * len(TAILS), desc="settings x tails") as bar:
+    with (tqdm(total=(len(SETTINGS) + len(CACHED)) * len(TAILS), desc="settings x tails") as bar,
+          tempfile.TemporaryDirectory(prefix="rsj-bench-cache-") as folder):
         for name, flags in SETTINGS.items():
             for tail in TAILS:
                 runs[name, tail] = measure(flags, tail)
+                bar.update()
+        for tail in TAILS:
+            for name in CACHED:  # the same new folder: written, then read
+                runs[name, tail] = measure(SETTINGS["XLA defaults"], tail, f"{folder}/{tail}")
                 bar.update()
     first = next(iter(runs.values()))
     print(f"jax {first['jax']}, cpu, python {platform.python_version()}, float64, "
@@ -81,7 +98,7 @@ def main():
     for tail in TAILS:
         base = runs["XLA defaults", tail]
         base_compile = base["first"] - base["second"]
-        for name, flags in SETTINGS.items():
+        for name, flags in [*SETTINGS.items(), *((c, "") for c in CACHED)]:
             r = runs[name, tail]
             compile_s = r["first"] - r["second"]
             print(f"| {tail} | {name}: `{flags or '(none)'}` | {compile_s:.1f} | "

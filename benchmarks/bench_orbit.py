@@ -11,7 +11,10 @@ the two speeds' relative difference.
 viscosities x 64 frequencies) with each point's own state: the engine with its error control
 (the default: resolution per point for 0.5 %), the engine at the fixed default resolution,
 and the transient, compile included (and the part of it spent tracing and compiling, from
-JAX's compile events), with the status counts and the resolutions used. The
+JAX's compile events), with the status counts and the resolutions used. The default sweep
+is also timed after compilation (again in its process) and in a later process that loads
+its programs from JAX's persistent compilation cache (`rsj.enable_compilation_cache`, which
+the `robosperm` command turns on). The
 last column of the single points times the default, controlled `rsj.mean_speed` (concrete:
 companions and refinement included, after compilation). The transient grid takes ~6 min on
 a 2-core CPU.
@@ -20,8 +23,13 @@ Run: `.venv/bin/python benchmarks/bench_orbit.py [--grid | --grid-only] [--repea
 """
 
 import argparse
+import json
+import os
 import platform
 import statistics
+import subprocess
+import sys
+import tempfile
 import time
 
 import jax
@@ -108,34 +116,65 @@ def _count_compile(event, duration, **_):
         _compile_seconds[0] += duration
 
 
-def grid(with_transient=True):
+GRID = {"viscosity": list(VISCOSITIES), "frequency": list(FREQUENCIES)}
+CACHED_WAYS = ("PeriodicOrbit(), error control (the default)",
+               "the same sweep again in that process (after compilation)",
+               "the same sweep in a later process, compilation cache warm")
+
+
+def _sweep_row(config):
+    """`rsj.sweep` over the grid at `config` in this process: its table cells."""
     fields = {m: c() for m, c in FIELDS.items()}
+    t0, c0 = time.perf_counter(), _compile_seconds[0]
+    ds = rsj.sweep(rsj.Robot(), rsj.Fluid(), fields, config, grid=GRID)
+    dt, compiling = time.perf_counter() - t0, _compile_seconds[0] - c0
+    codes, counts = np.unique(ds.status.values, return_counts=True)
+    st = ", ".join(f"{rsj.Status(int(c)).name} {k}" for c, k in zip(codes, counts, strict=True))
+    res, worst = "-", "-"
+    if "n_nodes" in ds:
+        pairs = np.stack([ds.n_nodes.values.ravel(), ds.steps_per_cycle.values.ravel()], 1)
+        pairs = pairs[np.isfinite(pairs).all(axis=1)].astype(int)
+        kinds, k = np.unique(pairs, axis=0, return_counts=True)
+        res = ", ".join(f"{a} x {b}: {c}" for (a, b), c in zip(kinds, k, strict=True))
+        rel = np.abs(ds.speed_error.values / ds.mean_speed.values)
+        worst = f"{np.nanmax(rel):.2%}"
+    return [f"{dt:.0f} s", f"{compiling:.0f} s ({compiling / dt:.0%})", st, res, worst]
+
+
+def grid_child(folder, repeat):
+    """The default sweep in this process with JAX's persistent compilation cache in
+    `folder`, `repeat` times in a row: one JSON line of table rows."""
+    rsj.enable_compilation_cache(folder)
+    jax.monitoring.register_event_duration_secs_listener(_count_compile)
+    print(json.dumps([_sweep_row(rsj.SimConfig()) for _ in range(repeat)]))
+
+
+def _in_child(folder, repeat):
+    env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
+    out = subprocess.run([sys.executable, __file__, "--grid-child", folder, "--repeat",
+                          str(repeat)], env=env, check=True, capture_output=True, text=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def grid(with_transient=True):
+    """The grid's table. The default (error-controlled) sweep runs in a new process with
+    the compilation cache on in a new folder (its programs compiled and written), then again
+    in that process, then in a second new process that loads them; the other ways in this
+    process, without the cache, each after dropping the programs before it."""
     jax.monitoring.register_event_duration_secs_listener(_count_compile)
     print("| steady state | rsj.sweep, 512 points, compile included | of which tracing and "
           "compiling | statuses | resolutions (nodes x steps: points) | largest error bound |")
     print("|---|---:|---:|---|---|---:|")
-    ways = (("PeriodicOrbit(), error control (the default)", rsj.SimConfig()),
-            ("PeriodicOrbit(), fixed 24 x 128 (accuracy=None)", rsj.SimConfig(accuracy=None)),
+    with tempfile.TemporaryDirectory(prefix="rsj-bench-cache-") as folder:
+        first, again = _in_child(folder, 2)
+        later, = _in_child(folder, 1)
+    for name, row in zip(CACHED_WAYS, (first, again, later), strict=True):
+        print(f"| {name} | {' | '.join(row)} |", flush=True)
+    ways = (("PeriodicOrbit(), fixed 24 x 128 (accuracy=None)", rsj.SimConfig(accuracy=None)),
             ("Transient()", rsj.SimConfig(steady_state=rsj.Transient())))
-    for name, config in ways[:3 if with_transient else 2]:
+    for name, config in ways[:2 if with_transient else 1]:
         jax.clear_caches()  # each way compiles its own programs (see single_points)
-        t0, c0 = time.perf_counter(), _compile_seconds[0]
-        ds = rsj.sweep(rsj.Robot(), rsj.Fluid(), fields, config,
-                       grid={"viscosity": list(VISCOSITIES), "frequency": FREQUENCIES})
-        dt, compiling = time.perf_counter() - t0, _compile_seconds[0] - c0
-        codes, counts = np.unique(ds.status.values, return_counts=True)
-        st = ", ".join(f"{rsj.Status(int(c)).name} {k}" for c, k in zip(codes, counts,
-                                                                          strict=True))
-        res, worst = "-", "-"
-        if "n_nodes" in ds:
-            pairs = np.stack([ds.n_nodes.values.ravel(), ds.steps_per_cycle.values.ravel()], 1)
-            pairs = pairs[np.isfinite(pairs).all(axis=1)].astype(int)
-            kinds, k = np.unique(pairs, axis=0, return_counts=True)
-            res = ", ".join(f"{a} x {b}: {c}" for (a, b), c in zip(kinds, k, strict=True))
-            rel = np.abs(ds.speed_error.values / ds.mean_speed.values)
-            worst = f"{np.nanmax(rel):.2%}"
-        print(f"| {name} | {dt:.0f} s | {compiling:.0f} s ({compiling / dt:.0%}) | {st} | "
-              f"{res} | {worst} |", flush=True)
+        print(f"| {name} | {' | '.join(_sweep_row(config))} |", flush=True)
 
 
 def main():
@@ -145,7 +184,12 @@ def main():
     ap.add_argument("--grid-only", action="store_true",
                     help="only the 512-point sweep, with the engine only (the transient's "
                          "takes ~6 min)")
+    ap.add_argument("--grid-child", default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--repeat", type=int, default=1, help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.grid_child:
+        grid_child(args.grid_child, args.repeat)
+        return
     if args.grid_only:
         grid(with_transient=False)
         return
