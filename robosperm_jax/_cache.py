@@ -25,8 +25,9 @@ def default_cache_dir():
 
 def enable_compilation_cache(directory=None, *, max_bytes=DEFAULT_MAX_BYTES,
                              min_compile_seconds=0.0):
-    """Keep compiled programs in `directory` (default `default_cache_dir()`), so that a
-    later process loads them instead of compiling them again; returns the directory.
+    """Keep compiled programs in `directory` (default: `$ROBOSPERM_CACHE_DIR`, else
+    `$XDG_CACHE_HOME/robosperm_jax/jax`, else `~/.cache/robosperm_jax/jax`), so that a later
+    process loads them instead of compiling them again; returns the directory.
 
     - `max_bytes`: the cache's size, beyond which the least recently used programs are
       dropped (-1: unbounded).

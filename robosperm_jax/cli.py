@@ -98,8 +98,9 @@ def _add_model_flags(p, many=False):
 def build_parser():
     parser = _Parser(prog="robosperm", description=__doc__.split("\n\n")[0])
     parser.add_argument("--no-compilation-cache", action="store_true",
-                        help="compile every program afresh (default: keep compiled programs "
-                             "in $ROBOSPERM_CACHE_DIR, else ~/.cache/robosperm_jax/jax)")
+                        help="do not keep compiled programs (default: kept in "
+                             "$ROBOSPERM_CACHE_DIR, else ~/.cache/robosperm_jax/jax, for the "
+                             "next run to load)")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     p = sub.add_parser("simulate", help="one run: speed and diagnostics; saves shapes and "
                                         "trajectory", description="Simulate one robot.")
