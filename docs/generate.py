@@ -347,7 +347,7 @@ GENERATORS = {
     "sperm_number_map": (gen_sperm_number_map, "over 2 h / 5 min quick"),
     "sperm_number_map_nonlocal": (gen_sperm_number_map_nonlocal, "60 min / 10 min quick"),
     "calibration": (gen_calibration, "over 90 min / 5 min quick"),
-    "calibration_nonlocal": (gen_calibration_nonlocal, "60 min / 15 min quick"),
+    "calibration_nonlocal": (gen_calibration_nonlocal, "20 min / 15 min quick"),
     "beyond": (gen_beyond, "10 min / 2 min quick"),
     "design_models": (gen_design_models, "45 min / 15 min quick"),
     "nonlocal_stroke": (experiment_fragment("nonlocal_stroke"), "13 min / 3 min quick"),
