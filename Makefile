@@ -12,6 +12,17 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e ".[test]"
 	touch $(STAMP)
 
+# JAX's persistent compilation cache for the targets that run the model (not the tests, which
+# keep their own, nor the benchmarks, which time compiles): a later run loads the programs
+# instead of compiling them (docs/performance.md). The library never configures JAX; these are
+# JAX's own variables, read when it starts. Every program is written (a run compiles a hundred
+# or more small ones of a few ms); least recently used ones go beyond 4 GiB (needs filelock).
+# `make run JAX_CACHE=` runs without it.
+JAX_CACHE ?= $(HOME)/.cache/robosperm_jax/jax
+run convergence reproduce map calibrate design beyond: export JAX_COMPILATION_CACHE_DIR = $(JAX_CACHE)
+run convergence reproduce map calibrate design beyond: export JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS = 0
+run convergence reproduce map calibrate design beyond: export JAX_COMPILATION_CACHE_MAX_SIZE = 4294967296
+
 run: $(STAMP)
 	$(BIN)/robosperm reproduce --quick
 

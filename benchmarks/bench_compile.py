@@ -10,10 +10,10 @@ control's companion runs included) and with each tail model, in a fresh process 
 The settings: XLA's defaults; the older loop emitters instead of the fusion emitters
 (`--xla_cpu_use_fusion_emitters=false`); the test suite's (tests/conftest.py), which also
 turns the backend's optimisation off; and XLA's defaults with JAX's persistent compilation
-cache (`rsj.enable_compilation_cache`, which the `robosperm` command turns on) in a new
-folder: a first process, which compiles and writes the programs, then a second, which loads
-them (its "compile" is tracing, lowering and loading). Each row's ratios are against the
-defaults' row of the same tail, measured in the same run.
+cache, set as the Makefile's model targets set it (`_compile_cache.py`), in a new folder: a
+first process, which compiles and writes the programs, then a second, which loads them (its
+"compile" is tracing, lowering and loading). Each row's ratios are against the defaults' row
+of the same tail, measured in the same run.
 """
 
 import argparse
@@ -24,6 +24,8 @@ import subprocess
 import sys
 import tempfile
 import time
+
+from _compile_cache import cache_env
 
 SETTINGS = {
     "XLA defaults": "",
@@ -36,16 +38,12 @@ CACHED = ("XLA defaults, compilation cache: the first process (writes it)",
 TAILS = ("small_deflection", "rod")
 
 
-def child(tail, cache):
-    """One tail's first and second call, in this process (with the persistent compilation
-    cache in the folder `cache`, if given): a JSON line."""
+def child(tail):
+    """One tail's first and second call, in this process: a JSON line."""
     import jax
 
     jax.config.update("jax_enable_x64", True)
     import robosperm_jax as rsj
-
-    if cache:
-        rsj.enable_compilation_cache(cache)
 
     robot, fluid, field = rsj.Robot(), rsj.Fluid(viscosity=1.0), rsj.PlanarField(frequency=1.0)
     config = rsj.SimConfig(tail_model=tail)
@@ -60,20 +58,18 @@ def child(tail, cache):
 
 
 def measure(flags, tail, cache=None):
-    env = dict(os.environ, XLA_FLAGS=flags)
-    env.pop("JAX_COMPILATION_CACHE_DIR", None)
-    out = subprocess.run([sys.executable, __file__, "--child", tail, "--cache", cache or ""],
-                         env=env, check=True, capture_output=True, text=True)
+    env = dict(cache_env(cache), XLA_FLAGS=flags)
+    out = subprocess.run([sys.executable, __file__, "--child", tail], env=env, check=True,
+                         capture_output=True, text=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--child", choices=TAILS, help=argparse.SUPPRESS)
-    ap.add_argument("--cache", default="", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
-        child(args.child, args.cache)
+        child(args.child)
         return
     from tqdm import tqdm
 

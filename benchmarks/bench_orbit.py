@@ -13,8 +13,8 @@ viscosities x 64 frequencies) with each point's own state: the engine with its e
 and the transient, compile included (and the part of it spent tracing and compiling, from
 JAX's compile events), with the status counts and the resolutions used. The default sweep
 is also timed after compilation (again in its process) and in a later process that loads
-its programs from JAX's persistent compilation cache (`rsj.enable_compilation_cache`, which
-the `robosperm` command turns on). The
+its programs from JAX's persistent compilation cache (set as the Makefile's model targets set
+it: `_compile_cache.py`). The
 last column of the single points times the default, controlled `rsj.mean_speed` (concrete:
 companions and refinement included, after compilation). The transient grid takes ~6 min on
 a 2-core CPU.
@@ -24,7 +24,6 @@ Run: `.venv/bin/python benchmarks/bench_orbit.py [--grid | --grid-only] [--repea
 
 import argparse
 import json
-import os
 import platform
 import statistics
 import subprocess
@@ -33,6 +32,7 @@ import tempfile
 import time
 
 import jax
+from _compile_cache import cache_env
 
 jax.config.update("jax_enable_x64", True)
 
@@ -141,18 +141,16 @@ def _sweep_row(config):
     return [f"{dt:.0f} s", f"{compiling:.0f} s ({compiling / dt:.0%})", st, res, worst]
 
 
-def grid_child(folder, repeat):
-    """The default sweep in this process with JAX's persistent compilation cache in
-    `folder`, `repeat` times in a row: one JSON line of table rows."""
-    rsj.enable_compilation_cache(folder)
+def grid_child(repeat):
+    """The default sweep in this process (its compilation cache set by the parent),
+    `repeat` times in a row: one JSON line of table rows."""
     jax.monitoring.register_event_duration_secs_listener(_count_compile)
     print(json.dumps([_sweep_row(rsj.SimConfig()) for _ in range(repeat)]))
 
 
 def _in_child(folder, repeat):
-    env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
-    out = subprocess.run([sys.executable, __file__, "--grid-child", folder, "--repeat",
-                          str(repeat)], env=env, check=True, capture_output=True, text=True)
+    out = subprocess.run([sys.executable, __file__, "--grid-child", "--repeat", str(repeat)],
+                         env=cache_env(folder), check=True, capture_output=True, text=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
@@ -184,11 +182,11 @@ def main():
     ap.add_argument("--grid-only", action="store_true",
                     help="only the 512-point sweep, with the engine only (the transient's "
                          "takes ~6 min)")
-    ap.add_argument("--grid-child", default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--grid-child", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--repeat", type=int, default=1, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.grid_child:
-        grid_child(args.grid_child, args.repeat)
+        grid_child(args.repeat)
         return
     if args.grid_only:
         grid(with_transient=False)

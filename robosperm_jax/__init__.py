@@ -4,7 +4,6 @@ Model: Khalil et al., "Controllable switching between planar and helical flagell
 of a soft robotic sperm", PLoS ONE (2018). The project's SPEC lists the readings used.
 """
 
-from ._cache import enable_compilation_cache as enable_compilation_cache
 from ._calibrate import MODULUS_PRIOR as MODULUS_PRIOR
 from ._calibrate import CalibrationResult as CalibrationResult
 from ._calibrate import SpeedMeasurement as SpeedMeasurement

@@ -8,9 +8,8 @@
 `reproduce` and `animate` run the scripts of a source checkout (experiments/, optimize/),
 passing the remaining options on. Flags take the user's units (um, GPa, Hz, Pa s, mT,
 degrees). Bad arguments print one line and exit with status 2; a failed simulation exits
-with status 1. Compiled programs are kept between runs in JAX's persistent compilation cache
-(`rsj.enable_compilation_cache`: `$ROBOSPERM_CACHE_DIR`, else ~/.cache/robosperm_jax/jax, or
-the folder JAX was given); `--no-compilation-cache` before the command turns it off.
+with status 1. With JAX_COMPILATION_CACHE_DIR set (the make targets set it), compiled
+programs are kept between runs in JAX's persistent compilation cache.
 """
 
 import argparse
@@ -97,10 +96,6 @@ def _add_model_flags(p, many=False):
 
 def build_parser():
     parser = _Parser(prog="robosperm", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--no-compilation-cache", action="store_true",
-                        help="do not keep compiled programs (default: kept in "
-                             "$ROBOSPERM_CACHE_DIR, else ~/.cache/robosperm_jax/jax, for the "
-                             "next run to load)")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     p = sub.add_parser("simulate", help="one run: speed and diagnostics; saves shapes and "
                                         "trajectory", description="Simulate one robot.")
@@ -263,26 +258,11 @@ def _run_script(name, argv):
     return 0
 
 
-def _compilation_cache(wanted):
-    """Turn JAX's persistent compilation cache on for this process (`wanted`), unless JAX
-    already has a cache folder (JAX_COMPILATION_CACHE_DIR), which is then used as it is."""
-    import jax
-
-    if wanted and not jax.config.jax_compilation_cache_dir:
-        from robosperm_jax._cache import enable_compilation_cache
-
-        enable_compilation_cache()
-
-
 def main(argv=None):
     argv = sys.argv[1:] if argv is None else list(argv)
-    cache = argv[:1] != ["--no-compilation-cache"]
-    argv = argv if cache else argv[1:]
     if argv and argv[0] in SCRIPTS:
-        _compilation_cache(cache)
         return _run_script(argv[0], argv[1:])
     args = build_parser().parse_args(argv)
-    _compilation_cache(cache)
     import jax
 
     # float64 unless --float32, scoped to this command (the library never sets it globally).

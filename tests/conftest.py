@@ -33,8 +33,7 @@ if "RSJ_TEST_COMPILATION_CACHE" not in os.environ:
     os.environ["RSJ_TEST_COMPILATION_CACHE"] = tempfile.mkdtemp(prefix="rsj-jax-cache-")
     atexit.register(shutil.rmtree, os.environ["RSJ_TEST_COMPILATION_CACHE"], True)
 jax.config.update("jax_compilation_cache_dir", os.environ["RSJ_TEST_COMPILATION_CACHE"])
-# The `robosperm` command keeps a cache of its own (~/.cache/robosperm_jax) unless JAX was given
-# one: its subprocesses in the tests share the suite's instead.
+# The tests' subprocesses (the command line, the examples) share the suite's cache.
 os.environ["JAX_COMPILATION_CACHE_DIR"] = os.environ["RSJ_TEST_COMPILATION_CACHE"]
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 

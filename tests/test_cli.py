@@ -83,28 +83,24 @@ def _atimes(folder):
 
 
 def test_a_second_run_loads_the_first_runs_compiled_programs(tmp_path):
-    """The command line keeps compiled programs in its persistent cache: the first process
-    writes them, the second loads every one of them (JAX stamps an entry's access time when
-    it loads it; a recompiled program would leave its entry as it was) and prints the same
-    numbers; with --no-compilation-cache nothing is written."""
+    """With JAX's persistent compilation cache set as the Makefile sets it for its model
+    targets, the first process writes the command's programs and the second loads every one
+    it wrote (JAX stamps an entry's access time when it loads it; a recompiled program would
+    leave its entry as it was) and prints the same numbers."""
     cache = tmp_path / "cache"
-    env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
-    env["ROBOSPERM_CACHE_DIR"] = str(cache)
+    env = dict(os.environ, JAX_COMPILATION_CACHE_DIR=str(cache),
+               JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0",
+               JAX_COMPILATION_CACHE_MAX_SIZE=str(2**30))
     run = lambda *a: subprocess.run([sys.executable, "-m", "robosperm_jax.cli", *a],  # noqa: E731
                                     capture_output=True, text=True, timeout=600, env=env)
     args = ["simulate", *TINY]
     first = run(*args)
     assert first.returncode == 0, first.stderr
     written = _atimes(cache)
-    assert written  # the run's programs compile for more than a second each
+    assert written
     second = run(*args)
     assert second.returncode == 0, second.stderr
     loaded = _atimes(cache)
     assert loaded.keys() == written.keys()
     assert all(loaded[k] != written[k] for k in written)
     assert second.stdout == first.stdout
-    env["ROBOSPERM_CACHE_DIR"] = str(tmp_path / "unused")
-    off = run("--no-compilation-cache", *args)
-    assert off.returncode == 0, off.stderr
-    assert off.stdout == first.stdout
-    assert not (tmp_path / "unused").exists()
