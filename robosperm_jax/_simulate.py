@@ -419,17 +419,17 @@ def _run(robot, fluid, field, config, n_transient, full=True, start=None, checke
     concrete = _accuracy.concrete((robot, fluid, field))
     if concrete:
         _check_concrete(robot, fluid, field)
-    concrete = concrete or checked
+    guard = not (concrete or checked)
     config = dataclasses.replace(config, accuracy=None)
     static, warmup = transient_arguments(field, config, n_transient)
     if warmup is None:
         return _run_program(robot, fluid, field, config, static, full=full, start=start,
-                            guard=not concrete)
+                            guard=guard)
     # How the warm-up's length was chosen is not part of the program either.
     config = dataclasses.replace(config, n_transient=None, steady_state=dataclasses.replace(
         config.steady_state, warmup=None, warmup_decay=_periodic.PeriodicOrbit.warmup_decay))
     out = _run_program(robot, fluid, field, config, None, full=full, start=start,
-                       guard=not concrete, warmup=warmup)
+                       guard=guard, warmup=warmup)
     if full and isinstance(n_transient, (int, np.integer)):
         out = dataclasses.replace(out, n_transient=int(n_transient))
     return out

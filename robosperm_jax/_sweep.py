@@ -346,10 +346,9 @@ def sweep(
     # sweep holds one point per line). The blocks are cut from the points whose run ended
     # ok, which a resumed sweep finds again; a block is saved once controlled whole.
     if controlled:
+        wanted, block = mine & to_control(), CONTROL_BLOCKS * chunk  # the control keeps it
         for m in range(len(fields)):
-            wanted = mine & to_control()
             pts = [p for p in points if p[0] == m and wanted[p]]
-            block = CONTROL_BLOCKS * chunk
             for s in range(0, len(pts), block):
                 part = pts[s:s + block]
                 if all(np.isfinite(values["n_nodes"][p]) for p in part):
