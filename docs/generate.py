@@ -122,11 +122,23 @@ def gen_accuracy(quick, tmp):
           + (pathlib.Path(tmp) / "accuracy.md").read_text())
 
 
-def gen_accuracy_box(quick, tmp):
-    run(["experiments/accuracy_box.py", "--out", tmp] + (["--draws", "8"] if quick else []))
-    copy(pathlib.Path(tmp) / "accuracy_box.csv", "accuracy_box.csv")
-    write("accuracy_box.md", header("accuracy_box", quick)
-          + (pathlib.Path(tmp) / "accuracy_box.md").read_text())
+def accuracy_box_fragment(stem, extra, quick_draws):
+    """experiments/accuracy_box.py with `extra` arguments, written as `stem`.md / .csv."""
+    def gen(quick, tmp):
+        run(["experiments/accuracy_box.py", "--out", tmp, *extra]
+            + (["--draws", str(quick_draws)] if quick else []))
+        copy(pathlib.Path(tmp) / "accuracy_box.csv", f"{stem}.csv")
+        write(f"{stem}.md", header(stem, quick)
+              + (pathlib.Path(tmp) / "accuracy_box.md").read_text())
+
+    return gen
+
+
+gen_accuracy_box = accuracy_box_fragment("accuracy_box", [], 8)
+# The nonlocal control, the rod tail only (the one that matters at the paper's amplitudes).
+gen_accuracy_box_nonlocal = accuracy_box_fragment(
+    "accuracy_box_nonlocal", ["--hydrodynamics", "nonlocal", "--tail", "rod", "--draws", "12"],
+    4)
 
 
 def gen_large_deflection(quick, tmp):
@@ -343,6 +355,7 @@ GENERATORS = {
     "convergence": (gen_convergence, "20 min / 3 min quick"),
     "accuracy": (gen_accuracy, "15 min / 5 min quick"),
     "accuracy_box": (gen_accuracy_box, "60 min / 12 min quick"),
+    "accuracy_box_nonlocal": (gen_accuracy_box_nonlocal, "unmeasured"),
     "large_deflection": (gen_large_deflection, "15 min / 4 min quick"),
     "sperm_number_map": (gen_sperm_number_map, "over 2 h / 5 min quick"),
     "sperm_number_map_nonlocal": (gen_sperm_number_map_nonlocal, "3 min / under 3 min quick"),

@@ -4,8 +4,11 @@ not only at chosen points: random draws, each run with the default `SimConfig` (
 
 Draws (seeded, log-uniform): viscosity 0.05-20 Pa s, frequency 0.1-100 Hz, Young's modulus
 1e7-1e10 Pa, tail length 100-1000 um; planar or helical field; the small-deflection beam or
-the rod (`--tail`). For each ok draw the reference runs at 2x the links and 2x the steps per
-period of the resolution the control accepted (its own error is ~1/4 of the accepted one's).
+the rod (`--tail`); RFT or, with `--hydrodynamics nonlocal`, nonlocal hydrodynamics with its
+error control asked for (`SimConfig(hydrodynamics="nonlocal", accuracy=target)`; the same
+start, 24 nodes and 128 steps). For each ok draw the reference runs at 2x the links and 2x
+the steps per period of the resolution the control accepted (its own error is ~1/4 of the
+accepted one's).
 The error is |U - U_ref| / max(|U|, 1e-3 L f), the scale the target is a fraction of.
 
 Each draw runs in a child process with a wall-clock budget (`--draw-timeout`, s): a draw that
@@ -16,7 +19,8 @@ children share a persistent compilation cache under `--out`.
 Writes `accuracy_box.csv` (one row per draw, appended as it goes: an interrupted run resumes)
 and `accuracy_box.md` (statuses, worst error, bounds, resolutions) into `--out`.
 
-    .venv/bin/python experiments/accuracy_box.py [--draws 40] [--tail both] [--out results]
+    .venv/bin/python experiments/accuracy_box.py [--draws 40] [--tail both]
+        [--hydrodynamics rft] [--out results]
 """
 
 import argparse
@@ -56,14 +60,14 @@ def draws(n, tails, seed):
         yield p
 
 
-def evaluate(p, target):
+def evaluate(p, target, hydrodynamics):
     robot = rsj.Robot(tail_length=p["tail_length"], youngs_modulus=p["youngs_modulus"])
     fluid = rsj.Fluid(viscosity=p["viscosity"])
     kind = rsj.PlanarField if p["mode"] == "planar" else rsj.HelicalField
     field = kind(frequency=p["frequency"])
     tail = TAILS[p["tail"]]
-    res = rsj.simulate(robot, fluid, field, rsj.SimConfig(tail_model=tail, accuracy=target),
-                       throw=False)
+    config = rsj.SimConfig(tail_model=tail, accuracy=target, hydrodynamics=hydrodynamics)
+    res = rsj.simulate(robot, fluid, field, config, throw=False)
     row = {**p, "status": res.status_name, "n_nodes": res.n_nodes,
            "steps_per_cycle": res.steps_per_cycle, "speed": float(res.mean_speed),
            "reference": float("nan"), "error": float("nan"),
@@ -72,7 +76,7 @@ def evaluate(p, target):
         return row
     ref_cfg = rsj.SimConfig(n_nodes=2 * (res.n_nodes - 1) + 1,
                             steps_per_cycle=2 * res.steps_per_cycle, tail_model=tail,
-                            accuracy=None)
+                            accuracy=None, hydrodynamics=hydrodynamics)
     ref = rsj.simulate(robot, fluid, field, ref_cfg, throw=False)
     scale = max(abs(row["speed"]), 1e-3 * p["tail_length"] * p["frequency"])
     row["reference"] = float(ref.mean_speed) if ref.status_name == "ok" else float("nan")
@@ -81,11 +85,12 @@ def evaluate(p, target):
     return row
 
 
-def summary(rows, target):
+def summary(rows, target, hydrodynamics):
     statuses = Counter(r["status"] for r in rows)
     ok = [r for r in rows if r["status"] == "ok" and np.isfinite(float(r["error"]))]
-    lines = [f"{len(rows)} draws over the SPEC box, target {target:.2%} of max(|U|, 1e-3 L f); "
-             "statuses: " + ", ".join(f"{k} {v}" for k, v in sorted(statuses.items())) + ".", ""]
+    lines = [f"{len(rows)} draws over the SPEC box, {hydrodynamics} hydrodynamics, target "
+             f"{target:.2%} of max(|U|, 1e-3 L f); statuses: "
+             + ", ".join(f"{k} {v}" for k, v in sorted(statuses.items())) + ".", ""]
     if ok:
         err = np.array([float(r["error"]) for r in ok])
         bound = np.array([float(r["bound"]) for r in ok])
@@ -126,13 +131,14 @@ def main(argv=None):
     ap.add_argument("--tail", choices=("beam", "rod", "both"), default="both")
     ap.add_argument("--target", type=float, default=0.005)
     ap.add_argument("--seed", type=int, default=2026)
+    ap.add_argument("--hydrodynamics", choices=("rft", "nonlocal"), default="rft")
     ap.add_argument("--out", default="results")
     ap.add_argument("--draw-timeout", type=float, default=900.0,
                     help="wall-clock budget of one draw, s (default 900)")
     ap.add_argument("--one", default=None, help=argparse.SUPPRESS)  # a child: one draw (JSON)
     args = ap.parse_args(argv)
     if args.one is not None:
-        print(json.dumps(evaluate(json.loads(args.one), args.target)))
+        print(json.dumps(evaluate(json.loads(args.one), args.target, args.hydrodynamics)))
         return
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -146,7 +152,8 @@ def main(argv=None):
     env = dict(os.environ, JAX_COMPILATION_CACHE_DIR=str((out / "jax-cache").resolve()),
                JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="1")
     for p in tqdm(todo, desc="draws"):
-        cmd = [sys.executable, __file__, "--target", str(args.target), "--one", json.dumps(p)]
+        cmd = [sys.executable, __file__, "--target", str(args.target), "--hydrodynamics",
+               args.hydrodynamics, "--one", json.dumps(p)]
         try:
             child = subprocess.run(cmd, capture_output=True, text=True, env=env, check=True,
                                    timeout=args.draw_timeout)
@@ -158,7 +165,7 @@ def main(argv=None):
         text = ",".join(FIELDS) + "\n" + "".join(
             ",".join(str(r[k]) for k in FIELDS) + "\n" for r in rows)
         atomic_write(path, text)
-    text = summary(rows, args.target)
+    text = summary(rows, args.target, args.hydrodynamics)
     print(text)
     atomic_write(out / "accuracy_box.md", text)
 

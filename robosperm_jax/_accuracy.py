@@ -11,7 +11,11 @@ thirds of the links, e_s = (U(h r, dt) - U) / (r^2 - 1), r = (N - 1) / (N_c - 1)
 part is divided at q = `TIME_RATE` = 2, not 3: at coarse steps the observed order falls to
 about 2 (tests/test_accuracy.py: 64 against 32 steps at planar 5 Pa s, 4 Hz), where
 dividing by 7 would halve the error; at the asymptotic third order q = 2 overstates it by
-7 / 3. Each companion starts from the orbit itself, carried to its resolution (`regrid`: the
+7 / 3. Below `MIN_STEPS` = 64 steps per cycle the time part is not estimated at all: the
+companion's 16 steps are not asymptotic (the same point's speed at 24 nodes moves by -0.96 %
+from 16 to 32 steps and +1.28 % from 32 to 64; a run at 32 steps was passed at a 0.8 %
+bound 1.6 % from its refined run), so such a run is refined to 64 steps before it is judged.
+Each companion starts from the orbit itself, carried to its resolution (`regrid`: the
 tail interpolated along the tail, the BDF increments rescaled to the new step), so its solve
 takes a handful of periods (4-10 measured) instead of a warm-up and a solve.
 
@@ -21,6 +25,20 @@ statuses). Space and time errors are not always separable: at a soft, weakly dri
 finer grid's faster modes raise the time error at a fixed step, and the companions then
 overstate the error (a safe failure: the point is refined further than it needs).
 `experiments/accuracy.py` measures the estimate against refined references.
+
+Nonlocal hydrodynamics (where `SimConfig.accuracy` asks for it). The tail's nonlocal drag
+adds to the shape's second-order error a quadrature error of the links that is small but not
+regular at coarse grids: the paper's robot's speed at 16 / 24 / 36 / 54 nodes (rod, 1 Pa s,
+1 Hz, 256 steps) moves by +2.1e-4, -4.5e-4, -2.1e-4 of itself (planar) and -0.6e-4, -5.5e-4,
+-2.5e-4 (helical): the observed order is 1.9 from 24 nodes on and negative below. The space
+part is therefore divided at first order (r - 1, `NONLOCAL_SPACE_RATE`), which overstates a
+second-order error r + 1 = 2.5 times and bounds an irregular one up to 1 / (r - 1) = 1.9
+times the companions' difference; the refinement keeps the h^2 law (`next_resolution`),
+which that overstatement makes generous. Measured against runs at twice the links and steps
+(target 0.5 %, from 12 x 64): planar 5 Pa s, 4 Hz accepted at 64 x 128 with a bound of
+0.19 %, 0.09 % from its reference; helical 1 Pa s, 1 Hz at 32 x 128, 0.14 %, 0.04 %; the
+paper's robot, started at 24 x 128, accepted there, 0.07 %, 0.08 % (a difference that holds the
+reference's own error). tests/test_accuracy.py checks one such speed.
 
 Refinement. Where the bound exceeds the target, each part is brought under half of it by the
 rates h^2 and dt^TIME_RATE, rounded up to a ladder of resolutions (`NODE_LADDER`, steps
@@ -48,6 +66,9 @@ MAX_STEPS = 4096  # steps per cycle
 MAX_LEVELS = 4  # refinements of one point
 SPACE_RATIO = 1.5  # links of the run / links of its spatial companion (about)
 TIME_RATE = 2  # the order the time part is estimated and extrapolated at (module docstring)
+MIN_STEPS = 64  # steps per cycle from which the time part is estimated (module docstring)
+SPACE_RATE = 2  # the order the space part is estimated at under RFT
+NONLOCAL_SPACE_RATE = 1  # ... and under nonlocal hydrodynamics (module docstring)
 
 
 def _link_positions(n_nodes, rod):
@@ -120,13 +141,19 @@ def companions(config):
             at_resolution(config, links + 1, config.steps_per_cycle))
 
 
+def space_rate(config):
+    """The order at which the space part is estimated: `SPACE_RATE`, or under nonlocal
+    hydrodynamics `NONLOCAL_SPACE_RATE` (module docstring)."""
+    return SPACE_RATE if config.nonlocal_model is None else NONLOCAL_SPACE_RATE
+
+
 def split_error(config, speed, speed_time, speed_space):
     """(e_t, e_s) m/s, signed: the estimated time and space parts of speed - U* from the
     companions' speeds (Richardson at the orders of the module docstring)."""
     _, space = companions(config)
     r = (config.n_nodes - 1) / (space.n_nodes - 1)
     return ((speed_time - speed) / (2.0**TIME_RATE - 1.0),
-            (speed_space - speed) / (r**2 - 1.0))
+            (speed_space - speed) / (r**space_rate(config) - 1.0))
 
 
 def speed_scale(robot, field, speed):
@@ -144,7 +171,7 @@ def next_resolution(config, e_t, e_s, target):
     new_n = n if need_links <= n - 1 else next(
         (m for m in NODE_LADDER if m - 1 >= need_links and m > n), MAX_NODES)
     new_s = s
-    while new_s < need_steps and new_s < MAX_STEPS:
+    while new_s < max(need_steps, MIN_STEPS) and new_s < MAX_STEPS:
         new_s *= 2
     if (new_n, new_s) == (n, s):
         return None
@@ -153,13 +180,15 @@ def next_resolution(config, e_t, e_s, target):
 
 class Estimate:
     """A run's error estimate (concrete floats, m/s): `time`, `space` (signed parts of
-    U - U*), `bound` = |time| + |space| (NaN where a companion failed), and `ok`."""
+    U - U*), `bound` = |time| + |space| (NaN where a companion failed), and `ok` (never
+    below `MIN_STEPS` steps per cycle, where the time part is not trusted)."""
 
-    def __init__(self, e_t, e_s, target):
+    def __init__(self, e_t, e_s, target, steps_per_cycle):
         self.time, self.space = float(e_t), float(e_s)
         self.bound = abs(self.time) + abs(self.space)
         self.target = float(target)
-        self.ok = bool(np.isfinite(self.bound) and self.bound <= self.target)
+        self.ok = bool(np.isfinite(self.bound) and self.bound <= self.target
+                       and steps_per_cycle >= MIN_STEPS)
 
 
 def control(run, robot, fluid, field, config, first, level=None, scale=None):
@@ -190,7 +219,7 @@ def control(run, robot, fluid, field, config, first, level=None, scale=None):
             ok = Status(int(c[1])) is Status.ok
             speeds.append(float(c[0]) if ok else float("nan"))
         e_t, e_s = split_error(level, float(speed), *speeds)
-        estimate = Estimate(e_t, e_s, target)
+        estimate = Estimate(e_t, e_s, target, level.steps_per_cycle)
         if estimate.ok:
             return out, level, estimate, Status.ok
         if not np.isfinite(estimate.bound):  # a companion failed: refine both, if possible
@@ -255,7 +284,7 @@ def control_batch(points, config, speed, state, run_batch, scale):
             for i, p in enumerate(group):
                 e_t, e_s = split_error(cfg, speed[p], comp[0][i], comp[1][i])
                 tol = float(scale(p, speed[p])) * target
-                est = Estimate(e_t, e_s, tol)
+                est = Estimate(e_t, e_s, tol, cfg.steps_per_cycle)
                 rec = final.setdefault(p, Controlled(cfg, est.bound, Status.ok))
                 rec.level, rec.bound, rec.status = cfg, est.bound, Status.ok
                 if est.ok:

@@ -182,14 +182,13 @@ class SimConfig(eqx.Module):
       amplitudes the rod, as under RFT. With the default spheroidal blob
       (`Nonlocal.tail_profile`), whose line has no end layers, the paper's robot's speed moves
       by 0.06 % from 24 to 96 nodes (with the uniform blob, whose end layers the links resolve
-      as they are refined, by 1.2 %; tests/test_nonlocal_step.py). The error control
-      (`accuracy`) is not available with it: its space estimate assumes the RFT step's regular
-      second-order convergence, and the nonlocal speed's, though fast, is not regular (14.145 /
-      14.136 / 14.137 um/s at 24 / 48 / 96 nodes). A nonlocal run has the resolution it is given
-      (`accuracy` "auto" is None). Where a soft tail bends strongly, 24 nodes is as far from
-      converged as under RFT (the same tail-shape error; experiments/nonlocal_box.py): give
-      such a point the resolution that `choose_resolution` picks for its RFT run. Default
-      "rft".
+      as they are refined, by 1.2 %; tests/test_nonlocal_step.py). Its error control is
+      asked for: `accuracy` "auto" is None under nonlocal hydrodynamics (a nonlocal step costs
+      several RFT steps, and the control runs two companions per level), a number turns it on
+      (`_accuracy`: its space part is estimated at first order, since the nonlocal speed's
+      convergence is not regular below 24 nodes). Where a soft tail bends strongly, 24 nodes
+      is as far from converged as under RFT (the same tail-shape error;
+      experiments/nonlocal_box.py): ask for the accuracy there. Default "rft".
     - `accuracy`: the target on the mean speed's discretisation error, a fraction of
       max(|U|, 1e-3 L f), -, or None. Where it is set, every concrete periodic-orbit run
       (`simulate`, `mean_speed`, `sweep`) estimates its time and space error from two coarser
@@ -197,9 +196,11 @@ class SimConfig(eqx.Module):
       `steps_per_cycle`, until the estimate is under the target (`_accuracy`; the status is
       `inaccurate` where the ladder ends first). None: exactly the resolution given, no
       estimate. Default "auto": 0.005 (SPEC 2's 0.5 %) when `n_nodes` and `steps_per_cycle`
-      are left at their defaults, None when either is set (a resolution you choose is the
-      one you get). Traced runs (inside jit / vmap / grad) use the resolution given:
-      `choose_resolution` finds a point's resolution to use there.
+      are left at their defaults under RFT, None when either is set (a resolution you choose
+      is the one you get) and under nonlocal hydrodynamics (`hydrodynamics`). A run below
+      64 steps per cycle is refined to 64 before it is judged (`_accuracy.MIN_STEPS`).
+      Traced runs (inside jit / vmap / grad) use the resolution given: `choose_resolution`
+      finds a point's resolution to use there.
     - `periodic_tol`: the averaged cycles' speeds may differ from their mean by this fraction
       of max(|U|, 1e-3 L f) before the status is `not_periodic`; None skips the check (a field
       that is not periodic). Default 0.01 (the default transient leaves < 2e-4 over
@@ -226,11 +227,12 @@ class SimConfig(eqx.Module):
         """The accuracy target in force (fraction, -), or None for none (`accuracy`): "auto"
         is 0.005 at the default resolution, None at a resolution set by hand; a `Transient`
         run (the reference) has none."""
-        if not self.orbit or self.nonlocal_model is not None:
-            return None  # no error control for nonlocal hydrodynamics (yet): `hydrodynamics`
+        if not self.orbit:
+            return None
         if self.accuracy == "auto":
             default = (self.n_nodes, self.steps_per_cycle) == (DEFAULT_NODES, DEFAULT_STEPS)
-            return DEFAULT_ACCURACY if default else None
+            # Nonlocal hydrodynamics is error-controlled where asked for (`hydrodynamics`).
+            return DEFAULT_ACCURACY if default and self.nonlocal_model is None else None
         return self.accuracy
 
     def averaged_cycles(self, orbit: bool) -> int:
@@ -295,10 +297,6 @@ class SimConfig(eqx.Module):
                 "rft", "nonlocal"):
             raise ValueError(f"SimConfig.hydrodynamics = {self.hydrodynamics!r} is invalid: "
                              "valid values are 'rft', 'nonlocal' or a Nonlocal")
-        if self.nonlocal_model is not None and self.accuracy not in ("auto", None):
-            raise ValueError("SimConfig.accuracy must be 'auto' or None with nonlocal "
-                             "hydrodynamics (no error control for it yet; see "
-                             "`hydrodynamics`)")
         if self.solver not in SOLVERS:
             raise ValueError(f"SimConfig.solver = {self.solver!r} is invalid: valid values are "
                              f"{', '.join(map(repr, SOLVERS))}")

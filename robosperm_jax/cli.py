@@ -71,7 +71,8 @@ def _add_model_flags(p, many=False):
                    help="target on the mean speed's discretisation error, a fraction: the "
                         "resolution is refined per run until the estimate is under it; 'none' "
                         "keeps --nodes and --steps-per-cycle exactly (default 'auto': 0.005 at "
-                        "the default resolution, none at one you set)")
+                        "the default resolution under RFT, none at one you set and under "
+                        "--hydrodynamics nonlocal, where a number turns it on)")
     p.add_argument("--cycles", type=int, default=None,
                    help="averaged periods (default 1 on the solved periodic orbit, 5 after a "
                         "transient)")

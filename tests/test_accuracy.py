@@ -10,7 +10,8 @@ with single runs.
   coarse resolution this test starts from).
 - A controlled run's speed lies within its target of a run refined twice over in both
   directions, at random points of the SPEC box (hypothesis; `--hypothesis-profile=nightly`
-  for many more and the default resolution).
+  for many more and the default resolution), and so does a nonlocal one. No run is judged
+  below `MIN_STEPS` steps per cycle.
 """
 
 import dataclasses
@@ -151,22 +152,43 @@ def test_a_controlled_speed_is_within_its_target_of_a_refined_run(p):
     if res.status_name != "ok":
         print(f"draw {p}: {res.status_name}")
         return
+    _assert_within_target_of_a_refined_run(res, robot, fluid, field, PROPERTY_CFG, p)
+
+
+def _assert_within_target_of_a_refined_run(res, robot, fluid, field, config, label):
+    """The accepted run `res` against one at twice its links and steps, started from its
+    orbit."""
     links = 2 * (res.n_nodes - 1)
-    ref_cfg = _accuracy.at_resolution(PROPERTY_CFG, links + 1, 2 * res.steps_per_cycle)
+    ref_cfg = _accuracy.at_resolution(config, links + 1, 2 * res.steps_per_cycle)
     ref = rsj.simulate(robot, fluid, field, ref_cfg, throw=False, start=_accuracy.regrid(
-        res.orbit_state, _accuracy.at_resolution(PROPERTY_CFG, res.n_nodes,
-                                                 res.steps_per_cycle), ref_cfg))
+        res.orbit_state, _accuracy.at_resolution(config, res.n_nodes, res.steps_per_cycle),
+        ref_cfg))
     assert ref.status_name == "ok"
     u, u_ref = float(res.mean_speed), float(ref.mean_speed)
     scale = float(_accuracy.speed_scale(robot, field, u))
-    print(f"draw {p}: {res.status_name} at {res.n_nodes} x {res.steps_per_cycle}, "
+    print(f"{label}: {res.status_name} at {res.n_nodes} x {res.steps_per_cycle}, "
           f"|U - U_ref| / scale {abs(u - u_ref) / scale:.3%}, bound "
           f"{float(res.speed_error) / scale:.3%}")
     # The refined run's own error is ~1/4 of the accepted one's: their difference is within
     # the target when the accepted error is within ~1.15 x it.
-    assert abs(u - u_ref) <= PROPERTY_CFG.accuracy * scale, (p, res.n_nodes,
-                                                              res.steps_per_cycle)
-    assert float(res.speed_error) <= PROPERTY_CFG.accuracy * scale
+    assert abs(u - u_ref) <= config.accuracy * scale, (label, res.n_nodes,
+                                                        res.steps_per_cycle)
+    assert float(res.speed_error) <= config.accuracy * scale
+    assert res.steps_per_cycle >= _accuracy.MIN_STEPS  # judged only where the estimate is
+
+
+def test_a_controlled_nonlocal_speed_is_within_its_target_of_a_refined_run():
+    # Nonlocal hydrodynamics, its error control asked for (`_accuracy`: the space part at
+    # first order). From 12 nodes the paper's robot is refined once, to 24: measured bound
+    # 0.40 %, 0.15 % from the run at 47 x 128 (and from 12 x 64 at 0.5 %, planar 5 Pa s
+    # 4 Hz: 64 x 128, bound 0.19 %, 0.09 % from 127 x 256; helical 1 Pa s 1 Hz: 32 x 128,
+    # 0.14 %, 0.04 %).
+    config = rsj.SimConfig(tail_model="rod", hydrodynamics="nonlocal", n_nodes=12,
+                           steps_per_cycle=64, accuracy=0.02)
+    robot, fluid, field = rsj.Robot(), rsj.Fluid(), rsj.PlanarField()
+    res = rsj.simulate(robot, fluid, field, config)
+    assert res.n_nodes > 12  # the control refined it
+    _assert_within_target_of_a_refined_run(res, robot, fluid, field, config, "nonlocal")
 
 
 # The batched entry points against `simulate` at one point, from ENTRY (each resolution the
@@ -267,6 +289,14 @@ def test_the_control_logic_on_a_solver_with_exactly_the_assumed_errors():
     # Each part refined only in its own direction.
     assert batched["space"].level.steps_per_cycle == 64
     assert batched["time"].level.n_nodes == 16
+
+
+def test_a_run_below_min_steps_is_refined_before_it_is_judged():
+    # Its time companion is not asymptotic (`_accuracy`): a zero estimate does not pass it.
+    coarse = _accuracy.at_resolution(CONTROL_CFG, 16, _accuracy.MIN_STEPS // 2)
+    assert not _accuracy.Estimate(0.0, 0.0, 1.0, coarse.steps_per_cycle).ok
+    assert _accuracy.Estimate(0.0, 0.0, 1.0, _accuracy.MIN_STEPS).ok
+    assert _accuracy.next_resolution(coarse, 0.0, 0.0, 1.0) == (16, _accuracy.MIN_STEPS)
 
 
 def test_companions_are_not_error_checked_and_refined_runs_are():

@@ -175,10 +175,11 @@ def test_a_nonlocal_config_is_checked():
         rsj.SimConfig(hydrodynamics="nonlocal", solver="banded")
     with pytest.raises(ValueError, match="hydrodynamics"):
         rsj.SimConfig(tail_model="rod", hydrodynamics="stokes")
-    with pytest.raises(ValueError, match="accuracy"):
-        rsj.SimConfig(tail_model="rod", hydrodynamics="nonlocal", accuracy=0.01)
     config = rsj.SimConfig(tail_model="rod", hydrodynamics="nonlocal")
+    # Its error control is asked for: "auto" is none, a number turns it on (`hydrodynamics`).
     assert config.accuracy_target is None and config.nonlocal_model == rsj.Nonlocal()
+    assert rsj.SimConfig(tail_model="rod", hydrodynamics="nonlocal",
+                         accuracy=0.01).accuracy_target == 0.01
 
 
 @pytest.mark.nightly  # CI's siblings: the instantaneous resistance and dissipation above
