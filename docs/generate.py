@@ -355,7 +355,7 @@ GENERATORS = {
     "convergence": (gen_convergence, "20 min / 3 min quick"),
     "accuracy": (gen_accuracy, "15 min / 5 min quick"),
     "accuracy_box": (gen_accuracy_box, "60 min / 12 min quick"),
-    "accuracy_box_nonlocal": (gen_accuracy_box_nonlocal, "unmeasured"),
+    "accuracy_box_nonlocal": (gen_accuracy_box_nonlocal, "60 min / 20 min quick"),
     "large_deflection": (gen_large_deflection, "15 min / 4 min quick"),
     "sperm_number_map": (gen_sperm_number_map, "over 2 h / 5 min quick"),
     "sperm_number_map_nonlocal": (gen_sperm_number_map_nonlocal, "3 min / under 3 min quick"),

@@ -11,10 +11,12 @@ thirds of the links, e_s = (U(h r, dt) - U) / (r^2 - 1), r = (N - 1) / (N_c - 1)
 part is divided at q = `TIME_RATE` = 2, not 3: at coarse steps the observed order falls to
 about 2 (tests/test_accuracy.py: 64 against 32 steps at planar 5 Pa s, 4 Hz), where
 dividing by 7 would halve the error; at the asymptotic third order q = 2 overstates it by
-7 / 3. Below `MIN_STEPS` = 64 steps per cycle the time part is not estimated at all: the
-companion's 16 steps are not asymptotic (the same point's speed at 24 nodes moves by -0.96 %
-from 16 to 32 steps and +1.28 % from 32 to 64; a run at 32 steps was passed at a 0.8 %
-bound 1.6 % from its refined run), so such a run is refined to 64 steps before it is judged.
+7 / 3. Below `MIN_STEPS` = 64 steps per cycle the time part is not trusted: a 32-step run's
+companion, at 16 steps, is not asymptotic (the same point's speed, the rod at 24 nodes,
+moves by -0.91 % from 16 to 32 steps and +1.19 % from 32 to 64, and from there on at third
+order; without this rule a run from 12 x 32 at a 2 % target was passed at 24 x 32 with a
+bound of 0.82 %, 1.58 % from its run at 47 x 64), so such a run is refined to 64 steps
+before it is judged.
 Each companion starts from the orbit itself, carried to its resolution (`regrid`: the
 tail interpolated along the tail, the BDF increments rescaled to the new step), so its solve
 takes a handful of periods (4-10 measured) instead of a warm-up and a solve.
@@ -36,8 +38,8 @@ second-order error r + 1 = 2.5 times and bounds an irregular one up to 1 / (r - 
 times the companions' difference; the refinement keeps the h^2 law (`next_resolution`),
 which that overstatement makes generous. Measured against runs at twice the links and steps
 (target 0.5 %, from 12 x 64): planar 5 Pa s, 4 Hz accepted at 64 x 128 with a bound of
-0.19 %, 0.09 % from its reference; helical 1 Pa s, 1 Hz at 32 x 128, 0.14 %, 0.04 %; the
-paper's robot, started at 24 x 128, accepted there, 0.07 %, 0.08 % (a difference that holds the
+0.20 %, 0.09 % from its reference; helical 1 Pa s, 1 Hz at 32 x 128, 0.13 %, 0.05 %; the
+paper's robot, started at 24 x 128, accepted there, 0.07 %, 0.07 % (a difference that holds the
 reference's own error). tests/test_accuracy.py checks one such speed.
 
 Refinement. Where the bound exceeds the target, each part is brought under half of it by the

@@ -181,8 +181,8 @@ def test_a_controlled_nonlocal_speed_is_within_its_target_of_a_refined_run():
     # Nonlocal hydrodynamics, its error control asked for (`_accuracy`: the space part at
     # first order). From 12 nodes the paper's robot is refined once, to 24: measured bound
     # 0.40 %, 0.15 % from the run at 47 x 128 (and from 12 x 64 at 0.5 %, planar 5 Pa s
-    # 4 Hz: 64 x 128, bound 0.19 %, 0.09 % from 127 x 256; helical 1 Pa s 1 Hz: 32 x 128,
-    # 0.14 %, 0.04 %).
+    # 4 Hz: 64 x 128, bound 0.20 %, 0.09 % from 127 x 256; helical 1 Pa s 1 Hz: 32 x 128,
+    # 0.13 %, 0.05 %).
     config = rsj.SimConfig(tail_model="rod", hydrodynamics="nonlocal", n_nodes=12,
                            steps_per_cycle=64, accuracy=0.02)
     robot, fluid, field = rsj.Robot(), rsj.Fluid(), rsj.PlanarField()
