@@ -357,7 +357,7 @@ GENERATORS = {
     "accuracy_box": (gen_accuracy_box, "60 min / 12 min quick"),
     "accuracy_box_nonlocal": (gen_accuracy_box_nonlocal, "60 min / 20 min quick"),
     "large_deflection": (gen_large_deflection, "15 min / 4 min quick"),
-    "sperm_number_map": (gen_sperm_number_map, "over 2 h / 5 min quick"),
+    "sperm_number_map": (gen_sperm_number_map, "30 min / 5 min quick"),
     "sperm_number_map_nonlocal": (gen_sperm_number_map_nonlocal, "3 min / under 3 min quick"),
     "calibration": (gen_calibration, "over 90 min / 5 min quick"),
     "calibration_nonlocal": (gen_calibration_nonlocal, "20 min / 15 min quick"),
