@@ -68,7 +68,7 @@ MAX_STEPS = 4096  # steps per cycle
 MAX_LEVELS = 4  # refinements of one point
 SPACE_RATIO = 1.5  # links of the run / links of its spatial companion (about)
 TIME_RATE = 2  # the order the time part is estimated and extrapolated at (module docstring)
-MIN_STEPS = 64  # steps per cycle from which the time part is estimated (module docstring)
+MIN_STEPS = 64  # steps per cycle from which the time part is trusted (module docstring)
 SPACE_RATE = 2  # the order the space part is estimated at under RFT
 NONLOCAL_SPACE_RATE = 1  # ... and under nonlocal hydrodynamics (module docstring)
 
