@@ -122,11 +122,12 @@ def gen_accuracy(quick, tmp):
           + (pathlib.Path(tmp) / "accuracy.md").read_text())
 
 
-def accuracy_box_fragment(stem, extra, quick_draws):
-    """experiments/accuracy_box.py with `extra` arguments, written as `stem`.md / .csv."""
+def accuracy_box_fragment(stem, extra, draws, quick_draws):
+    """experiments/accuracy_box.py with `extra` arguments and `draws` (`quick_draws` at the
+    quick setting), written as `stem`.md / .csv."""
     def gen(quick, tmp):
-        run(["experiments/accuracy_box.py", "--out", tmp, *extra]
-            + (["--draws", str(quick_draws)] if quick else []))
+        run(["experiments/accuracy_box.py", "--out", tmp, *extra,
+             "--draws", str(quick_draws if quick else draws)])
         copy(pathlib.Path(tmp) / "accuracy_box.csv", f"{stem}.csv")
         write(f"{stem}.md", header(stem, quick)
               + (pathlib.Path(tmp) / "accuracy_box.md").read_text())
@@ -134,11 +135,10 @@ def accuracy_box_fragment(stem, extra, quick_draws):
     return gen
 
 
-gen_accuracy_box = accuracy_box_fragment("accuracy_box", [], 8)
+gen_accuracy_box = accuracy_box_fragment("accuracy_box", [], 40, 8)
 # The nonlocal control, the rod tail only (the one that matters at the paper's amplitudes).
 gen_accuracy_box_nonlocal = accuracy_box_fragment(
-    "accuracy_box_nonlocal", ["--hydrodynamics", "nonlocal", "--tail", "rod", "--draws", "12"],
-    4)
+    "accuracy_box_nonlocal", ["--hydrodynamics", "nonlocal", "--tail", "rod"], 12, 4)
 
 
 def gen_large_deflection(quick, tmp):

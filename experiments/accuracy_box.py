@@ -25,6 +25,7 @@ and `accuracy_box.md` (statuses, worst error, bounds, resolutions) into `--out`.
 
 import argparse
 import csv
+import dataclasses
 import json
 import os
 import subprocess
@@ -74,9 +75,8 @@ def evaluate(p, target, hydrodynamics):
            "bound": float(res.speed_error)}
     if res.status_name != "ok":
         return row
-    ref_cfg = rsj.SimConfig(n_nodes=2 * (res.n_nodes - 1) + 1,
-                            steps_per_cycle=2 * res.steps_per_cycle, tail_model=tail,
-                            accuracy=None, hydrodynamics=hydrodynamics)
+    ref_cfg = dataclasses.replace(config, n_nodes=2 * (res.n_nodes - 1) + 1,
+                                  steps_per_cycle=2 * res.steps_per_cycle, accuracy=None)
     ref = rsj.simulate(robot, fluid, field, ref_cfg, throw=False)
     scale = max(abs(row["speed"]), 1e-3 * p["tail_length"] * p["frequency"])
     row["reference"] = float(ref.mean_speed) if ref.status_name == "ok" else float("nan")
