@@ -8,6 +8,8 @@ float64, by the periodic-orbit engine (the default) and by the transient referen
   and their ratio;
 - memory: XLA's compiled memory plan of each (arguments + outputs + temporaries, bytes; this is
   the peak the executable allocates), and their ratio.
+Then the same ratios for the engine at `bench_orbit.py`'s single points, (1 Pa s, 1 Hz),
+(5, 4) and (10, 8) in both modes.
 Run: `make bench-grad` or `.venv/bin/python benchmarks/bench_gradient.py`.
 """
 
@@ -20,6 +22,7 @@ import jax
 jax.config.update("jax_enable_x64", True)
 
 import jax.numpy as jnp  # noqa: E402
+from bench_orbit import FIELDS, POINTS  # noqa: E402
 
 import robosperm_jax as rsj  # noqa: E402
 from robosperm_jax import _periodic  # noqa: E402
@@ -88,6 +91,32 @@ def period_passes(fluid, field, config, warmup, repeats):
     return {"forward": t_f, "tangent": t_jvp, "linearise": t_v1 - more, "cotangent": more}
 
 
+def benchmark_points(repeats, solver):
+    """The engine's gradient against its forward pass at `bench_orbit.py`'s single points
+    (both modes; the default resolution, no error control, each point's own warm-up): time
+    (best of `repeats`, calls interleaved) and memory plan."""
+    print("| mode | mu (Pa s) | f (Hz) | forward | value+grad | ratio | ratio of medians | "
+          "memory value+grad / forward |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|")
+    for (mu, f), (mode, field_type) in [(p, m) for p in POINTS for m in FIELDS.items()]:
+        jax.clear_caches()  # two programs a row; keep the process's memory mappings low
+        fluid, field = rsj.Fluid(viscosity=mu), field_type(frequency=f)
+        warmup = orbit_warmup(rsj.Robot(), fluid, field, rsj.PeriodicOrbit())
+        config = rsj.SimConfig(n_transient=warmup, solver=solver, accuracy=None)
+
+        def value(p, fluid=fluid, field_type=field_type, config=config):
+            robot = rsj.Robot(tail_length=p[0], youngs_modulus=p[1])
+            return rsj.mean_speed(robot, fluid, field_type(frequency=p[2]), config)
+
+        params = (jnp.asarray(300e-6), jnp.asarray(0.58e9), jnp.asarray(f))
+        fwd_c = jax.jit(value).lower(params).compile()
+        grad_c = jax.jit(jax.value_and_grad(value)).lower(params).compile()
+        (t_f, med_f), (t_g, med_g) = best_times([fwd_c, grad_c], (params,), repeats)
+        print(f"| {mode} | {mu:g} | {f:g} | {t_f * 1e3:.1f} ms | {t_g * 1e3:.1f} ms | "
+              f"{t_g / t_f:.2f} | {med_g / med_f:.2f} | "
+              f"{planned_bytes(grad_c) / planned_bytes(fwd_c):.1f} |", flush=True)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--repeats", type=int, default=11, help="timed runs of each (default 11)")
@@ -154,11 +183,17 @@ def main():
           "ratio above.")
     print()
     print("The engine's gradient solves the adjoint of one period with VJPs through it; by "
-          "default it keeps that period's linearisation (each step's matrix products: its "
-          "memory does not grow with the transient, but with the steps of a period), and with "
-          "store_period=False it recomputes the period at each Krylov step from checkpoints; "
-          "the transient's gradient keeps the scan's checkpoints. Gradients at slow-alignment "
-          "points: bench_orbit.py.")
+          "default it keeps that period's linearisation (each step's matrix products and solve "
+          "factorisation: its memory does not grow with the transient, but with the steps of "
+          "a period), and with store_period=False it recomputes the period at each Krylov "
+          "step from checkpoints; the transient's gradient keeps the scan's checkpoints. "
+          "Gradients at slow-alignment points: below.")
+    print()
+    print(f"The engine's gradient at bench_orbit.py's single points (best of {args.repeats}, "
+          "calls interleaved; the default resolution without error control, each point's "
+          "warm-up):")
+    print()
+    benchmark_points(args.repeats, args.solver)
 
 
 if __name__ == "__main__":

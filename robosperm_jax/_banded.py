@@ -16,17 +16,23 @@ both paths per step; `_integrate.make_step` uses this one from `BANDED_FROM` nod
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+from jax.ad_checkpoint import checkpoint_name
 from jaxtyping import Array
 
 BANDED_FROM = 20  # n_nodes from which the beam's step uses the block tridiagonal solve
 NODES_PER_BLOCK = 2  # consecutive nodes per block (at least 2: the stencil reaches 2 nodes)
 BLOCK = 2 * NODES_PER_BLOCK  # x (phi_y, phi_z)
+FACTOR_NAME = "banded_factor"  # `jax.ad_checkpoint.checkpoint_name` of the step's factorisation
 
 
 def small_spd_solve(a, b):
     """a^-1 b for a (k, k) symmetric positive definite `a`, k small (the step's 6 x 6 Schur
-    complement), by `spd_inverse`: no LAPACK call."""
-    return _mm(spd_inverse(a), b)
+    complement), by `spd_inverse`: no LAPACK call. Differentiated implicitly, like
+    `spd_block_solve`: a tangent or cotangent costs one product with the inverse (named
+    `FACTOR_NAME`), not the transposed Gauss-Jordan sweeps."""
+    inv = checkpoint_name(spd_inverse(jax.lax.stop_gradient(a)), FACTOR_NAME)
+    return jax.lax.custom_linear_solve(lambda x: _mm(a, x), b,
+                                       solve=lambda _, r: _mm(inv, r), symmetric=True)
 
 
 def _mm(a, b):
@@ -52,69 +58,111 @@ def spd_inverse(a):
     return a
 
 
-def block_tridiagonal_solve(diag, sub, rhs):
-    """x with T x = rhs for a symmetric positive definite block tridiagonal T.
+def _swap(m):
+    return jnp.swapaxes(m, -1, -2)
 
-    `diag` (nb, b, b) the diagonal blocks T_ii, `sub` (nb, b, b) the blocks below them,
-    sub[i] = T_{i, i-1} (sub[0] unused), `rhs` (nb, b, r).
 
-    Block cyclic reduction: the odd-numbered blocks are eliminated all at once, which leaves a
-    block tridiagonal system on the even-numbered ones (their Schur complement: symmetric
-    positive definite again, so no pivoting is needed), and so on until two blocks remain;
-    back substitution then recovers the odd blocks of each level at once. That is
-    ~log2(nb) levels of work vectorised over the blocks (a few fused kernels each) where a
+class _Level(eqx.Module):
+    """One level of the block cyclic reduction of `block_tridiagonal_factor`: what the
+    right-hand side's elimination and back substitution need (matrices only)."""
+
+    inv: Array  # (k, b, b) inverses of the odd blocks' diagonals
+    a_t: Array  # (k, b, b) A_k^T, A_k = T_{2k+1, 2k} (odd block k to its left even block)
+    b_t: Array  # (k, b, b) B_k^T, B_k = T_{2k+1, 2k+2} (to its right even block)
+    p: Array  # (k, b, b) inv_k A_k
+    q: Array  # (k, b, b) inv_k B_k
+    padded: bool = eqx.field(static=True)  # an inert last block was added at this level
+
+
+def block_tridiagonal_factor(diag, sub):
+    """The block cyclic reduction of a symmetric positive definite block tridiagonal T
+    (`diag` (nb, b, b) its diagonal blocks T_ii, `sub` (nb, b, b) the blocks below them,
+    sub[i] = T_{i, i-1}, sub[0] unused), for `block_tridiagonal_substitute`.
+
+    The odd-numbered blocks are eliminated all at once, which leaves a block tridiagonal
+    system on the even-numbered ones (their Schur complement: symmetric positive definite
+    again, so no pivoting is needed), and so on until two blocks remain. That is ~log2(nb)
+    levels of work vectorised over the blocks (a few fused kernels each) where a
     block-by-block Cholesky is a chain of nb dependent small steps: a kernel's fixed cost,
     not its arithmetic, sets the step's time at these sizes (`benchmarks/bench_profile.py`).
-    """
-    nb, b, _ = rhs.shape
-    if nb <= 2:  # one or two blocks: one small dense solve
-        full = diag[0] if nb == 1 else jnp.block([[diag[0], sub[1].T], [sub[1], diag[1]]])
-        return small_spd_solve(full, rhs.reshape(nb * b, -1)).reshape(rhs.shape)
-    if nb % 2 == 0:  # an inert last block (identity, uncoupled) makes the count odd
-        diag = jnp.concatenate([diag, jnp.eye(b, dtype=diag.dtype)[None]])
-        sub = jnp.concatenate([sub, jnp.zeros((1, b, b), sub.dtype)])
-        rhs = jnp.concatenate([rhs, jnp.zeros((1,) + rhs.shape[1:], rhs.dtype)])
-        return block_tridiagonal_solve(diag, sub, rhs)[:nb]
-    swap = lambda m: jnp.swapaxes(m, -1, -2)  # noqa: E731
-    # Odd block k (global 2k + 1) couples to the even blocks 2k (by A_k = T_{2k+1, 2k}) and
-    # 2k + 2 (by B_k = T_{2k+1, 2k+2} = T_{2k+2, 2k+1}^T).
-    inv = spd_inverse(diag[1::2])
-    a_blk, b_blk = sub[1::2], swap(sub[2::2])
-    p, q, s = _mm(inv, a_blk), _mm(inv, b_blk), _mm(inv, rhs[1::2])  # inv_k [A_k, B_k, r_k]
-    # Even block k's Schur complement: -A_k^T inv_k A_k from its right odd neighbour and
-    # -B_{k-1}^T inv_{k-1} B_{k-1} from its left one, likewise for the right-hand side.
-    zero = jnp.zeros((1, b, b), diag.dtype)
-    zero_r = jnp.zeros((1,) + rhs.shape[1:], rhs.dtype)
-    at_p, bt_q, bt_p = _mm(swap(a_blk), p), _mm(swap(b_blk), q), _mm(swap(b_blk), p)
-    diag_e = diag[::2] - jnp.concatenate([at_p, zero]) - jnp.concatenate([zero, bt_q])
-    sub_e = -jnp.concatenate([zero, bt_p])  # T'_{k, k-1} = -B_{k-1}^T inv_{k-1} A_{k-1}
-    rhs_e = (rhs[::2] - jnp.concatenate([_mm(swap(a_blk), s), zero_r])
-             - jnp.concatenate([zero_r, _mm(swap(b_blk), s)]))
-    x_e = block_tridiagonal_solve(diag_e, sub_e, rhs_e)
-    x_o = s - _mm(p, x_e[:-1]) - _mm(q, x_e[1:])  # x_odd = inv (r - A x_left - B x_right)
-    x = jnp.stack([x_e[:-1], x_o], axis=1).reshape((nb - 1,) + rhs.shape[1:])
-    return jnp.concatenate([x, x_e[-1:]])
+    Returns (the levels, the inverse of the last one or two blocks' dense matrix): all that
+    depends on T alone, so that a second right-hand side (a tangent, a cotangent: the step's
+    linearisation solves with the same matrix) costs only the substitutions."""
+    levels = []
+    while diag.shape[0] > 2:
+        nb, b, _ = diag.shape
+        padded = nb % 2 == 0
+        if padded:  # an inert last block (identity, uncoupled) makes the count odd
+            diag = jnp.concatenate([diag, jnp.eye(b, dtype=diag.dtype)[None]])
+            sub = jnp.concatenate([sub, jnp.zeros((1, b, b), sub.dtype)])
+        # Odd block k (global 2k + 1) couples to the even blocks 2k (by A_k = T_{2k+1, 2k})
+        # and 2k + 2 (by B_k = T_{2k+1, 2k+2} = T_{2k+2, 2k+1}^T).
+        inv = checkpoint_name(spd_inverse(diag[1::2]), FACTOR_NAME)
+        a_blk, b_blk = sub[1::2], _swap(sub[2::2])
+        p, q = _mm(inv, a_blk), _mm(inv, b_blk)
+        a_t, b_t = _swap(a_blk), _swap(b_blk)
+        # Even block k's Schur complement: -A_k^T inv_k A_k from its right odd neighbour and
+        # -B_{k-1}^T inv_{k-1} B_{k-1} from its left one.
+        zero = jnp.zeros((1, b, b), diag.dtype)
+        diag = (diag[::2] - jnp.concatenate([_mm(a_t, p), zero])
+                - jnp.concatenate([zero, _mm(b_t, q)]))
+        sub = -jnp.concatenate([zero, _mm(b_t, p)])  # T'_{k, k-1} = -B_{k-1}^T inv A_{k-1}
+        levels.append(_Level(inv=inv, a_t=a_t, b_t=b_t, p=p, q=q, padded=padded))
+    nb, b, _ = diag.shape
+    full = diag[0] if nb == 1 else jnp.block([[diag[0], sub[1].T], [sub[1], diag[1]]])
+    return tuple(levels), checkpoint_name(spd_inverse(full), FACTOR_NAME)
+
+
+def block_tridiagonal_substitute(factor, rhs):
+    """x with T x = rhs (rhs (nb, b, r)) from `block_tridiagonal_factor(T)`: the right-hand
+    side eliminated level by level, one small dense product, back substitution."""
+    levels, last = factor
+    kept = []  # (blocks before the level's padding, inv_k r_k)
+    for lv in levels:  # elimination of the odd blocks' right-hand sides
+        nb = rhs.shape[0]
+        if lv.padded:
+            rhs = jnp.concatenate([rhs, jnp.zeros((1,) + rhs.shape[1:], rhs.dtype)])
+        s = _mm(lv.inv, rhs[1::2])
+        zero = jnp.zeros((1,) + rhs.shape[1:], rhs.dtype)
+        rhs = (rhs[::2] - jnp.concatenate([_mm(lv.a_t, s), zero])
+               - jnp.concatenate([zero, _mm(lv.b_t, s)]))
+        kept.append((nb, s))
+    nb, b = rhs.shape[:2]
+    x = _mm(last, rhs.reshape(nb * b, -1)).reshape(rhs.shape)
+    for lv, (nb, s) in zip(reversed(levels), reversed(kept), strict=True):
+        x_o = s - _mm(lv.p, x[:-1]) - _mm(lv.q, x[1:])  # x_odd = inv (r - A x_l - B x_r)
+        interleaved = jnp.stack([x[:-1], x_o], axis=1).reshape((-1,) + x.shape[1:])
+        x = jnp.concatenate([interleaved, x[-1:]])[:nb]  # [:nb]: the inert block dropped
+    return x
+
+
+def block_tridiagonal_solve(diag, sub, rhs):
+    """x with T x = rhs for a symmetric positive definite block tridiagonal T (`diag`, `sub`
+    as in `block_tridiagonal_factor`, `rhs` (nb, b, r)): block cyclic reduction."""
+    return block_tridiagonal_substitute(block_tridiagonal_factor(diag, sub), rhs)
 
 
 def block_tridiagonal_matvec(diag, sub, x):
     """T x for the block tridiagonal T of `block_tridiagonal_solve` (x (nb, b, r))."""
-    swap = lambda m: jnp.swapaxes(m, -1, -2)  # noqa: E731
     zero = jnp.zeros_like(x[:1])
     below = _mm(sub[1:], x[:-1])  # T_{i, i-1} x_{i-1}
-    above = _mm(swap(sub[1:]), x[1:])  # T_{i, i+1} x_{i+1} = T_{i+1, i}^T x_{i+1}
+    above = _mm(_swap(sub[1:]), x[1:])  # T_{i, i+1} x_{i+1} = T_{i+1, i}^T x_{i+1}
     return (_mm(diag, x) + jnp.concatenate([zero, below])
             + jnp.concatenate([above, zero]))
 
 
 def spd_block_solve(diag, sub, rhs):
-    """`block_tridiagonal_solve`, differentiated implicitly: a cotangent costs one more solve
-    with the same matrix (it is symmetric) and the matrix's cotangent comes through
-    `block_tridiagonal_matvec`, where reverse mode through the cyclic reduction's levels would
-    store and transpose every level (measured: a gradient 2x the cost)."""
+    """`block_tridiagonal_solve`, differentiated implicitly: a tangent or cotangent costs the
+    substitutions of one more solve with the same factorisation (the matrix is symmetric),
+    and the matrix's cotangent comes through `block_tridiagonal_matvec`, where reverse mode
+    through the cyclic reduction's levels would store and transpose every level (measured: a
+    gradient 2x the cost). The factorisation is named `FACTOR_NAME`, so that a checkpoint
+    policy can keep it (`_integrate.STORED_STEP_POLICY`) instead of recomputing it."""
     fixed = jax.lax.stop_gradient((diag, sub))
+    factor = block_tridiagonal_factor(*fixed)
     return jax.lax.custom_linear_solve(
         lambda x: block_tridiagonal_matvec(diag, sub, x), rhs,
-        solve=lambda _, r: block_tridiagonal_solve(*fixed, r), symmetric=True)
+        solve=lambda _, r: block_tridiagonal_substitute(factor, r), symmetric=True)
 
 
 class BandedElastic(eqx.Module):

@@ -98,10 +98,10 @@ class PeriodicOrbit(eqx.Module):
     - `gmres_tol`, `gmres_restart`, `gmres_maxiter`: the implicit gradient's Krylov solve
       (relative tolerance, Krylov size, restarts). Defaults 1e-8, 20, 3.
     - `store_period`: how the implicit gradient applies the period's linearisation at each
-      Krylov step. True (default): linearised once, each step's matrix products stored
-      (`_integrate.STORED_STEP_POLICY`; memory ~ steps x those products, several times the
-      forward pass's at the default resolution, `benchmarks/bench_gradient.py`; a vmapped
-      gradient multiplies it by the batch). False: rematerialised (`jax.checkpoint`, as the
+      Krylov step. True (default): linearised once, each step's matrix products and solve
+      factorisation stored (`_integrate.STORED_STEP_POLICY`; memory ~ steps x those, several
+      times the forward pass's at the default resolution, `benchmarks/bench_gradient.py`; a
+      vmapped gradient multiplies it by the batch). False: rematerialised (`jax.checkpoint`, as the
       transient's gradient), memory ~2 sqrt(steps) states, at the cost of recomputing the
       period at every Krylov step. The two give the same gradient (`tests/test_periodic.py`).
     - `fallback`: settle a concrete run that does not converge by a long transient and a

@@ -42,6 +42,61 @@ def test_block_tridiagonal_solve_matches_a_dense_solve(nb):
                                rtol=1e-11, atol=1e-12)
 
 
+def _blocks_to_dense(diag, sub):
+    nb, b, _ = diag.shape
+    a = jnp.zeros((nb * b, nb * b))
+    for i in range(nb):
+        a = a.at[i * b:(i + 1) * b, i * b:(i + 1) * b].set(diag[i])
+        if i:
+            a = a.at[i * b:(i + 1) * b, (i - 1) * b:i * b].set(sub[i])
+            a = a.at[(i - 1) * b:i * b, i * b:(i + 1) * b].set(sub[i].T)
+    return a
+
+
+def _solvers():
+    """(name, solve(inputs), the same through jnp.linalg.solve, inputs): each implicitly
+    differentiated solve of a step beside the plain one it must differentiate like."""
+    key = jax.random.split(jax.random.PRNGKey(5), 4)
+    m = jax.random.normal(key[0], (6, 6))
+    spd = m @ m.T + 6 * jnp.eye(6)
+    _, diag, sub = _random_block_tridiagonal(7, 4, key[2])
+
+    def banded_plain(d, s, r):
+        return jnp.linalg.solve(_blocks_to_dense(d, s), r.reshape(28, -1)).reshape(r.shape)
+
+    return [
+        ("small_spd_solve", _banded.small_spd_solve, jnp.linalg.solve,
+         (spd, jax.random.normal(key[3], (6, 4)))),
+        ("spd_solve", _model.spd_solve, jnp.linalg.solve, (spd, jnp.arange(6.0))),
+        ("spd_block_solve", _banded.spd_block_solve, banded_plain,
+         (diag, sub, jax.random.normal(key[3], (7, 4, 2)))),
+    ]
+
+
+@pytest.mark.parametrize("name, solve, plain, inputs", _solvers(),
+                         ids=[row[0] for row in _solvers()])
+def test_an_implicitly_differentiated_solve_has_the_plain_solves_derivatives(name, solve,
+                                                                              plain, inputs):
+    """The step's solves differentiate as linear systems (their factorisations held fixed,
+    the banded ones named for a stored period's policy): a tangent and a cotangent, in the
+    matrix and the right-hand side together, equal those of the dense solve (a matrix
+    cotangent lost to the factorisation's stop_gradient would not)."""
+    direction = jax.tree_util.tree_map(lambda x: jnp.cos(3.0 * x + 1.0), inputs)
+    if name == "spd_block_solve":  # a symmetric perturbation of the block matrix
+        direction = (direction[0] + jnp.swapaxes(direction[0], -1, -2),) + direction[1:]
+    else:
+        direction = (direction[0] + direction[0].T,) + direction[1:]
+    out, tangent = jax.jvp(solve, inputs, direction)
+    out_p, tangent_p = jax.jvp(plain, inputs, direction)
+    np.testing.assert_allclose(out, out_p, rtol=1e-11, atol=1e-12)
+    np.testing.assert_allclose(tangent, tangent_p, rtol=1e-10, atol=1e-11)
+    weights = jnp.sin(jnp.arange(out.size, dtype=out.dtype)).reshape(out.shape)
+    cot = jax.vjp(solve, *inputs)[1](weights)
+    cot_p = jax.vjp(plain, *inputs)[1](weights)
+    for c, c_p in zip(cot, cot_p, strict=True):
+        np.testing.assert_allclose(c, c_p, rtol=1e-10, atol=1e-11)
+
+
 @pytest.mark.nightly
 def test_block_tridiagonal_solve_is_accurate_for_the_stiff_beam():
     """The lateral rows of a step at the paper's 250 nodes and dt = 5e-5 s: the bending blocks
