@@ -359,7 +359,7 @@ GENERATORS = {
     "large_deflection": (gen_large_deflection, "15 min / 4 min quick"),
     "sperm_number_map": (gen_sperm_number_map, "30 min / 5 min quick"),
     "sperm_number_map_nonlocal": (gen_sperm_number_map_nonlocal, "3 min / under 3 min quick"),
-    "calibration": (gen_calibration, "over 90 min / 5 min quick"),
+    "calibration": (gen_calibration, "85 min / 5 min quick"),
     "calibration_nonlocal": (gen_calibration_nonlocal, "20 min / 15 min quick"),
     "beyond": (gen_beyond, "10 min / 2 min quick"),
     "design_models": (gen_design_models, "45 min / 15 min quick"),
