@@ -87,7 +87,10 @@ def block_tridiagonal_factor(diag, sub):
     not its arithmetic, sets the step's time at these sizes (`benchmarks/bench_profile.py`).
     Returns (the levels, the inverse of the last one or two blocks' dense matrix): all that
     depends on T alone, so that a second right-hand side (a tangent, a cotangent: the step's
-    linearisation solves with the same matrix) costs only the substitutions."""
+    linearisation solves with the same matrix) costs only the substitutions. The block
+    inverses are named `FACTOR_NAME`: a stored period keeps them (the Gauss-Jordan sweeps)
+    and recomputes the products from them (measured no slower than keeping those too, at
+    half the memory; `_integrate.STORED_STEP_POLICY`)."""
     levels = []
     while diag.shape[0] > 2:
         nb, b, _ = diag.shape
@@ -156,8 +159,9 @@ def spd_block_solve(diag, sub, rhs):
     substitutions of one more solve with the same factorisation (the matrix is symmetric),
     and the matrix's cotangent comes through `block_tridiagonal_matvec`, where reverse mode
     through the cyclic reduction's levels would store and transpose every level (measured: a
-    gradient 2x the cost). The factorisation is named `FACTOR_NAME`, so that a checkpoint
-    policy can keep it (`_integrate.STORED_STEP_POLICY`) instead of recomputing it."""
+    gradient 2x the cost). The factorisation's block inverses are named `FACTOR_NAME`, so
+    that a checkpoint policy can keep them (`_integrate.STORED_STEP_POLICY`) instead of
+    refactorising."""
     fixed = jax.lax.stop_gradient((diag, sub))
     factor = block_tridiagonal_factor(*fixed)
     return jax.lax.custom_linear_solve(
