@@ -172,7 +172,8 @@ gen_sperm_number_map = sperm_number_fragments("sperm_number_map", [
     (["--tail-model", "small_deflection"], "sperm_number_map"),
     (["--tail-model", "rod"], "sperm_number_map_rod")])
 gen_sperm_number_map_nonlocal = sperm_number_fragments("sperm_number_map_nonlocal", [
-    (["--tail-model", "rod", "--hydrodynamics", "nonlocal"], "sperm_number_map_rod_nonlocal")])
+    (["--tail-model", "rod", "--hydrodynamics", "nonlocal", "--accuracy", "0.005"],
+     "sperm_number_map_rod_nonlocal")])
 
 
 def gen_reproduce(quick, tmp):
@@ -358,7 +359,8 @@ GENERATORS = {
     "accuracy_box_nonlocal": (gen_accuracy_box_nonlocal, "60 min / 20 min quick"),
     "large_deflection": (gen_large_deflection, "15 min / 4 min quick"),
     "sperm_number_map": (gen_sperm_number_map, "30 min / 5 min quick"),
-    "sperm_number_map_nonlocal": (gen_sperm_number_map_nonlocal, "3 min / under 3 min quick"),
+    "sperm_number_map_nonlocal": (gen_sperm_number_map_nonlocal,
+                                  "40 min / quick not measured"),
     "calibration": (gen_calibration, "85 min / 5 min quick"),
     "calibration_nonlocal": (gen_calibration_nonlocal, "20 min / 15 min quick"),
     "beyond": (gen_beyond, "10 min / 2 min quick"),

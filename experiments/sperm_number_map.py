@@ -166,12 +166,16 @@ def main():
     ap.add_argument("--quick", action="store_true", help="coarse resolution and grid")
     ap.add_argument("--out", default=str(ROOT / "results"), help="output folder")
     add_model_arguments(ap)  # the output names stay sperm_number_map.*
+    ap.add_argument("--accuracy", type=float, default=None,
+                    help="SimConfig.accuracy, the error-control target on each speed (default: "
+                         "the config's, 0.5 %% under RFT, none under nonlocal hydrodynamics)")
     args = ap.parse_args()
     model, _, model_suffix = model_arguments(args, "sperm_number_map")
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     res = dict(n_nodes=16, steps_per_cycle=128) if args.quick else {}
-    config = rsj.SimConfig(**model, **res)
+    target = {} if args.accuracy is None else dict(accuracy=args.accuracy)
+    config = rsj.SimConfig(**model, **res, **target)
     ds = run_map(config, args.quick, out)
     stats = {m: collapse(ds, m) for m in MODES}
     plot_map(ds, stats, out / "sperm_number_map.png")
@@ -184,8 +188,10 @@ def main():
     atomic_write(out / "sperm_number_map.csv", df.to_csv())
     md = ["# Sperm-number map", "",
           "Command: `.venv/bin/python experiments/sperm_number_map.py"
-          f"{' --quick' if args.quick else ''}{model_suffix}`"
-          f" (SimConfig(n_nodes={config.n_nodes}, steps_per_cycle={config.steps_per_cycle}), "
+          f"{' --quick' if args.quick else ''}{model_suffix}"
+          f"{'' if args.accuracy is None else f' --accuracy {args.accuracy:g}'}`"
+          f" (SimConfig(n_nodes={config.n_nodes}, steps_per_cycle={config.steps_per_cycle}"
+          f"{'' if args.accuracy is None else f', accuracy={args.accuracy:g}'}), "
           f"{args.tail_model.replace('_', '-')} tail model, "
           f"{'nonlocal hydrodynamics' if args.hydrodynamics == 'nonlocal' else 'RFT'})", "",
           "Maximum of U/(L f) along each series (frequency varied at one viscosity and "
