@@ -176,6 +176,7 @@ def main():
     res = dict(n_nodes=16, steps_per_cycle=128) if args.quick else {}
     target = {} if args.accuracy is None else dict(accuracy=args.accuracy)
     config = rsj.SimConfig(**model, **res, **target)
+    target_arg = "" if args.accuracy is None else f" --accuracy {args.accuracy:g}"
     ds = run_map(config, args.quick, out)
     stats = {m: collapse(ds, m) for m in MODES}
     plot_map(ds, stats, out / "sperm_number_map.png")
@@ -188,10 +189,9 @@ def main():
     atomic_write(out / "sperm_number_map.csv", df.to_csv())
     md = ["# Sperm-number map", "",
           "Command: `.venv/bin/python experiments/sperm_number_map.py"
-          f"{' --quick' if args.quick else ''}{model_suffix}"
-          f"{'' if args.accuracy is None else f' --accuracy {args.accuracy:g}'}`"
+          f"{' --quick' if args.quick else ''}{model_suffix}{target_arg}`"
           f" (SimConfig(n_nodes={config.n_nodes}, steps_per_cycle={config.steps_per_cycle}"
-          f"{'' if args.accuracy is None else f', accuracy={args.accuracy:g}'}), "
+          f"{''.join(f', {k}={v:g}' for k, v in target.items())}), "
           f"{args.tail_model.replace('_', '-')} tail model, "
           f"{'nonlocal hydrodynamics' if args.hydrodynamics == 'nonlocal' else 'RFT'})", "",
           "Maximum of U/(L f) along each series (frequency varied at one viscosity and "
