@@ -313,6 +313,7 @@ class AndersonResult(eqx.Module):
     residual: jax.Array  # max |weights (Phi(z) - z)| (`residual_weights`)
     iterations: jax.Array  # evaluations of Phi
     amplification: jax.Array  # |(I - dPhi/dz)^-1| at z (`amplification`; NaN: not estimated)
+    aux: object = None  # what g returned beside g(z) at z (`anderson`'s `aux_like`)
 
 
 def _gram_schmidt(basis, w, j):
@@ -351,13 +352,15 @@ def amplification(tangent, weights, steps=ARNOLDI_STEPS):
     return 1.0 / sigma[-1]
 
 
-def anderson(g, z0, tol, max_iterations, memory, weights=None, fit=None):
+def anderson(g, z0, tol, max_iterations, memory, weights=None, fit=None, aux_like=None):
     """Type-II Anderson acceleration of z -> g(z) (Walker & Ni 2011) with mixing 1: the next
     iterate is the combination of the last `memory` images whose residuals best cancel in the
     least-squares sense, over the components where `fit` (default all) is 1 (0: left out of
     the fit, carried along by the same combination). Stops at max |weights (g(z) - z)| <= tol,
     a non-finite residual, or `max_iterations` evaluations; under `vmap` each point stops on
-    its own (the loop's batched predicate freezes converged points)."""
+    its own (the loop's batched predicate freezes converged points). With `aux_like` (a
+    pytree of arrays, the initial value) g returns (g(z), aux), and the result carries the
+    aux of the last evaluation, the one at the returned z."""
     d = z0.shape[0]
     dtype = z0.dtype
     weights = jnp.ones(d, dtype) if weights is None else weights
@@ -365,12 +368,12 @@ def anderson(g, z0, tol, max_iterations, memory, weights=None, fit=None):
     big = jnp.asarray(jnp.finfo(dtype).max, dtype)  # "not evaluated yet" (finite)
 
     def cond(c):
-        k, _, _, _, _, _, res, _ = c
+        k, _, _, _, _, _, res, _, _ = c
         return (k < max_iterations) & (res > tol) & jnp.isfinite(res)
 
     def body(c):
-        k, z, f_old, g_old, df, dg, _, _ = c
-        gz = g(z)
+        k, z, f_old, g_old, df, dg, _, _, _ = c
+        gz, aux = g(z) if aux_like is not None else (g(z), None)
         f = gz - z
         res = jnp.max(jnp.abs(weights * f))
         slot = (k - 1) % memory
@@ -383,14 +386,14 @@ def anderson(g, z0, tol, max_iterations, memory, weights=None, fit=None):
         z_next = gz - dg.T @ gamma
         z_next = jnp.where(jnp.all(jnp.isfinite(z_next)), z_next, gz)
         done = ~(res > tol)
-        return (k + 1, jnp.where(done, z, z_next), f, gz, df, dg, res, z)
+        return (k + 1, jnp.where(done, z, z_next), f, gz, df, dg, res, z, aux)
 
     zeros = jnp.zeros((memory, d), dtype)
     init = (jnp.asarray(0, jnp.int32), z0, jnp.zeros(d, dtype), jnp.zeros(d, dtype), zeros,
-            zeros, big, z0)
-    k, _, _, _, _, _, res, z_eval = jax.lax.while_loop(cond, body, init)
+            zeros, big, z0, aux_like)
+    k, _, _, _, _, _, res, z_eval, aux = jax.lax.while_loop(cond, body, init)
     return AndersonResult(z=z_eval, residual=res, iterations=k,
-                          amplification=jnp.asarray(jnp.nan, dtype))
+                          amplification=jnp.asarray(jnp.nan, dtype), aux=aux)
 
 
 def gmres(linear, b, tol, restart, max_restarts):
@@ -483,19 +486,23 @@ def _fixed_point_jvp(period, orbit, primals, tangents):
     return (z_star, saved), (dz, lin(dz, dtheta)[1])
 
 
-def attach_implicit_gradient(period, orbit, z_star, theta, frame):
+def attach_implicit_gradient(period, orbit, z_star, theta, frame, saved):
     """(`z_star`, the states `period` saves along the period from it): `z_star` is a fixed
     point of z -> period(z, theta, frame)[0] (found without differentiation), and both carry
     the derivatives of the implicit function theorem with respect to the pytree `theta`
     (`frame`: constants of the map, not differentiated; custom rules take no closures over
-    traced values)."""
-    fn = jax.custom_jvp(lambda z, th, fr: (z, period(z, th, fr)[1]))
+    traced values). `saved`: those states, from the solve's last evaluation of the period
+    (at `z_star`): the undifferentiated value returns them as they are, so that a forward
+    run integrates its reported period once (and compiles one copy of the period fewer); a
+    derivative recomputes them in its linearisation."""
+    fn = jax.custom_jvp(lambda z, th, fr, sv: (z, sv))
 
     @fn.defjvp
     def _jvp(primals, tangents):
-        return _fixed_point_jvp(period, orbit, primals, tangents)
+        return _fixed_point_jvp(period, orbit, primals[:3], tangents[:3])
 
-    return fn(jax.lax.stop_gradient(z_star), theta, jax.lax.stop_gradient(frame))
+    stop = jax.lax.stop_gradient
+    return fn(stop(z_star), theta, stop(frame), stop(saved))
 
 
 def solve_orbit(make_step, theta, warm_state, steps, shapes, orbit: PeriodicOrbit):
@@ -514,9 +521,10 @@ def solve_orbit(make_step, theta, warm_state, steps, shapes, orbit: PeriodicOrbi
     z0 = pack(warm, rot_ref, steps)  # the warm state is canonical for R_ref = its rotation
     tol = orbit.tolerance(z0.dtype)
 
-    def phi(z, th, frame):  # Anderson's map, not differentiated
+    def phi(z, th, frame):  # Anderson's map, not differentiated: (Phi(z), saved states)
         ref, shapes_like = frame
-        return period_map(make_step(th), steps, shapes, ref, shapes_like)(z)[0]
+        out = period_map(make_step(th), steps, shapes, ref, shapes_like, save=True)(z)
+        return out[0], out[3]
 
     def period(z, th, frame):  # (Phi(z), the period's saved states), as differentiated
         ref, shapes_like = frame
@@ -527,8 +535,9 @@ def solve_orbit(make_step, theta, warm_state, steps, shapes, orbit: PeriodicOrbi
     const = jax.lax.stop_gradient(theta)
     frame = (rot_ref, like)
     weights = residual_weights(warm.phi.size, steps, z0.dtype)
+    saved_like = jax.tree_util.tree_map(lambda a: jnp.zeros((shapes,) + a.shape, a.dtype), warm)
     out = anderson(lambda z: phi(z, const, frame), z0, tol, orbit.max_iterations, orbit.memory,
-                   weights, fitted_components(warm.phi.size, z0.dtype))
+                   weights, fitted_components(warm.phi.size, z0.dtype), aux_like=saved_like)
     out = jax.lax.stop_gradient(out)
     if orbit.error_check:
         def g(z):
@@ -541,5 +550,5 @@ def solve_orbit(make_step, theta, warm_state, steps, shapes, orbit: PeriodicOrbi
                 return jax.jvp(g, (out.z,), (v,))[1]
         amp = jax.lax.stop_gradient(amplification(tangent, weights))
         out = eqx.tree_at(lambda o: o.amplification, out, amp)
-    z_star, saved = attach_implicit_gradient(period, orbit, out.z, theta, frame)
+    z_star, saved = attach_implicit_gradient(period, orbit, out.z, theta, frame, out.aux)
     return unpack(z_star, rot_ref, steps, like), saved, out, rot_ref

@@ -288,6 +288,27 @@ def test_vmap_converges_per_point():
         assert abs(float(batched[i]) / float(single) - 1) < 1e-9
 
 
+def test_a_forward_run_reports_the_period_its_solve_ended_on():
+    """Without a derivative the reported period is the solve's last evaluation of the period
+    map (`anderson`'s aux), not integrated again; with one it comes from the implicit
+    gradient's linearisation at the same state. The two give the same speed (to rounding:
+    an aux of the iterate before would differ by the last step's size, ~1e-8 here) and the
+    aux is Phi's at the returned iterate (`orbit_residual`, from the reported period, is the
+    solve's own residual)."""
+    fluid = rsj.Fluid(viscosity=5.0)
+    cfg = rsj.SimConfig(**BASE, n_transient=4)
+
+    def speed(f):
+        return rsj.mean_speed(rsj.Robot(), fluid, rsj.PlanarField(frequency=f), cfg)
+
+    forward = float(jax.jit(speed)(4.0))
+    value, _ = jax.jit(jax.value_and_grad(speed))(4.0)
+    assert abs(float(value) / forward - 1) < 1e-12
+    res = rsj.simulate(rsj.Robot(), fluid, rsj.PlanarField(frequency=4.0), cfg)
+    assert float(res.mean_speed) == pytest.approx(forward, rel=1e-12)
+    assert 0 < float(res.orbit_residual) <= cfg.steady_state.tol
+
+
 def test_one_compiled_program_serves_every_warmup_length():
     # The warm-up is a loop whose length is an argument, not a compile key: runs that differ
     # only in it share one program, and each reports its own warm-up and its own time.
