@@ -1,16 +1,19 @@
-"""Cost of nonlocal hydrodynamics with the periodic-orbit engine: a gradient and a real grid,
-against the RFT step, measured in the same run.
+"""Cost of nonlocal hydrodynamics with the periodic-orbit engine: the step, a gradient and a
+grid, each tail against its own RFT step, measured in the same run.
 
 The paper's robot at the default resolution (24 nodes, 128 steps per cycle) without error
-control (nonlocal runs have none), float64, the head at `Nonlocal().head_points` points:
+control (`accuracy=None`, which `"auto"` means under nonlocal hydrodynamics), float64, the
+head at `Nonlocal().head_points` points; the rod and the beam, each under RFT and nonlocal:
+- **step**: seconds per simulation-step, from jitted `Transient()` runs of 20 and 4 cycles
+  (their difference: the set-up, the head's operator and the averaged cycles cancel), one
+  point and 16 vmapped points, best of `--repeats`;
 - **gradient**: planar, 1 Pa s, 1 Hz; the jitted forward `rsj.mean_speed` and its
   `jax.value_and_grad` with respect to (tail_length, youngs_modulus, frequency), best of
-  `--repeats` (calls interleaved), their ratio and XLA's memory plan of each; for the rod
-  under RFT, the rod under nonlocal forces and the beam under nonlocal forces;
+  `--repeats` (calls interleaved), their ratio and XLA's memory plan of each;
 - **grid**: `rsj.sweep` over 2 modes x 2 viscosities (1, 5 Pa s) x `--frequencies`
-  frequencies (1-8 Hz), each point at its own periodic state, compile included (a sweep
-  compiles its programs at every call), with the status counts and the median ratio of the
-  speed to the RFT rod's at the same point.
+  frequencies (1-8 Hz), each point at its own periodic state, compile included (each model
+  after `jax.clear_caches()`), with the status counts and the median ratio of the speed to
+  the same tail's under RFT at the same point.
 Run: `.venv/bin/python benchmarks/bench_nonlocal.py [--repeats 5] [--frequencies 8]`.
 """
 
@@ -28,10 +31,12 @@ from bench_gradient import best_times, planned_bytes  # noqa: E402
 import robosperm_jax as rsj  # noqa: E402
 from robosperm_jax._simulate import orbit_warmup  # noqa: E402
 
-MODELS = {  # name: SimConfig keywords
-    "rod, RFT": dict(tail_model="rod", hydrodynamics="rft"),
-    "rod, nonlocal": dict(tail_model="rod", hydrodynamics="nonlocal"),
-    "beam, nonlocal": dict(tail_model="small_deflection", hydrodynamics="nonlocal"),
+MODELS = {  # name: (SimConfig keywords, the name of the same tail under RFT)
+    "rod, RFT": (dict(tail_model="rod", hydrodynamics="rft"), "rod, RFT"),
+    "rod, nonlocal": (dict(tail_model="rod", hydrodynamics="nonlocal"), "rod, RFT"),
+    "beam, RFT": (dict(tail_model="small_deflection", hydrodynamics="rft"), "beam, RFT"),
+    "beam, nonlocal": (dict(tail_model="small_deflection", hydrodynamics="nonlocal"),
+                       "beam, RFT"),
 }
 VISCOSITIES = (1.0, 5.0)
 
@@ -49,22 +54,57 @@ def gradient(repeats):
     print(f"Gradient: planar, 1 Pa s, 1 Hz, PeriodicOrbit() ({warmup} periods of warm-up, "
           "implicit gradient), w.r.t. (tail_length, youngs_modulus, frequency).")
     print()
-    print(f"| model | forward (best of {repeats}) | value+grad | ratio | forward / RFT rod's | "
-          "memory forward (XLA plan) | memory value+grad | ratio |")
+    print(f"| model | forward (best of {repeats}) | value+grad | ratio | forward / the same "
+          "tail's under RFT | memory forward (XLA plan) | memory value+grad | ratio |")
     print("|---|---:|---:|---:|---:|---:|---:|---:|")
-    base = None
-    for name, model in MODELS.items():
+    forwards = {}
+    for name, (model, rft) in MODELS.items():
         jax.clear_caches()
         config = rsj.SimConfig(n_transient=warmup, accuracy=None, **model)
         fwd = jax.jit(speed, static_argnums=2).lower(params, fluid, config).compile()
         grad = jax.jit(jax.value_and_grad(speed), static_argnums=2).lower(
             params, fluid, config).compile()
         (t_f, _), (t_g, _) = best_times([fwd, grad], (params, fluid), repeats)
-        base = base or t_f
+        forwards[name] = t_f
         m_f, m_g = planned_bytes(fwd), planned_bytes(grad)
         print(f"| {name} | {t_f * 1e3:.0f} ms | {t_g * 1e3:.0f} ms | {t_g / t_f:.2f} | "
-              f"{t_f / base:.1f} | {m_f / 2**10:.0f} KiB | {m_g / 2**10:.0f} KiB | "
+              f"{t_f / forwards[rft]:.1f} | {m_f / 2**10:.0f} KiB | {m_g / 2**10:.0f} KiB | "
               f"{m_g / m_f:.1f} |", flush=True)
+    print()
+
+
+def _transient_program(config, cycles, batch):
+    """A jitted `Transient()` run of `cycles` cycles of `batch` points (planar, 1 Pa s, about
+    1 Hz), and its argument."""
+    config = rsj.SimConfig(**config, accuracy=None, steady_state=rsj.Transient(),
+                           n_transient=cycles)
+
+    def one(freq):
+        return rsj.mean_speed(rsj.Robot(), rsj.Fluid(), rsj.PlanarField(frequency=freq), config,
+                              throw=False)[0]
+
+    freqs = jnp.linspace(0.9, 1.1, batch)
+    return jax.jit(jax.vmap(one)).lower(freqs).compile(), freqs
+
+
+def step_cost(repeats):
+    steps = rsj.SimConfig().steps_per_cycle
+    print(f"Step: seconds per simulation-step, the difference of Transient() runs of 20 and 4 "
+          f"cycles ({steps} steps each), best of {repeats}.")
+    print()
+    print("| model | one point | per step / the same tail's under RFT | 16 vmapped points, per "
+          "point | per step / the same tail's under RFT |")
+    print("|---|---:|---:|---:|---:|")
+    costs = {}
+    for name, (model, rft) in MODELS.items():
+        jax.clear_caches()
+        for batch in (1, 16):
+            (long, freqs), (short, _) = (_transient_program(model, n, batch) for n in (20, 4))
+            (t_long, _), (t_short, _) = best_times([long, short], (freqs,), repeats)
+            costs[name, batch] = (t_long - t_short) / (16 * steps * batch)
+        print(f"| {name} | {costs[name, 1] * 1e6:.0f} us | "
+              f"{costs[name, 1] / costs[rft, 1]:.1f} | {costs[name, 16] * 1e6:.0f} us | "
+              f"{costs[name, 16] / costs[rft, 16]:.1f} |", flush=True)
     print()
 
 
@@ -76,11 +116,11 @@ def grid(n_freq):
           f"(1-8 Hz, geometric) = {n} points, each at its own periodic state "
           "(PeriodicOrbit(), the default), accuracy=None.")
     print()
-    print("| model | rsj.sweep, compile included | per point | vs RFT rod | statuses | "
-          "speed / RFT rod's (median, range) |")
+    print("| model | rsj.sweep, compile included | per point | vs the same tail under RFT | "
+          "statuses | speed / the same tail's under RFT (median, range) |")
     print("|---|---:|---:|---:|---|---|")
-    base_time, base_speed = None, None
-    for name, model in MODELS.items():
+    times, speeds = {}, {}
+    for name, (model, rft) in MODELS.items():
         jax.clear_caches()
         config = rsj.SimConfig(accuracy=None, **model)
         t0 = time.perf_counter()
@@ -88,21 +128,20 @@ def grid(n_freq):
                        grid={"viscosity": list(VISCOSITIES), "frequency": frequencies})
         elapsed = time.perf_counter() - t0
         u = ds.mean_speed.values
-        base_time = base_time or elapsed
-        base_speed = u if base_speed is None else base_speed
+        times[name], speeds[name] = elapsed, u
         codes, counts = np.unique(ds.status.values, return_counts=True)
         st = ", ".join(f"{rsj.Status(int(c)).name} {k}" for c, k in zip(codes, counts,
                                                                           strict=True))
-        ratio = (u / base_speed)[np.isfinite(u / base_speed)]
+        rel = u / speeds[rft]
+        ratio = rel[np.isfinite(rel)]
         spread = (f"{np.median(ratio):.3f} ({ratio.min():.3f}-{ratio.max():.3f})"
                   if ratio.size else "-")
-        print(f"| {name} | {elapsed:.0f} s | {elapsed / n:.1f} s | {elapsed / base_time:.1f} | "
+        print(f"| {name} | {elapsed:.0f} s | {elapsed / n:.1f} s | {elapsed / times[rft]:.1f} | "
               f"{st} | {spread} |", flush=True)
     print()
     print("The nonlocal step solves the links' Stokeslet system and the head-tail coupling at "
-          "every step (robosperm_jax/_nonlocal.py); the beam's step is then dense, the rod's "
-          "was. Per-step cost against the RFT step, alone and vmapped: nonlocal_dynamics in "
-          "the docs' Findings.")
+          "every step (robosperm_jax/_nonlocal.py); the beam's step is then dense (its RFT "
+          "step is block-tridiagonal), the rod's was dense already.")
 
 
 def main():
@@ -117,6 +156,7 @@ def main():
           f"Nonlocal(head_points={rsj.Nonlocal().head_points}, "
           f"tail_profile={rsj.Nonlocal().tail_profile!r}).")
     print()
+    step_cost(args.repeats)
     gradient(args.repeats)
     grid(args.frequencies)
 

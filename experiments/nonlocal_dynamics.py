@@ -48,7 +48,7 @@ def speed_table(robot, frequencies, viscosities):
     measured = measured_speeds(1.0)
     lines = ["### Speeds, um/s", "",
              "| viscosity Pa s | f Hz | mode | " + " | ".join(MODELS) +
-             " | nonlocal / RFT exact | measured |", "|---" * (6 + len(MODELS)) + "|"]
+             " | nonlocal / RFT exact | measured |", "|---" * (5 + len(MODELS)) + "|"]
     for mu in viscosities:
         fluid = rsj.Fluid(viscosity=mu)
         for f in frequencies:
