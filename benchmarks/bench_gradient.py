@@ -159,12 +159,12 @@ def main():
     engine = next(iter(configs.values()))
     field = rsj.PlanarField(frequency=1.0)
     res = rsj.simulate(rsj.Robot(), fluid, field, engine)
-    periods = res.n_transient + int(res.orbit_iterations) + 1
+    periods = res.n_transient + int(res.orbit_iterations)
     passes = period_passes(fluid, field, engine, warmup, args.repeats)
     print()
     print(f"Passes through one period at this point (best of {args.repeats}); the engine's "
           f"forward pass runs {periods} periods ({res.n_transient} of warm-up, "
-          f"{int(res.orbit_iterations)} of the solve, the reported one).")
+          f"{int(res.orbit_iterations)} of the solve, whose last is the reported one).")
     print()
     print("| pass through one period | time | / forward period |")
     print("|---|---:|---:|")

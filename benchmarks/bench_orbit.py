@@ -89,7 +89,9 @@ def single_points(repeats):
             if name == "orbit":
                 r = rsj.simulate(rsj.Robot(), fluid, FIELDS[mode](frequency=f), cfg,
                                  throw=False)
-                out[name]["periods"] = n_tr + int(r.orbit_iterations) + cfg.averaged_cycles(True)
+                # the solve's last period is the first reported one: any further ones follow
+                out[name]["periods"] = (n_tr + int(r.orbit_iterations)
+                                        + cfg.averaged_cycles(True) - 1)
                 out[name]["status"] = r.status_name
         field = FIELDS[mode](frequency=f)
         controlled = rsj.simulate(rsj.Robot(), fluid, field, throw=False)  # compiles
