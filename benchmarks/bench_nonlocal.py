@@ -39,6 +39,7 @@ MODELS = {  # name: (SimConfig keywords, the name of the same tail under RFT)
                        "beam, RFT"),
 }
 VISCOSITIES = (1.0, 5.0)
+STEP_CYCLES = (20, 4)  # the Transient() runs whose difference times a step
 
 
 def speed(params, fluid, config):
@@ -89,8 +90,9 @@ def _transient_program(config, cycles, batch):
 
 def step_cost(repeats):
     steps = rsj.SimConfig().steps_per_cycle
-    print(f"Step: seconds per simulation-step, the difference of Transient() runs of 20 and 4 "
-          f"cycles ({steps} steps each), best of {repeats}.")
+    print(f"Step: seconds per simulation-step, the difference of Transient() runs of "
+          f"{STEP_CYCLES[0]} and {STEP_CYCLES[1]} cycles ({steps} steps each), best of "
+          f"{repeats}.")
     print()
     print("| model | one point | per step / the same tail's under RFT | 16 vmapped points, per "
           "point | per step / the same tail's under RFT |")
@@ -99,9 +101,11 @@ def step_cost(repeats):
     for name, (model, rft) in MODELS.items():
         jax.clear_caches()
         for batch in (1, 16):
-            (long, freqs), (short, _) = (_transient_program(model, n, batch) for n in (20, 4))
+            (long, freqs), (short, _) = (_transient_program(model, n, batch)
+                                         for n in STEP_CYCLES)
             (t_long, _), (t_short, _) = best_times([long, short], (freqs,), repeats)
-            costs[name, batch] = (t_long - t_short) / (16 * steps * batch)
+            cycles = STEP_CYCLES[0] - STEP_CYCLES[1]
+            costs[name, batch] = (t_long - t_short) / (cycles * steps * batch)
         print(f"| {name} | {costs[name, 1] * 1e6:.0f} us | "
               f"{costs[name, 1] / costs[rft, 1]:.1f} | {costs[name, 16] * 1e6:.0f} us | "
               f"{costs[name, 16] / costs[rft, 16]:.1f} |", flush=True)

@@ -521,23 +521,21 @@ def solve_orbit(make_step, theta, warm_state, steps, shapes, orbit: PeriodicOrbi
     z0 = pack(warm, rot_ref, steps)  # the warm state is canonical for R_ref = its rotation
     tol = orbit.tolerance(z0.dtype)
 
-    def phi(z, th, frame):  # Anderson's map, not differentiated: (Phi(z), saved states)
+    def period(z, th, frame, remat=not orbit.store_period):
+        """(Phi(z), the period's saved states); `remat` only matters when differentiated
+        (Anderson's evaluations are not: plain scans)."""
         ref, shapes_like = frame
-        out = period_map(make_step(th), steps, shapes, ref, shapes_like, save=True)(z)
-        return out[0], out[3]
-
-    def period(z, th, frame):  # (Phi(z), the period's saved states), as differentiated
-        ref, shapes_like = frame
-        out = period_map(make_step(th), steps, shapes, ref, shapes_like,
-                         remat=not orbit.store_period, save=True)(z)
+        out = period_map(make_step(th), steps, shapes, ref, shapes_like, remat=remat,
+                         save=True)(z)
         return out[0], out[3]
 
     const = jax.lax.stop_gradient(theta)
     frame = (rot_ref, like)
     weights = residual_weights(warm.phi.size, steps, z0.dtype)
     saved_like = jax.tree_util.tree_map(lambda a: jnp.zeros((shapes,) + a.shape, a.dtype), warm)
-    out = anderson(lambda z: phi(z, const, frame), z0, tol, orbit.max_iterations, orbit.memory,
-                   weights, fitted_components(warm.phi.size, z0.dtype), aux_like=saved_like)
+    out = anderson(lambda z: period(z, const, frame, remat=False), z0, tol,
+                   orbit.max_iterations, orbit.memory, weights,
+                   fitted_components(warm.phi.size, z0.dtype), aux_like=saved_like)
     out = jax.lax.stop_gradient(out)
     if orbit.error_check:
         def g(z):
