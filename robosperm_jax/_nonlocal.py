@@ -137,7 +137,8 @@ def stokeslet_matrix(x, y, eps):
     d = x[:, None, :] - y[None, :, :]
     r2 = jnp.sum(d * d, axis=-1)
     e2 = eps * eps
-    inv = 1.0 / (r2 + e2) ** 1.5
+    root = jnp.sqrt(r2 + e2)
+    inv = 1.0 / (root * root * root)  # (r^2 + eps^2)^-3/2: a sqrt, not pow (several x faster)
     eye = jnp.eye(3, dtype=x.dtype)
     m = ((r2 + 2 * e2) * inv)[:, :, None, None] * eye + d[:, :, :, None] * d[:, :, None, :] * inv[
         :, :, None, None]
@@ -379,15 +380,21 @@ def segment_stokeslet(x, start, tangent, length, eps):
     Delta = |d_perp|^2 + eps^2,
         8 pi int S = (J + eps^2 I0) I + d_perp d_perp^T I0 - (d_perp t^T + t d_perp^T) I1
                      + t t^T (J - Delta I0),
-    J = [asinh(u / sqrt(Delta))], I0 = [u / (Delta R)], I1 = [-1 / R] over the segment."""
+    J = [asinh(u / sqrt(Delta))], I0 = [u / (Delta R)], I1 = [-1 / R] over the segment.
+    J is one logarithm, asinh(u / sqrt(Delta)) = ln((u + R) / sqrt(Delta)): J = ln(A1 / A0),
+    A = u + R, written A = Delta / (R - u) where u < 0 (no cancellation; R > |u| as Delta > 0,
+    so both forms are positive and finite, their derivatives too)."""
     d = x - start
     b = d @ tangent
     perp = d - b * tangent
     delta = perp @ perp + eps * eps
-    root = jnp.sqrt(delta)
     u1, u0 = length - b, -b
     r1, r0 = jnp.sqrt(u1 * u1 + delta), jnp.sqrt(u0 * u0 + delta)
-    j = jnp.arcsinh(u1 / root) - jnp.arcsinh(u0 / root)
+
+    def shifted(u, r):  # u + R without cancellation
+        return jnp.where(u >= 0, u + r, delta / (r - u))
+
+    j = jnp.log(shifted(u1, r1) / shifted(u0, r0))
     i0 = (u1 / r1 - u0 / r0) / delta
     i1 = 1.0 / r0 - 1.0 / r1
     eye = jnp.eye(3, dtype=x.dtype)
@@ -469,7 +476,8 @@ def head_flow(modes: HeadModes, points):
     eps2 = 0.5 * (modes.eps_head**2 + modes.eps_tail**2)
     y, x = modes.points, points
     r2 = jnp.maximum(jnp.sum(x * x, 1)[:, None] + jnp.sum(y * y, 1)[None, :] - 2 * x @ y.T, 0)
-    b = jax.lax.rsqrt(r2 + eps2) ** 3 / (8 * jnp.pi)  # (K, nh)
+    root = jnp.sqrt(r2 + eps2)  # sqrt and a division: rsqrt and pow are slower on a CPU
+    b = 1.0 / (8 * jnp.pi * root * root * root)  # (K, nh)
     bm = b @ modes.moments
     bt = bm[:, :18].reshape(-1, 3, 6)
     b_yt = bm[:, 18:24]

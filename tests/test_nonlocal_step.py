@@ -38,11 +38,13 @@ def wave(n_nodes, amplitude=0.6):
 
 def test_the_segment_integral_is_the_line_integral():
     # Closed form against a 400-point Gauss-Legendre rule of the kernel itself, far, near (at
-    # a tenth of the blob from the line) and at the segment's own midpoint.
+    # a tenth of the blob from the line), at the segment's own midpoint, and behind its start
+    # and beyond its end (the logarithm's two forms, u >= 0 and u < 0, at both ends).
     rng = np.random.default_rng(0)
     nodes_, weights = np.polynomial.legendre.leggauss(400)
     eps = 0.01
-    for x in ([0.3, 0.2, -0.1], [0.05, 0.001, 0.0], [0.05, 0.0, 0.0]):
+    for x in ([0.3, 0.2, -0.1], [0.05, 0.001, 0.0], [0.05, 0.0, 0.0], [-0.04, 0.01, 0.0],
+              [0.13, -0.005, 0.002]):
         start, tangent, length = np.zeros(3), np.array([1.0, 0.0, 0.0]), 0.1
         rot = np.linalg.qr(rng.normal(size=(3, 3)))[0]  # any orientation
         x, start, tangent = rot @ np.array(x), rot @ start, rot @ tangent
