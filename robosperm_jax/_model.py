@@ -398,8 +398,7 @@ def nonlocal_resistance(s: Scaled, grid: Grid, phi):
     node_map = jnp.concatenate([jnp.asarray(lateral.reshape(n + 1, 3, 2 * n), dtype), rigid],
                                axis=2)
     link_map = (0.5 * (node_map[:-1] + node_map[1:])).reshape(3 * n, 2 * n + 6)
-    rigid_map = jnp.concatenate([jnp.zeros((6, 2 * n), dtype), jnp.eye(6, dtype=dtype)], 1)
-    return _nonlocal.rod_resistance(s.head_modes, p, link_map, rigid_map)
+    return _nonlocal.rod_resistance(s.head_modes, p, link_map)
 
 
 def _nonlocal_system(s, grid, elastic2, beta, phi_ex, hist_c, rhs_l, loads):

@@ -489,26 +489,27 @@ def head_flow(modes: HeadModes, points):
     return flow.reshape(-1, 6)
 
 
-def rod_resistance(modes: HeadModes, nodes_, link_map, rigid_map):
+def rod_resistance(modes: HeadModes, nodes_, link_map):
     """The robot's (D, D) dissipation matrix for nonlocal hydrodynamics, D = link_map's columns,
     and the (3, D) map from the unknowns to the force of the fluid on the tail.
 
     `nodes_` (M + 1, 3): the tail's polyline, junction first (the rod's nodes, or the beam's);
-    `link_map` (3M, D): the link midpoints' velocities per unit unknown; `rigid_map` (6, D):
-    the body's [V; Omega] per unit unknown. With G the links' mobility per unit link force
-    (`link_mobility`), K the head's flow at the midpoints (`head_flow`) and W = link_map - K
-    rigid_map, eliminating the head's mode amplitudes leaves the links' Schur complement
-    S = G - K R_h^-1 K^T, the link forces F = S^-1 W xi and
-        R = W^T S^-1 W + rigid_map^T R_h rigid_map
+    `link_map` (3M, D): the link midpoints' velocities per unit unknown, whose last six
+    unknowns are the body's [V; Omega] (the rod's and the beam's order). With G the links'
+    mobility per unit link force (`link_mobility`), K the head's flow at the midpoints
+    (`head_flow`) and W = link_map - K E^T, E^T = [0, I] the map to [V; Omega], eliminating
+    the head's mode amplitudes leaves the links' Schur complement S = G - K R_h^-1 K^T, the
+    link forces F = S^-1 W xi and
+        R = W^T S^-1 W + E R_h E^T
     (the tail's forces move the head by R_h^-1 K^T F: Faxen, module comment above)."""
     g, mid = link_mobility(nodes_, modes.eps_tail, modes.tail_profile)
     m = mid.shape[0]
     k = head_flow(modes, mid)  # (3M, 6)
     schur = g - k @ modes.mobility @ k.T
-    w = link_map - k @ rigid_map
+    w = link_map.at[:, -6:].add(-k)
     factor = jnp.linalg.cholesky(schur)
     half = jax.scipy.linalg.solve_triangular(factor, w, lower=True)  # L^-1 W
-    resist = half.T @ half + rigid_map.T @ modes.resistance @ rigid_map
+    resist = (half.T @ half).at[-6:, -6:].add(modes.resistance)
     # The fluid's force on the tail, -sum_k F_k with F = S^-1 W xi = L^-T (L^-1 W) xi.
     total = jnp.sum(jnp.eye(3 * m, dtype=w.dtype).reshape(m, 3, 3 * m), axis=0)  # (3, 3M)
     on_tail = -jax.scipy.linalg.solve_triangular(factor, total.T, lower=True).T @ half

@@ -231,14 +231,11 @@ def nonlocal_resistance(s, psi):
     which the midpoint collocation does not see); with the (3, 2M + 6) map to the fluid's
     force on the tail, the midpoints and the tangent Jacobians."""
     m = psi.shape[0]
-    dtype = psi.dtype
     t = tangents(psi)
     jac = tangent_jacobian(psi)
     p = nodes(psi)
     mid = p[:-1] + 0.5 * t / m
-    rigid_map = jnp.concatenate([jnp.zeros((6, 2 * m), dtype), jnp.eye(6, dtype=dtype)], 1)
-    full, on_tail = _nonlocal.rod_resistance(s.head_modes, p, midpoint_map(psi, mid, jac),
-                                             rigid_map)
+    full, on_tail = _nonlocal.rod_resistance(s.head_modes, p, midpoint_map(psi, mid, jac))
     rot_pp, rot_op, rot_oo = _rotation_terms(s, t, jac)
     full = full.at[:2 * m, :2 * m].add(rot_pp).at[2 * m + 3:, :2 * m].add(rot_op)
     full = full.at[:2 * m, 2 * m + 3:].add(rot_op.T).at[2 * m + 3:, 2 * m + 3:].add(rot_oo)
