@@ -7,6 +7,8 @@ head at `Nonlocal().head_points` points; the rod and the beam, each under RFT an
 - **step**: seconds per simulation-step, from jitted `Transient()` runs of 20 and 4 cycles
   (their difference: the set-up, the head's operator and the averaged cycles cancel), one
   point and 16 vmapped points, best of `--repeats`;
+- **the beam's floor**: its nonlocal step with `link_mobility`, `head_flow` or both replaced
+  by constants (`beam_floor`), which shows what the rest of that step costs;
 - **gradient**: planar, 1 Pa s, 1 Hz; the jitted forward `rsj.mean_speed` and its
   `jax.value_and_grad` with respect to (tail_length, youngs_modulus, frequency), best of
   `--repeats` (calls interleaved), their ratio and XLA's memory plan of each;
@@ -18,7 +20,9 @@ Run: `.venv/bin/python benchmarks/bench_nonlocal.py [--repeats 5] [--frequencies
 """
 
 import argparse
+import contextlib
 import time
+from unittest import mock
 
 import jax
 
@@ -29,6 +33,7 @@ import numpy as np  # noqa: E402
 from bench_gradient import best_times, planned_bytes  # noqa: E402
 
 import robosperm_jax as rsj  # noqa: E402
+from robosperm_jax import _nonlocal  # noqa: E402
 from robosperm_jax._simulate import orbit_warmup  # noqa: E402
 
 MODELS = {  # name: (SimConfig keywords, the name of the same tail under RFT)
@@ -88,6 +93,55 @@ def _transient_program(config, cycles, batch):
     return jax.jit(jax.vmap(one)).lower(freqs).compile(), freqs
 
 
+def _per_step(model, batch, repeats):
+    """Seconds per simulation-step of `model` (SimConfig keywords) at `batch` vmapped points:
+    the difference of the `STEP_CYCLES` runs, best of `repeats`, compiled afresh."""
+    jax.clear_caches()
+    (long, freqs), (short, _) = (_transient_program(model, n, batch) for n in STEP_CYCLES)
+    (t_long, _), (t_short, _) = best_times([long, short], (freqs,), repeats)
+    steps = rsj.SimConfig().steps_per_cycle
+    return (t_long - t_short) / ((STEP_CYCLES[0] - STEP_CYCLES[1]) * steps * batch)
+
+
+def beam_floor(repeats):
+    """The beam's nonlocal step with its two flow evaluations made free: `link_mobility` and
+    `head_flow` replaced by constants of the right shape (the straight tail's, the default
+    robot's head), computed once before tracing. What is left is the rest of the step: the
+    Schur complement's and the step's dense factorisations and products."""
+    model, rft = MODELS["beam, nonlocal"][0], MODELS["beam, RFT"][0]
+    n = rsj.SimConfig().n_nodes
+    head = _nonlocal.head_modes(rsj.Robot(), jnp.float64, rsj.Nonlocal().head_points)
+    straight = np.stack([-np.linspace(0.0, 1.0, n), np.zeros(n), np.zeros(n)], axis=1)
+    links = [np.asarray(a) for a in _nonlocal.link_mobility(jnp.asarray(straight),
+                                                            head.eps_tail, "spheroidal")]
+    flow = np.asarray(_nonlocal.head_flow(head, jnp.asarray(links[1])))
+
+    def free_links(nodes_, eps, profile):  # constants, tied to the input so that shapes check
+        return links[0] + 0 * nodes_[0, 0], links[1] + 0 * nodes_[1:]
+
+    def free_head_flow(modes, points):
+        return flow + 0 * points[0, 0]
+
+    print(f"Where the beam's nonlocal step goes: the step (one point, as above) with its flow "
+          f"evaluations replaced by constants, best of {repeats}.")
+    print()
+    print("| beam step | per step | / the beam's RFT step |")
+    print("|---|---:|---:|")
+    base = _per_step(rft, 1, repeats)
+    variants = {"RFT": {}, "nonlocal": {},
+                "nonlocal, link_mobility free": {"link_mobility": free_links},
+                "nonlocal, head_flow free": {"head_flow": free_head_flow},
+                "nonlocal, both free": {"link_mobility": free_links,
+                                        "head_flow": free_head_flow}}
+    for name, patches in variants.items():
+        with contextlib.ExitStack() as stack:
+            for attr, fn in patches.items():
+                stack.enter_context(mock.patch.object(_nonlocal, attr, fn))
+            cost = base if name == "RFT" else _per_step(model, 1, repeats)
+        print(f"| {name} | {cost * 1e6:.0f} us | {cost / base:.1f} |", flush=True)
+    print()
+
+
 def step_cost(repeats):
     steps = rsj.SimConfig().steps_per_cycle
     print(f"Step: seconds per simulation-step, the difference of Transient() runs of "
@@ -99,13 +153,8 @@ def step_cost(repeats):
     print("|---|---:|---:|---:|---:|")
     costs = {}
     for name, (model, rft) in MODELS.items():
-        jax.clear_caches()
         for batch in (1, 16):
-            (long, freqs), (short, _) = (_transient_program(model, n, batch)
-                                         for n in STEP_CYCLES)
-            (t_long, _), (t_short, _) = best_times([long, short], (freqs,), repeats)
-            cycles = STEP_CYCLES[0] - STEP_CYCLES[1]
-            costs[name, batch] = (t_long - t_short) / (cycles * steps * batch)
+            costs[name, batch] = _per_step(model, batch, repeats)
         print(f"| {name} | {costs[name, 1] * 1e6:.0f} us | "
               f"{costs[name, 1] / costs[rft, 1]:.1f} | {costs[name, 16] * 1e6:.0f} us | "
               f"{costs[name, 16] / costs[rft, 16]:.1f} |", flush=True)
@@ -161,6 +210,7 @@ def main():
           f"tail_profile={rsj.Nonlocal().tail_profile!r}).")
     print()
     step_cost(args.repeats)
+    beam_floor(args.repeats)
     gradient(args.repeats)
     grid(args.frequencies)
 
