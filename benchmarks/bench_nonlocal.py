@@ -128,7 +128,8 @@ def beam_floor(repeats):
     print("| beam step | per step | / the beam's RFT step |")
     print("|---|---:|---:|")
     base = _per_step(rft, 1, repeats)
-    variants = {"RFT": {}, "nonlocal": {},
+    print(f"| RFT | {base * 1e6:.0f} us | 1.0 |", flush=True)
+    variants = {"nonlocal": {},
                 "nonlocal, link_mobility free": {"link_mobility": free_links},
                 "nonlocal, head_flow free": {"head_flow": free_head_flow},
                 "nonlocal, both free": {"link_mobility": free_links,
@@ -137,7 +138,7 @@ def beam_floor(repeats):
         with contextlib.ExitStack() as stack:
             for attr, fn in patches.items():
                 stack.enter_context(mock.patch.object(_nonlocal, attr, fn))
-            cost = base if name == "RFT" else _per_step(model, 1, repeats)
+            cost = _per_step(model, 1, repeats)
         print(f"| {name} | {cost * 1e6:.0f} us | {cost / base:.1f} |", flush=True)
     print()
 
