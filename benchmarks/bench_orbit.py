@@ -4,8 +4,10 @@ Single points (default robot, SimConfig() at 24 nodes and 128 steps per cycle, f
 forward `rsj.mean_speed` and its `jax.value_and_grad` over (tail length, Young's modulus,
 frequency), with the engine (`PeriodicOrbit()`, the default) and with the physics-chosen
 transient (`Transient()`, `rsj.transient_cycles`), timed in the same run after compilation
-(median of `--repeats`). Printed: times, ratios, the engine's periods (warm-up + solve), and
-the two speeds' relative difference.
+(median of `--repeats`). Printed: times, ratios, the engine's periods (warm-up + the solve's
+periods at the run's steps; from rest the warm-up and a first solve run at a quarter of the
+steps, `PeriodicOrbit.coarse`, whose periods are not counted), and the two speeds' relative
+difference.
 
 `--grid` also runs `rsj.sweep` over the benchmark grid of `bench_throughput.py` (2 modes x 4
 viscosities x 64 frequencies) with each point's own state: the engine with its error control
@@ -23,6 +25,7 @@ Run: `.venv/bin/python benchmarks/bench_orbit.py [--grid | --grid-only] [--repea
 """
 
 import argparse
+import dataclasses
 import json
 import platform
 import statistics
@@ -59,8 +62,8 @@ def _timed(fn, args, repeats):
 
 
 def single_points(repeats):
-    print("| mode | mu (Pa s) | f (Hz) | engine periods | forward engine | forward transient "
-          "(cycles) | speedup | grad engine | grad / forward | grad transient | "
+    print("| mode | mu (Pa s) | f (Hz) | engine periods (warm-up + solve) | forward engine | "
+          "forward transient (cycles) | speedup | grad engine | grad / forward | grad transient | "
           "speed difference | forward with error control (resolution, bound) |")
     print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for mode, (mu, f) in [(m, p) for p in POINTS for m in FIELDS]:
@@ -87,11 +90,14 @@ def single_points(repeats):
                              grad=_timed(grad, (logp,), max(1, repeats // 2)),
                              u=float(fwd(logp)), n_tr=n_tr)
             if name == "orbit":
-                r = rsj.simulate(rsj.Robot(), fluid, FIELDS[mode](frequency=f), cfg,
-                                 throw=False)
+                # the run the timings are of: no error control (the traced parameters have
+                # none), so the concrete run is told so
+                r = rsj.simulate(rsj.Robot(), fluid, FIELDS[mode](frequency=f),
+                                 dataclasses.replace(cfg, accuracy=None), throw=False)
                 # the solve's last period is the first reported one: any further ones follow
-                out[name]["periods"] = (n_tr + int(r.orbit_iterations)
-                                        + cfg.averaged_cycles(True) - 1)
+                more = cfg.averaged_cycles(True) - 1
+                out[name]["periods"] = (f"{n_tr} + {int(r.orbit_iterations)}"
+                                        + (f" + {more}" if more else ""))
                 out[name]["status"] = r.status_name
         field = FIELDS[mode](frequency=f)
         controlled = rsj.simulate(rsj.Robot(), fluid, field, throw=False)  # compiles

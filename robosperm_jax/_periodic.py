@@ -26,8 +26,10 @@ Unknowns are scaled so that one tolerance fits them all: positions and angles in
 and radians, the BDF increments as rates per period (increment x steps per cycle).
 
 Solver: Anderson acceleration (type II, Walker & Ni 2011) of Phi after a short warm-up from
-rest. The period map is strongly contracting except for a few slow modes (the magnetic
-alignment: multiplier ~0.9 per period at 5 Pa s), which Anderson's least-squares
+rest (both first at a quarter of the steps, `PeriodicOrbit.coarse`: the coarse scheme's
+orbit is the start of the solve at the configured steps). The period map is strongly
+contracting except for a few slow modes (the magnetic alignment: multiplier ~0.9 per period
+at 5 Pa s), which Anderson's least-squares
 extrapolation removes in a handful of periods where plain iteration (the transient) needs
 hundreds (measured against Newton-GMRES, which cost 174 period-equivalents at planar 5 Pa s,
 4 Hz where Anderson took 27 with its warm-up, and diverged at helical 10 Pa s, 8 Hz). Its
@@ -94,6 +96,19 @@ class PeriodicOrbit(eqx.Module):
       passes float32's slowly aligning points, within 1 % of float64).
     - `max_iterations`: periods of Anderson iteration before the status says `not_converged`.
       Default 60.
+    - `coarse`: the warm-up and a first solve run at 1 / `coarse` of the steps per cycle
+      (`coarse_start`), and the solve at the configured resolution starts from that coarser
+      scheme's orbit: the warm-up and most of the alignment then cost a quarter (at the
+      default 4). Only from rest, where the coarser scheme keeps at least
+      `MIN_COARSE_STEPS` steps per cycle and the factor divides the steps; 1 turns it off.
+      The coarse warm-up is plain iterations inside the coarse solve's loop (one compiled
+      copy of the coarse period, so that the program compiles no slower than without the
+      stage). Where the coarse stage ends non-finite, the solve at the configured steps
+      starts from rest with the whole warm-up as plain iterations inside it. The reported
+      orbit is the configured scheme's either way: the coarse stage only chooses its start.
+      Measured over twelve points (`_simulate.coarse_start`).
+    - `coarse_tol`: the coarse solve's residual (scaled units), at least `tolerance`.
+      Default 1e-5: the coarse orbit is only a start, and is itself O(dt^2) from the fine one.
     - `memory`: Anderson's history length. Default 6.
     - `gmres_tol`, `gmres_restart`, `gmres_maxiter`: the implicit gradient's Krylov solve
       (relative tolerance, Krylov size, restarts). Defaults 1e-8, 20, 3.
@@ -124,6 +139,8 @@ class PeriodicOrbit(eqx.Module):
     warmup_decay: float = eqx.field(default=0.5, static=True)
     tol: float = eqx.field(default=1e-8, static=True)
     max_iterations: int = eqx.field(default=60, static=True)
+    coarse: int = eqx.field(default=4, static=True)
+    coarse_tol: float = eqx.field(default=1e-5, static=True)
     memory: int = eqx.field(default=6, static=True)
     gmres_tol: float = eqx.field(default=1e-8, static=True)
     gmres_restart: int = eqx.field(default=20, static=True)
@@ -136,6 +153,14 @@ class PeriodicOrbit(eqx.Module):
     def tolerance(self, dtype):
         """The residual at which the solve stops (`tol`, at least the float32 floor)."""
         return max(self.tol, FLOAT32_FLOOR) if jnp.dtype(dtype) == jnp.float32 else self.tol
+
+    def coarse_steps(self, steps):
+        """Steps per cycle of the coarse stage at `steps` (`coarse`), or None where it has
+        none: `coarse` <= 1, not a divisor of `steps`, or fewer than `MIN_COARSE_STEPS`
+        steps left."""
+        if self.coarse <= 1 or steps % self.coarse or steps // self.coarse < MIN_COARSE_STEPS:
+            return None
+        return steps // self.coarse
 
     def error_limit(self, dtype):
         """The largest orbit error bound that counts as found (`max_error`; its default
@@ -173,6 +198,9 @@ FLOAT32_FLOOR = 3e-4
 MAX_ERROR = 2e-2
 FLOAT32_MAX_ERROR = 1.0
 FLOAT32_ACCEPT = 1e-3
+# The fewest steps per cycle of `PeriodicOrbit.coarse`'s stage: at 16 the coarse solve at the
+# paper's robot (planar, 1 Pa s, 1 Hz) took 38 periods, at 32 three.
+MIN_COARSE_STEPS = 32
 # Tangent passes of the amplification's estimate (`amplification`): with 12, a spectrum with
 # several moderately slow multipliers (0.95, 0.9, 0.8 beside the slow one) was estimated 5-100
 # times too low; 24 recovered it (tests/test_periodic.py).
@@ -352,7 +380,8 @@ def amplification(tangent, weights, steps=ARNOLDI_STEPS):
     return 1.0 / sigma[-1]
 
 
-def anderson(g, z0, tol, max_iterations, memory, weights=None, fit=None, aux_like=None):
+def anderson(g, z0, tol, max_iterations, memory, weights=None, fit=None, aux_like=None,
+             plain=0):
     """Type-II Anderson acceleration of z -> g(z) (Walker & Ni 2011) with mixing 1: the next
     iterate is the combination of the last `memory` images whose residuals best cancel in the
     least-squares sense, over the components where `fit` (default all) is 1 (0: left out of
@@ -360,31 +389,36 @@ def anderson(g, z0, tol, max_iterations, memory, weights=None, fit=None, aux_lik
     a non-finite residual, or `max_iterations` evaluations; under `vmap` each point stops on
     its own (the loop's batched predicate freezes converged points). With `aux_like` (a
     pytree of arrays, the initial value) g returns (g(z), aux), and the result carries the
-    aux of the last evaluation, the one at the returned z."""
+    aux of the last evaluation, the one at the returned z. The first `plain` evaluations (may
+    be traced) are plain iterations z -> g(z), a warm-up that shares the loop's one copy of g:
+    they are not in the history, and `iterations` counts the evaluations after them."""
     d = z0.shape[0]
     dtype = z0.dtype
     weights = jnp.ones(d, dtype) if weights is None else weights
     fit = jnp.ones(d, dtype) if fit is None else fit
     big = jnp.asarray(jnp.finfo(dtype).max, dtype)  # "not evaluated yet" (finite)
 
+    plain = jnp.asarray(plain, jnp.int32)
+
     def cond(c):
         k, _, _, _, _, _, res, _, _ = c
-        return (k < max_iterations) & (res > tol) & jnp.isfinite(res)
+        return (k < max_iterations + plain) & (res > tol) & jnp.isfinite(res)
 
     def body(c):
         k, z, f_old, g_old, df, dg, _, _, _ = c
         gz, aux = g(z) if aux_like is not None else (g(z), None)
         f = gz - z
         res = jnp.max(jnp.abs(weights * f))
-        slot = (k - 1) % memory
-        fill = k > 0
+        j = k - plain  # Anderson's own evaluations (negative: the warm-up's)
+        slot = (j - 1) % memory
+        fill = j > 0
         df = jnp.where(fill, df.at[slot].set(f - f_old), df)
         dg = jnp.where(fill, dg.at[slot].set(gz - g_old), dg)
         # min |fit (f - df^T gamma)| over the filled columns (the empty ones are zero
         # rows).
         gamma = jnp.linalg.lstsq((fit * df).T, fit * f)[0]
         z_next = gz - dg.T @ gamma
-        z_next = jnp.where(jnp.all(jnp.isfinite(z_next)), z_next, gz)
+        z_next = jnp.where(jnp.all(jnp.isfinite(z_next)) & (j >= 0), z_next, gz)
         done = ~(res > tol)
         return (k + 1, jnp.where(done, z, z_next), f, gz, df, dg, res, z, aux)
 
@@ -392,7 +426,7 @@ def anderson(g, z0, tol, max_iterations, memory, weights=None, fit=None, aux_lik
     init = (jnp.asarray(0, jnp.int32), z0, jnp.zeros(d, dtype), jnp.zeros(d, dtype), zeros,
             zeros, big, z0, aux_like)
     k, _, _, _, _, _, res, z_eval, aux = jax.lax.while_loop(cond, body, init)
-    return AndersonResult(z=z_eval, residual=res, iterations=k,
+    return AndersonResult(z=z_eval, residual=res, iterations=jnp.maximum(k - plain, 0),
                           amplification=jnp.asarray(jnp.nan, dtype), aux=aux)
 
 
@@ -505,12 +539,13 @@ def attach_implicit_gradient(period, orbit, z_star, theta, frame, saved):
     return fn(stop(z_star), theta, stop(frame), stop(saved))
 
 
-def solve_orbit(make_step, theta, warm_state, steps, shapes, orbit: PeriodicOrbit):
+def solve_orbit(make_step, theta, warm_state, steps, shapes, orbit: PeriodicOrbit, plain=0):
     """The periodic state from `warm_state` (the end of the warm-up, at the field's phase 0).
 
     `make_step(theta)` builds the BDF step from the parameters `theta` (a pytree). Anderson
     runs on stop-gradient parameters (its loop is never differentiated); the solution then
     carries the implicit function theorem's derivatives (`attach_implicit_gradient`).
+    `plain`: periods of plain iteration first (a warm-up inside the solve, `anderson`).
     Returns (start state of the periodic orbit (canonical, junction at 0), the states after
     each of the `shapes` blocks of one period from it (as `scan_steps` saves them), the
     solver's `AndersonResult` (not differentiated; its `amplification` NaN unless
@@ -535,7 +570,8 @@ def solve_orbit(make_step, theta, warm_state, steps, shapes, orbit: PeriodicOrbi
     saved_like = jax.tree_util.tree_map(lambda a: jnp.zeros((shapes,) + a.shape, a.dtype), warm)
     out = anderson(lambda z: period(z, const, frame, remat=False), z0, tol,
                    orbit.max_iterations, orbit.memory, weights,
-                   fitted_components(warm.phi.size, z0.dtype), aux_like=saved_like)
+                   fitted_components(warm.phi.size, z0.dtype), aux_like=saved_like,
+                   plain=plain)
     out = jax.lax.stop_gradient(out)
     if orbit.error_check:
         def g(z):
@@ -550,3 +586,28 @@ def solve_orbit(make_step, theta, warm_state, steps, shapes, orbit: PeriodicOrbi
         out = eqx.tree_at(lambda o: o.amplification, out, amp)
     z_star, saved = attach_implicit_gradient(period, orbit, out.z, theta, frame, out.aux)
     return unpack(z_star, rot_ref, steps, like), saved, out, rot_ref
+
+
+def coarse_orbit(step, rest, steps, shapes, orbit, warmup):
+    """The orbit of a coarser scheme (`step` at `steps` steps per cycle) from `rest`, its
+    `warmup` periods (may be traced) plain iterations inside the solve (`anderson`'s `plain`,
+    one compiled copy of the period), to `PeriodicOrbit.coarse_tol`, without derivatives:
+    (its start state, canonical, junction at 0; whether the solve ended finite). A start for
+    the solve at the configured resolution (`PeriodicOrbit.coarse`), not a result: a solve
+    that stops at `max_iterations` still returns its last iterate. From rest the period map
+    starts at full order on a history at rest (the robot held before t = 0)."""
+    rest = jax.lax.stop_gradient(rest)
+    rot_ref = rest.rot
+    z0 = pack(rest, rot_ref, steps)
+    n = rest.phi.size
+
+    def g(z):
+        return period_map(step, steps, shapes, rot_ref, rest)(z)[0]
+
+    tol = max(orbit.coarse_tol, orbit.tolerance(z0.dtype))
+    out = anderson(g, z0, tol, orbit.max_iterations, orbit.memory,
+                   residual_weights(n, steps, z0.dtype), fitted_components(n, z0.dtype),
+                   plain=warmup)
+    finite = jnp.all(jnp.isfinite(out.z)) & jnp.isfinite(out.residual)
+    z = jnp.where(finite, out.z, z0)
+    return jax.lax.stop_gradient(unpack(z, rot_ref, steps, rest)), finite

@@ -335,8 +335,33 @@ def uses_orbit(field, config):
     return config.orbit and not isinstance(field, SwitchingField)
 
 
+def coarse_start(make_coarse, theta, rest, config, coarse, n_transient):
+    """The engine's start from rest with `PeriodicOrbit.coarse`: the warm-up and a first
+    solve at `coarse` steps per cycle (`_periodic.coarse_orbit`), carried to `config`'s steps
+    (`_accuracy.regrid`). Returns (that start, the periods of plain iteration the solve at
+    `config`'s steps is to begin with: 0, or where the coarse stage ended non-finite
+    `n_transient` from `rest`, the warm-up it would have had without it, inside its solve).
+
+    Measured at twelve points (planar and helical; 1 Pa s 1 Hz, 5 Pa s 4 and 8 Hz, 10 Pa s 6
+    and 8 Hz, 1 Pa s 8 Hz, 0.1 Pa s 8 Hz; the default robot and resolution): the solves at 128
+    steps took 91 periods in all after a coarse stage at 32 steps (1e-5), against 176 after
+    the warm-up at 128; at 64 steps 79, at 16 steps the coarse solve itself took up to 38
+    periods (`MIN_COARSE_STEPS`). A coarse tolerance of 1e-3 left 103."""
+    ccfg = _accuracy.at_resolution(config, config.n_nodes, coarse)
+    shapes = ccfg.shapes_per_cycle
+    cstate, finite = _periodic.coarse_orbit(make_coarse(theta, ccfg),
+                                            _accuracy.regrid(rest, config, ccfg), coarse,
+                                            shapes, config.steady_state, n_transient)
+
+    def pick(a, b):
+        return jnp.where(finite, a, b)
+
+    state = jax.tree_util.tree_map(pick, _accuracy.regrid(cstate, ccfg, config), rest)
+    return state, jnp.where(finite, 0, jnp.asarray(n_transient, jnp.int32))
+
+
 def steady_run(step, state, config, n_transient, field, make_step=None, theta=None,
-               start=None):
+               start=None, make_coarse=None):
     """The warm-up or transient, then the averaged cycles: `scan_run`, or with the engine
     (`uses_orbit`) the warm-up, the periodic orbit's solve and its cycles.
 
@@ -345,7 +370,9 @@ def steady_run(step, state, config, n_transient, field, make_step=None, theta=No
     `residual`, `iterations`, `converged`, the error bound `error` (NaN where not estimated,
     `PeriodicOrbit.error_check`) and whether it is within `max_error` (`precise`), and the
     `roll` angle per period (rad).
-    `make_step(theta)`: builds `step` from the parameters `theta` (`_periodic.solve_orbit`).
+    `make_step(theta)`: builds `step` from the parameters `theta` (`_periodic.solve_orbit`);
+    `make_coarse(theta, config)` the step at another resolution, for the coarse stage of a
+    start from rest (`coarse_start`; None: no coarse stage).
     With the engine, `n_transient` (the warm-up) may be traced (`warm_up`)."""
     if not uses_orbit(field, config):
         monitor, saved = scan_run(step, state, config, n_transient)
@@ -354,17 +381,25 @@ def steady_run(step, state, config, n_transient, field, make_step=None, theta=No
     inner = config.steps_per_cycle // config.shapes_per_cycle
     steps, shapes = config.steps_per_cycle, config.shapes_per_cycle
     monitor = _no_monitor(state)
+    plain = 0
     if start is not None:
         state = jax.tree_util.tree_map(lambda a, b: jnp.asarray(a, b.dtype), start, state)
     elif not (isinstance(n_transient, int) and n_transient == 0):
         # The warm-up only starts the solve (its end is not differentiated): its step is built
         # from the parameters without their derivatives.
-        fixed = make_step(jax.tree_util.tree_map(jax.lax.stop_gradient, theta))
-        state, monitor = warm_up(fixed, state, n_transient, shapes, inner)
+        fixed = jax.tree_util.tree_map(jax.lax.stop_gradient, theta)
+        coarse = None if make_coarse is None else orbit.coarse_steps(steps)
+        if coarse is None:
+            state, monitor = warm_up(make_step(fixed), state, n_transient, shapes, inner)
+        else:
+            # No warm-up monitor: a coarse stage that runs away is not the run's failure;
+            # the reported period's own checks judge the run (`_status_checks`).
+            state, plain = coarse_start(make_coarse, fixed, state, config, coarse,
+                                        n_transient)
     # The first reported period comes with the solve, from the linearisation its implicit
     # gradient makes anyway (`_periodic.solve_orbit`); any further ones are integrated on.
     start, saved, sol, rot_ref = _periodic.solve_orbit(make_step, theta, state, steps, shapes,
-                                                       orbit)
+                                                       orbit, plain)
     more = config.averaged_cycles(True) - 1
     if more > 0:
         # Step indices from a period on: every step is full order, the field's phase from 0.
@@ -465,7 +500,8 @@ def _run_program(robot, fluid, field, config, n_transient, full=True, start=None
     n = config.n_nodes - 1
     monitor, saved, orbit = steady_run(
         step, initial_state(field, n, dtype), config, n_transient, field,
-        lambda th: tail_setup(*th, config, dtype)[2], (robot, fluid, field), start)
+        lambda th: tail_setup(*th, config, dtype)[2], (robot, fluid, field), start,
+        make_coarse=lambda th, cfg: tail_setup(*th, cfg, dtype)[2])
     orbit_state = jax.tree_util.tree_map(lambda a: jax.lax.stop_gradient(a[0]), saved)
     n_cycles = config.averaged_cycles(orbit is not None)
     n_save = n_cycles * config.shapes_per_cycle

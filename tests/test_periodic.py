@@ -309,6 +309,62 @@ def test_a_forward_run_reports_the_period_its_solve_ended_on():
     assert 0 < float(res.orbit_residual) <= cfg.steady_state.tol
 
 
+@pytest.mark.parametrize("mode,tail_model", [("planar", "small_deflection"),
+                                             ("helical", "rod")])
+def test_a_coarse_start_reaches_the_same_orbit_in_fewer_periods(mode, tail_model):
+    """`PeriodicOrbit.coarse`: the warm-up and a first solve at a quarter of the steps only
+    choose the start; the orbit is the configured scheme's, the same as without the coarse
+    stage to the solve's tolerance, and at slow alignment (5 Pa s, 4 Hz) its solve at the
+    configured steps takes fewer periods than after the full-resolution warm-up."""
+    robot, fluid, field = _case(mode, 5.0, 4.0)
+    base = dict(BASE, steps_per_cycle=128, shapes_per_cycle=32, tail_model=tail_model,
+                n_transient=8)
+    runs = [rsj.simulate(robot, fluid, field, rsj.SimConfig(
+        **base, steady_state=rsj.PeriodicOrbit(tol=1e-11, coarse=c))) for c in (1, 4)]
+    assert [r.status_name for r in runs] == ["ok", "ok"]
+    assert float(runs[1].orbit_residual) <= 1e-11
+    np.testing.assert_allclose(float(runs[1].mean_speed), float(runs[0].mean_speed),
+                               rtol=1e-9)
+    # The lab-frame geometry (the body frame may come back rolled about the head axis, the
+    # symmetry the orbit is taken modulo).
+    np.testing.assert_allclose(np.asarray(runs[1].tail_lab()), np.asarray(runs[0].tail_lab()),
+                               rtol=0, atol=1e-9 * float(robot.tail_length))
+    assert int(runs[1].orbit_iterations) < int(runs[0].orbit_iterations)
+
+
+def test_a_coarse_stage_that_fails_falls_back_to_the_full_warm_up():
+    """Where the coarse stage ends non-finite (here a coarse step that returns NaN), the solve
+    at the configured steps starts from rest with the whole warm-up as plain iterations, and
+    reaches the orbit the run has without a coarse stage."""
+    from robosperm_jax._simulate import coarse_start
+
+    robot, fluid, field = _case("planar", 1.0, 1.0)
+    cfg = rsj.SimConfig(**dict(BASE, steps_per_cycle=128, shapes_per_cycle=32),
+                        accuracy=None)
+    theta = (robot, fluid, field)
+
+    def broken(th, c):
+        good = tail_setup(*th, c, jnp.float64)[2]
+        return lambda st, k: jax.tree_util.tree_map(lambda a: a * jnp.nan, good(st, k))
+
+    rest = initial_state(field, cfg.n_nodes - 1, jnp.float64)
+    start, plain = jax.jit(lambda: coarse_start(broken, theta, rest, cfg, 32, 3))()
+    assert int(plain) == 3
+    np.testing.assert_array_equal(np.asarray(start.phi), np.asarray(rest.phi))
+    np.testing.assert_array_equal(np.asarray(start.rot), np.asarray(rest.rot))
+    # The warm-up inside the solve: the same orbit as after the warm-up's own loop.
+    make = lambda th: tail_setup(*th, cfg, jnp.float64)[2]  # noqa: E731
+    orbit = rsj.PeriodicOrbit(tol=1e-11)
+    inside = _periodic.solve_orbit(make, theta, rest, 128, 32, orbit, plain=3)
+    assert 0 < int(inside[2].iterations) < 60 and float(inside[2].residual) <= 1e-11
+    from robosperm_jax._simulate import warm_up
+    warm, _ = warm_up(make(theta), rest, 3, 32, 4)
+    outside = _periodic.solve_orbit(make, theta, warm, 128, 32, orbit)
+    # (modulo the roll about the head axis: the body-frame shape's size per link)
+    np.testing.assert_allclose(np.linalg.norm(inside[0].phi, axis=-1),
+                               np.linalg.norm(outside[0].phi, axis=-1), rtol=0, atol=1e-9)
+
+
 def test_one_compiled_program_serves_every_warmup_length():
     # The warm-up is a loop whose length is an argument, not a compile key: runs that differ
     # only in it share one program, and each reports its own warm-up and its own time.
