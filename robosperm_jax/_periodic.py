@@ -97,8 +97,8 @@ class PeriodicOrbit(eqx.Module):
     - `max_iterations`: periods of Anderson iteration before the status says `not_converged`.
       Default 60.
     - `coarse`: the warm-up and a first solve run at 1 / `coarse` of the steps per cycle
-      (`coarse_start`), and the solve at the configured resolution starts from that coarser
-      scheme's orbit: the warm-up and most of the alignment then cost a quarter (at the
+      (`_simulate.coarse_start`), and the solve at the configured resolution starts from
+      that coarser scheme's orbit: the warm-up and most of the alignment then cost a quarter (at the
       default 4). Only from rest, where the coarser scheme keeps at least
       `MIN_COARSE_STEPS` steps per cycle and the factor divides the steps; 1 turns it off.
       The coarse warm-up is plain iterations inside the coarse solve's loop (one compiled
@@ -106,7 +106,10 @@ class PeriodicOrbit(eqx.Module):
       stage). Where the coarse stage ends non-finite, the solve at the configured steps
       starts from rest with the whole warm-up as plain iterations inside it. The reported
       orbit is the configured scheme's either way: the coarse stage only chooses its start.
-      Measured over twelve points (`_simulate.coarse_start`).
+      A run that diverges there is `diverged` as before, but the warm-up has no deflection
+      monitor of its own: its failure time falls after the warm-up's periods (a failure at a
+      moment of time is a `Transient` run's to locate). Measured over twelve points
+      (`_simulate.coarse_start`).
     - `coarse_tol`: the coarse solve's residual (scaled units), at least `tolerance`.
       Default 1e-5: the coarse orbit is only a start, and is itself O(dt^2) from the fine one.
     - `memory`: Anderson's history length. Default 6.
