@@ -542,6 +542,15 @@ def attach_implicit_gradient(period, orbit, z_star, theta, frame, saved):
     return fn(stop(z_star), theta, stop(frame), stop(saved))
 
 
+def _anderson_orbit(g, z0, n, steps, tol, orbit, plain=0, aux_like=None):
+    """`anderson` on the packed unknowns `z0` of a tail with `n` lateral unknowns at `steps`
+    steps per cycle: the engine's residual weights and fitted components, `orbit`'s budget
+    and memory."""
+    return anderson(g, z0, tol, orbit.max_iterations, orbit.memory,
+                    residual_weights(n, steps, z0.dtype), fitted_components(n, z0.dtype),
+                    aux_like=aux_like, plain=plain)
+
+
 def solve_orbit(make_step, theta, warm_state, steps, shapes, orbit: PeriodicOrbit, plain=0):
     """The periodic state from `warm_state` (the end of the warm-up, at the field's phase 0).
 
@@ -569,12 +578,9 @@ def solve_orbit(make_step, theta, warm_state, steps, shapes, orbit: PeriodicOrbi
 
     const = jax.lax.stop_gradient(theta)
     frame = (rot_ref, like)
-    weights = residual_weights(warm.phi.size, steps, z0.dtype)
     saved_like = jax.tree_util.tree_map(lambda a: jnp.zeros((shapes,) + a.shape, a.dtype), warm)
-    out = anderson(lambda z: period(z, const, frame, remat=False), z0, tol,
-                   orbit.max_iterations, orbit.memory, weights,
-                   fitted_components(warm.phi.size, z0.dtype), aux_like=saved_like,
-                   plain=plain)
+    out = _anderson_orbit(lambda z: period(z, const, frame, remat=False), z0,
+                          warm.phi.size, steps, tol, orbit, plain, saved_like)
     out = jax.lax.stop_gradient(out)
     if orbit.error_check:
         def g(z):
@@ -585,6 +591,7 @@ def solve_orbit(make_step, theta, warm_state, steps, shapes, orbit: PeriodicOrbi
         else:
             def tangent(v):
                 return jax.jvp(g, (out.z,), (v,))[1]
+        weights = residual_weights(warm.phi.size, steps, z0.dtype)
         amp = jax.lax.stop_gradient(amplification(tangent, weights))
         out = eqx.tree_at(lambda o: o.amplification, out, amp)
     z_star, saved = attach_implicit_gradient(period, orbit, out.z, theta, frame, out.aux)
@@ -602,15 +609,10 @@ def coarse_orbit(step, rest, steps, shapes, orbit, warmup):
     rest = jax.lax.stop_gradient(rest)
     rot_ref = rest.rot
     z0 = pack(rest, rot_ref, steps)
-    n = rest.phi.size
-
-    def g(z):
-        return period_map(step, steps, shapes, rot_ref, rest)(z)[0]
-
+    phi_map = period_map(step, steps, shapes, rot_ref, rest)
     tol = max(orbit.coarse_tol, orbit.tolerance(z0.dtype))
-    out = anderson(g, z0, tol, orbit.max_iterations, orbit.memory,
-                   residual_weights(n, steps, z0.dtype), fitted_components(n, z0.dtype),
-                   plain=warmup)
+    out = _anderson_orbit(lambda z: phi_map(z)[0], z0, rest.phi.size, steps, tol, orbit,
+                          warmup)
     finite = jnp.all(jnp.isfinite(out.z)) & jnp.isfinite(out.residual)
     z = jnp.where(finite, out.z, z0)
     return jax.lax.stop_gradient(unpack(z, rot_ref, steps, rest)), finite

@@ -498,10 +498,13 @@ def _run_program(robot, fluid, field, config, n_transient, full=True, start=None
     dtype = jnp.result_type(robot.tail_length, fluid.viscosity, field.frequency, float)
     s, grid, step = tail_setup(robot, fluid, field, config, dtype)
     n = config.n_nodes - 1
+
+    def make_step(th, cfg=config):
+        return tail_setup(*th, cfg, dtype)[2]
+
     monitor, saved, orbit = steady_run(
-        step, initial_state(field, n, dtype), config, n_transient, field,
-        lambda th: tail_setup(*th, config, dtype)[2], (robot, fluid, field), start,
-        make_coarse=lambda th, cfg: tail_setup(*th, cfg, dtype)[2])
+        step, initial_state(field, n, dtype), config, n_transient, field, make_step,
+        (robot, fluid, field), start, make_coarse=make_step)
     orbit_state = jax.tree_util.tree_map(lambda a: jax.lax.stop_gradient(a[0]), saved)
     n_cycles = config.averaged_cycles(orbit is not None)
     n_save = n_cycles * config.shapes_per_cycle

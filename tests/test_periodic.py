@@ -10,7 +10,14 @@ import pytest
 import robosperm_jax as rsj
 from robosperm_jax import _periodic
 from robosperm_jax._integrate import initial_state, scan_steps
-from robosperm_jax._simulate import _run, _run_program, orbit_warmup, tail_setup
+from robosperm_jax._simulate import (
+    _run,
+    _run_program,
+    coarse_start,
+    orbit_warmup,
+    tail_setup,
+    warm_up,
+)
 
 # Coarse, so that the long reference transients stay cheap; the engine is tight.
 TIGHT = rsj.PeriodicOrbit(tol=1e-11, max_iterations=120)
@@ -336,8 +343,6 @@ def test_a_coarse_stage_that_fails_falls_back_to_the_full_warm_up():
     """Where the coarse stage ends non-finite (here a coarse step that returns NaN), the solve
     at the configured steps starts from rest with the whole warm-up as plain iterations, and
     reaches the orbit the run has without a coarse stage."""
-    from robosperm_jax._simulate import coarse_start
-
     robot, fluid, field = _case("planar", 1.0, 1.0)
     cfg = rsj.SimConfig(**dict(BASE, steps_per_cycle=128, shapes_per_cycle=32),
                         accuracy=None)
@@ -357,7 +362,6 @@ def test_a_coarse_stage_that_fails_falls_back_to_the_full_warm_up():
     orbit = rsj.PeriodicOrbit(tol=1e-11)
     inside = _periodic.solve_orbit(make, theta, rest, 128, 32, orbit, plain=3)
     assert 0 < int(inside[2].iterations) < 60 and float(inside[2].residual) <= 1e-11
-    from robosperm_jax._simulate import warm_up
     warm, _ = warm_up(make(theta), rest, 3, 32, 4)
     outside = _periodic.solve_orbit(make, theta, warm, 128, 32, orbit)
     # (modulo the roll about the head axis: the body-frame shape's size per link)
