@@ -134,7 +134,12 @@ class TetheredResult(eqx.Module):
 # 5 Pa s, 4 Hz 27 / 46 / 42; helical 5 Pa s, 4 Hz 31 / 32 / 39; helical 10 Pa s, 8 Hz not
 # converged within 150 / 72 / 119; planar 10 Pa s, 8 Hz 71 / 78 / 131 (a solve that does not
 # converge costs the fallback's long transient, `_settled`). A prescribed angle's solve (3
-# iterations) does not depend on it.
+# iterations) does not depend on it. From rest the warm-up and a first solve run at a quarter of
+# the steps (`PeriodicOrbit.coarse`, as a free run's): at the default 24 x 128 the solve periods
+# at 128 steps over six field-driven points (planar and helical; 1 Pa s 1 Hz, 5 Pa s 4 Hz,
+# 10 Pa s 8 Hz) fell from 120 to 43 in all, the second call's time by 1.3-3.8x (planar 10 Pa s,
+# 8 Hz: 727 -> 190 ms), the mean thrusts within 5e-7 of each other (the 1e-8 tolerance); a
+# prescribed angle's solve at 5 Pa s, 4 Hz took 5 periods instead of 3, in 86 ms instead of 151.
 WARMUP_DECAY = 1.0
 
 
@@ -162,14 +167,15 @@ def _run_tethered(robot, fluid, drive, config, n_transient, start=None):
     s, grid, step = tail_setup(robot, fluid, field, config, dtype, hold=True,
                                drive_angle=drive.angle if prescribed else None)
 
-    def make_step(theta):
+    def make_step(theta, cfg=config):
         r, fl, fd, dr = theta
-        return tail_setup(r, fl, fd, config, dtype, hold=True,
+        return tail_setup(r, fl, fd, cfg, dtype, hold=True,
                           drive_angle=dr.angle if prescribed else None)[2]
 
     monitor, saved, orbit = steady_run(step, initial_state(field, config.n_nodes - 1, dtype),
                                        config, n_transient, field, make_step,
-                                       (robot, fluid, field, drive), start)
+                                       (robot, fluid, field, drive), start,
+                                       make_coarse=make_step)
     n_cycles = config.averaged_cycles(orbit is not None)
     n_save = n_cycles * config.shapes_per_cycle
     k = config.shapes_per_cycle

@@ -126,6 +126,26 @@ def test_a_tethered_run_continued_from_a_nearby_orbit_has_the_thrust_of_one_from
         rsj.simulate(robot, fluid, field, start=near.orbit_state)
 
 
+def test_a_tethered_coarse_start_reaches_the_same_orbit_in_fewer_periods():
+    """`PeriodicOrbit.coarse` in a tethered run (planar 5 Pa s, 4 Hz, 16 x 128, where the solve
+    after the full-resolution warm-up takes 36 periods, 7 after the coarse stage): it only
+    chooses the start, so the thrust and the loads over the period are the configured
+    scheme's to the solve's tolerance (7e-10 and 6e-11 measured), found in fewer periods at
+    the configured steps."""
+    robot, fluid = rsj.Robot(), rsj.Fluid(viscosity=5.0, gravity=0.0)
+    field = rsj.PlanarField(frequency=4.0)
+    runs = [rsj.tethered(robot, fluid, field, rsj.SimConfig(
+        n_nodes=16, steps_per_cycle=128, accuracy=None,
+        steady_state=rsj.PeriodicOrbit(tol=1e-11, coarse=c, fallback=False))) for c in (1, 4)]
+    assert [r.status_name for r in runs] == ["ok", "ok"]
+    assert float(runs[1].orbit_residual) <= 1e-11
+    assert float(runs[1].mean_thrust) == pytest.approx(float(runs[0].mean_thrust), rel=1e-8)
+    scale = float(jnp.max(jnp.abs(runs[0].thrust)))
+    np.testing.assert_allclose(np.asarray(runs[1].thrust), np.asarray(runs[0].thrust),
+                               rtol=0, atol=1e-9 * scale)
+    assert int(runs[1].orbit_iterations) < int(runs[0].orbit_iterations)
+
+
 def test_a_tethered_solve_cut_short_is_settled_by_the_fallback():
     """At planar 5 Pa s, 4 Hz the solve needs ~50 periods: given 10, it ends not_converged
     without the fallback, and with it (the default) the long transient and a second solve
