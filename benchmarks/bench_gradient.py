@@ -14,15 +14,13 @@ Run: `make bench-grad` or `.venv/bin/python benchmarks/bench_gradient.py`.
 """
 
 import argparse
-import statistics
-import time
 
 import jax
 
 jax.config.update("jax_enable_x64", True)
 
 import jax.numpy as jnp  # noqa: E402
-from bench_orbit import FIELDS, POINTS  # noqa: E402
+from bench_orbit import FIELDS, POINTS, best_times  # noqa: E402
 
 import robosperm_jax as rsj  # noqa: E402
 from robosperm_jax import _periodic  # noqa: E402
@@ -39,20 +37,6 @@ def speed(params, fluid, config):
 def planned_bytes(compiled):
     m = compiled.memory_analysis()
     return m.argument_size_in_bytes + m.output_size_in_bytes + m.temp_size_in_bytes
-
-
-def best_times(fns, args, repeats):
-    """Best-of-`repeats` wall time of each function, calls interleaved so that load from other
-    processes on a shared machine falls on all of them alike."""
-    for fn in fns:
-        jax.block_until_ready(fn(*args))  # warm
-    times = [[] for _ in fns]
-    for _ in range(repeats):
-        for fn, ts in zip(fns, times, strict=True):
-            t0 = time.perf_counter()
-            jax.block_until_ready(fn(*args))
-            ts.append(time.perf_counter() - t0)
-    return [(min(ts), statistics.median(ts)) for ts in times]
 
 
 def period_passes(fluid, field, config, warmup, repeats):

@@ -4,8 +4,10 @@ Single points (default robot, SimConfig() at 24 nodes and 128 steps per cycle, f
 forward `rsj.mean_speed` and its `jax.value_and_grad` over (tail length, Young's modulus,
 frequency), with the engine (`PeriodicOrbit()`, the default) and with the physics-chosen
 transient (`Transient()`, `rsj.transient_cycles`), timed in the same run after compilation
-(median of `--repeats`). Printed: times, ratios, the engine's periods (warm-up + the solve's
-periods at the run's steps; from rest the warm-up and a first solve run at a quarter of the
+(best of `--repeats`, forward and gradient calls interleaved, the engine's medians in
+parentheses: on a shared machine the best is the reproducible figure; the transient's calls
+take half the repeats). Printed: times, ratios, the engine's periods (warm-up + the
+solve's periods at the run's steps; from rest the warm-up and a first solve run at a quarter of the
 steps, `PeriodicOrbit.coarse`, whose periods are not counted), and the two speeds' relative
 difference.
 
@@ -52,6 +54,7 @@ FREQUENCIES = np.linspace(0.5, 8.0, 64)
 
 
 def _timed(fn, args, repeats):
+    """Median wall time of `repeats` calls of `fn(*args)`, after one call (compilation)."""
     jax.block_until_ready(fn(*args))
     times = []
     for _ in range(repeats):
@@ -61,10 +64,25 @@ def _timed(fn, args, repeats):
     return statistics.median(times)
 
 
+def best_times(fns, args, repeats):
+    """(best, median) of `repeats` wall times of each function, calls interleaved so that load
+    from other processes on a shared machine falls on all of them alike."""
+    for fn in fns:
+        jax.block_until_ready(fn(*args))  # warm
+    times = [[] for _ in fns]
+    for _ in range(repeats):
+        for fn, ts in zip(fns, times, strict=True):
+            t0 = time.perf_counter()
+            jax.block_until_ready(fn(*args))
+            ts.append(time.perf_counter() - t0)
+    return [(min(ts), statistics.median(ts)) for ts in times]
+
+
 def single_points(repeats):
-    print("| mode | mu (Pa s) | f (Hz) | engine periods (warm-up + solve) | forward engine | "
-          "forward transient (cycles) | speedup | grad engine | grad / forward | grad transient | "
-          "speed difference | forward with error control (resolution, bound) |")
+    print("| mode | mu (Pa s) | f (Hz) | engine periods (warm-up + solve) | forward engine "
+          "(median) | forward transient (cycles) | speedup | grad engine (median) | "
+          "grad / forward (of medians) | grad transient | speed difference | "
+          "forward with error control (resolution, bound) |")
     print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for mode, (mu, f) in [(m, p) for p in POINTS for m in FIELDS]:
         # Each row compiles about ten programs: drop them first, or the process runs out of
@@ -86,8 +104,10 @@ def single_points(repeats):
             logp = jnp.log(jnp.array([300e-6, 0.58e9, f]))
             fwd = jax.jit(speed)
             grad = jax.jit(jax.value_and_grad(speed))
-            out[name] = dict(fwd=_timed(fwd, (logp,), repeats),
-                             grad=_timed(grad, (logp,), max(1, repeats // 2)),
+            # the transient's gradients take seconds each: fewer of them
+            n = repeats if name == "orbit" else max(1, repeats // 2)
+            (t_f, med_f), (t_g, med_g) = best_times([fwd, grad], (logp,), n)
+            out[name] = dict(fwd=t_f, grad=t_g, med_f=med_f, med_g=med_g,
                              u=float(fwd(logp)), n_tr=n_tr)
             if name == "orbit":
                 # the run the timings are of: no error control (the traced parameters have
@@ -101,15 +121,17 @@ def single_points(repeats):
                 out[name]["status"] = r.status_name
         field = FIELDS[mode](frequency=f)
         controlled = rsj.simulate(rsj.Robot(), fluid, field, throw=False)  # compiles
-        t_ctl = _timed(lambda fl=fluid, fd=field: rsj.mean_speed(rsj.Robot(), fl, fd,
-                                                                 throw=False)[0], (), repeats)
+        (t_ctl, _), = best_times([lambda fl=fluid, fd=field: rsj.mean_speed(
+            rsj.Robot(), fl, fd, throw=False)[0]], (), repeats)
         ctl = (f"{t_ctl * 1e3:.0f} ms ({controlled.n_nodes} x {controlled.steps_per_cycle}, "
                f"{float(controlled.speed_error) / abs(float(controlled.mean_speed)):.2%})")
         o, t = out["orbit"], out["transient"]
         print(f"| {mode} | {mu:g} | {f:g} | {o['periods']} ({o['status']}) | "
-              f"{o['fwd'] * 1e3:.1f} ms | {t['fwd'] * 1e3:.1f} ms ({t['n_tr']}) | "
-              f"{t['fwd'] / o['fwd']:.1f} | {o['grad'] * 1e3:.0f} ms | "
-              f"{o['grad'] / o['fwd']:.1f} | {t['grad'] * 1e3:.0f} ms | "
+              f"{o['fwd'] * 1e3:.1f} ms ({o['med_f'] * 1e3:.1f}) | "
+              f"{t['fwd'] * 1e3:.1f} ms ({t['n_tr']}) | "
+              f"{t['fwd'] / o['fwd']:.1f} | {o['grad'] * 1e3:.0f} ms ({o['med_g'] * 1e3:.0f}) | "
+              f"{o['grad'] / o['fwd']:.1f} ({o['med_g'] / o['med_f']:.1f}) | "
+              f"{t['grad'] * 1e3:.0f} ms | "
               f"{o['u'] / t['u'] - 1:+.1e} | {ctl} |", flush=True)
 
 

@@ -254,8 +254,8 @@ def test_implicit_gradient_matches_finite_differences_at_slow_alignment(mode, mu
 def test_a_rematerialised_period_gives_the_same_gradient_in_less_memory():
     """PeriodicOrbit(store_period=False): the implicit gradient through a checkpointed period
     equals the stored one's (measured 2e-12 apart) with a smaller memory plan (measured
-    111 KiB against 263 KiB here, the forward pass's 48 KiB; 201 KiB against 634 KiB at the
-    default resolution, the forward's 101 KiB; benchmarks/bench_gradient.py)."""
+    111 KiB against 263 KiB here, the forward pass's 48 KiB; 244 KiB against 888 KiB at the
+    default resolution, the forward's 116 KiB; benchmarks/bench_gradient.py)."""
     fluid = rsj.Fluid(viscosity=1.0)
     logp = jnp.log(jnp.array([300e-6, 0.58e9, 1.0]))
     grads, plans = [], []
