@@ -361,7 +361,7 @@ def coarse_start(make_coarse, theta, rest, config, coarse, n_transient):
 
 
 def steady_run(step, state, config, n_transient, field, make_step=None, theta=None,
-               start=None, make_coarse=None):
+               start=None):
     """The warm-up or transient, then the averaged cycles: `scan_run`, or with the engine
     (`uses_orbit`) the warm-up, the periodic orbit's solve and its cycles.
 
@@ -370,9 +370,9 @@ def steady_run(step, state, config, n_transient, field, make_step=None, theta=No
     `residual`, `iterations`, `converged`, the error bound `error` (NaN where not estimated,
     `PeriodicOrbit.error_check`) and whether it is within `max_error` (`precise`), and the
     `roll` angle per period (rad).
-    `make_step(theta)`: builds `step` from the parameters `theta` (`_periodic.solve_orbit`);
-    `make_coarse(theta, config)` the step at another resolution, for the coarse stage of a
-    start from rest (`coarse_start`; None: no coarse stage).
+    `make_step(theta, config=config)`: builds `step` from the parameters `theta`
+    (`_periodic.solve_orbit`), and at another resolution's `config` the coarse stage's step
+    of a start from rest (`coarse_start`).
     With the engine, `n_transient` (the warm-up) may be traced (`warm_up`)."""
     if not uses_orbit(field, config):
         monitor, saved = scan_run(step, state, config, n_transient)
@@ -388,13 +388,13 @@ def steady_run(step, state, config, n_transient, field, make_step=None, theta=No
         # The warm-up only starts the solve (its end is not differentiated): its step is built
         # from the parameters without their derivatives.
         fixed = jax.tree_util.tree_map(jax.lax.stop_gradient, theta)
-        coarse = None if make_coarse is None else orbit.coarse_steps(steps)
+        coarse = orbit.coarse_steps(steps)
         if coarse is None:
             state, monitor = warm_up(make_step(fixed), state, n_transient, shapes, inner)
         else:
             # No warm-up monitor: a coarse stage that runs away is not the run's failure;
             # the reported period's own checks judge the run (`_status_checks`).
-            state, plain = coarse_start(make_coarse, fixed, state, config, coarse,
+            state, plain = coarse_start(make_step, fixed, state, config, coarse,
                                         n_transient)
     # The first reported period comes with the solve, from the linearisation its implicit
     # gradient makes anyway (`_periodic.solve_orbit`); any further ones are integrated on.
@@ -504,7 +504,7 @@ def _run_program(robot, fluid, field, config, n_transient, full=True, start=None
 
     monitor, saved, orbit = steady_run(
         step, initial_state(field, n, dtype), config, n_transient, field, make_step,
-        (robot, fluid, field), start, make_coarse=make_step)
+        (robot, fluid, field), start)
     orbit_state = jax.tree_util.tree_map(lambda a: jax.lax.stop_gradient(a[0]), saved)
     n_cycles = config.averaged_cycles(orbit is not None)
     n_save = n_cycles * config.shapes_per_cycle

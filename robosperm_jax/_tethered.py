@@ -174,8 +174,7 @@ def _run_tethered(robot, fluid, drive, config, n_transient, start=None):
 
     monitor, saved, orbit = steady_run(step, initial_state(field, config.n_nodes - 1, dtype),
                                        config, n_transient, field, make_step,
-                                       (robot, fluid, field, drive), start,
-                                       make_coarse=make_step)
+                                       (robot, fluid, field, drive), start)
     n_cycles = config.averaged_cycles(orbit is not None)
     n_save = n_cycles * config.shapes_per_cycle
     k = config.shapes_per_cycle

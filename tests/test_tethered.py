@@ -129,9 +129,9 @@ def test_a_tethered_run_continued_from_a_nearby_orbit_has_the_thrust_of_one_from
 def test_a_tethered_coarse_start_reaches_the_same_orbit_in_fewer_periods():
     """`PeriodicOrbit.coarse` in a tethered run (planar 5 Pa s, 4 Hz, 16 x 128, where the solve
     after the full-resolution warm-up takes 36 periods, 7 after the coarse stage): it only
-    chooses the start, so the thrust and the loads over the period are the configured
-    scheme's to the solve's tolerance (7e-10 and 6e-11 measured), found in fewer periods at
-    the configured steps."""
+    chooses the start, so the mean thrust and the thrust over the period are the configured
+    scheme's to the solve's tolerance (7e-10 relative and 6e-11 of the largest thrust
+    measured), found in fewer periods at the configured steps."""
     robot, fluid = rsj.Robot(), rsj.Fluid(viscosity=5.0, gravity=0.0)
     field = rsj.PlanarField(frequency=4.0)
     runs = [rsj.tethered(robot, fluid, field, rsj.SimConfig(
