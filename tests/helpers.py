@@ -1,6 +1,7 @@
 """Small shared fixtures of the physics tests."""
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -60,3 +61,25 @@ def tail_point_rates(shape, rate, method):
 
 
 _tail_line_compiled = eqx.filter_jit(_tail_line)
+
+
+def as_dtype(tree, dtype):
+    """`tree` (a Robot, Fluid or field) with its floating leaves cast to `dtype`: a run's
+    precision follows its inputs'."""
+    def cast(x):
+        x = jnp.asarray(x)
+        return x.astype(dtype) if jnp.issubdtype(x.dtype, jnp.floating) else x
+    return jax.tree_util.tree_map(cast, tree)
+
+
+def rounding_tolerance(defect32, safety=10.0):
+    """The float64 tolerance of a comparison that holds exactly in exact arithmetic, from the
+    same comparison's defect in float32 (`defect32`, its max-norm).
+
+    Both defects are rounding propagated through the same computation, so each is its unit
+    roundoff times the computation's own amplification (condition numbers of the step's solves,
+    the cancellation in increments, the steps between them), whatever that is on this machine.
+    The float64 defect is therefore `defect32 * eps64 / eps32` (2^-29 of it), within the spread
+    of rounding's random walk, for which `safety` allows. A broken property is a defect at the
+    size of what breaks it in both precisions, far above 2^-29 of it: the test still fails."""
+    return safety * float(defect32) * np.finfo(np.float64).eps / np.finfo(np.float32).eps

@@ -6,6 +6,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import as_dtype, rounding_tolerance
 
 import robosperm_jax as rsj
 from robosperm_jax import _periodic
@@ -55,35 +56,56 @@ def test_fixed_point_is_the_long_transients_limit(mode, mu, f, tail_model, n_tra
     assert int(orbit.orbit_iterations) + orbit.n_transient < n_transient / 3
 
 
-def _warm_state(mode, mu, f, periods=3):
-    robot, fluid, field = _case(mode, mu, f)
+def _warm_state(mode, mu, f, periods=3, dtype=jnp.float64):
+    robot, fluid, field = (as_dtype(m, dtype) for m in _case(mode, mu, f))
     cfg = rsj.SimConfig(**BASE)
-    _, _, step = tail_setup(robot, fluid, field, cfg, jnp.float64)
-    st = initial_state(field, cfg.n_nodes - 1, jnp.float64)
+    _, _, step = tail_setup(robot, fluid, field, cfg, dtype)
+    st = initial_state(field, cfg.n_nodes - 1, dtype)
     st, _ = scan_steps(step, st, 0, periods * 16, 4, save=False)
     return step, st
+
+
+ROLL = 0.7  # rad
+
+
+def _roll_defect(dtype, a=ROLL):
+    """(the unknowns after one period from a state and from its roll by `a` about the head
+    axis, both made canonical against the first state's orientation; the rolled state)."""
+    step, st = _warm_state("helical", 1.0, 1.0, dtype=dtype)
+    q = jnp.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]], dtype)
+    rolled, _ = _periodic.canonical(st, st.rot @ q)  # rot_ref = R Q: twist -a removed
+    end, _ = scan_steps(step, st, 64, 16, 4, save=False)
+    end_r, _ = scan_steps(step, rolled, 64, 16, 4, save=False)
+    z1 = _periodic.pack(_periodic.canonical(end, st.rot)[0], st.rot, 64)
+    z2 = _periodic.pack(_periodic.canonical(end_r, st.rot)[0], st.rot, 64)
+    return (st, q, rolled, end, end_r), float(jnp.max(jnp.abs(z1 - z2))), \
+        float(jnp.max(jnp.abs(z1)))
 
 
 def test_roll_about_the_head_axis_is_an_exact_symmetry():
     """Rolling a state about the head axis (R -> R Q, body vectors -> Q^T v) commutes with a
     period of the scheme, and `canonical` maps both to the same unknowns."""
-    step, st = _warm_state("helical", 1.0, 1.0)
-    a = 0.7
-    q = jnp.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]])
-    rolled, _ = _periodic.canonical(st, st.rot @ q)  # rot_ref = R Q: twist -a removed
-    # `rolled` is st expressed with orientation R Q: check it is the symmetry image.
-    assert np.allclose(rolled.rot, st.rot @ q, atol=1e-14)
-    assert np.allclose(rolled.phi, _periodic._roll(st.phi, np.cos(-a), np.sin(-a)), atol=1e-14)
-    end, _ = scan_steps(step, st, 64, 16, 4, save=False)
-    end_r, _ = scan_steps(step, rolled, 64, 16, 4, save=False)
+    (st, q, rolled, end, end_r), defect, size = _roll_defect(jnp.float64)
+    # `rolled` is st expressed with orientation R Q: check it is the symmetry image. One
+    # rotation's rounding: a few eps of entries of size 1.
+    eps = np.finfo(np.float64).eps
+    assert np.allclose(rolled.rot, st.rot @ q, rtol=0, atol=16 * eps)
+    assert np.allclose(rolled.phi, _periodic._roll(st.phi, np.cos(-ROLL), np.sin(-ROLL)),
+                       rtol=0, atol=16 * eps * float(jnp.max(jnp.abs(st.phi))))
+    # After a period, the same symmetry: rounding amplified by the period's 64 stiff solves.
+    # That amplification is measured, not assumed: the same period in float32 shows the
+    # defect this computation makes at a rounding unit 2^29 times larger (helpers.
+    # rounding_tolerance). Measured on one AMD EPYC (AVX-512): float64 defect 1.2e-10 of
+    # unknowns of size 6.7 (8e4 eps), float32 0.049 (6e4 eps); the tolerance is then 9e-10.
+    _, defect32, _ = _roll_defect(jnp.float32)
+    tol = rounding_tolerance(defect32)
+    assert tol < 1e-6 * size  # the float32 run itself kept the symmetry to 1e-6 x 2^29
+    lab = lambda s: s.rot @ jnp.concatenate([jnp.zeros((11, 1)), s.phi], 1).T  # noqa: E731
     # Same lab geometry: head axis and lab tail shape.
-    assert np.allclose(end.rot[:, 0], end_r.rot[:, 0], atol=1e-10)
-    assert np.allclose(end.rot @ jnp.concatenate([jnp.zeros((11, 1)), end.phi], 1).T,
-                       end_r.rot @ jnp.concatenate([jnp.zeros((11, 1)), end_r.phi], 1).T,
-                       atol=1e-10)
-    z1 = _periodic.pack(_periodic.canonical(end, st.rot)[0], st.rot, 64)
-    z2 = _periodic.pack(_periodic.canonical(end_r, st.rot)[0], st.rot, 64)
-    assert np.max(np.abs(z1 - z2)) < 1e-10
+    assert np.allclose(end.rot[:, 0], end_r.rot[:, 0], rtol=0, atol=tol)
+    assert np.allclose(lab(end), lab(end_r), rtol=0, atol=tol)
+    # And the same unknowns: the symmetry the engine quotients by.
+    assert defect < tol, (defect, tol)
 
 
 def test_helical_orbit_repeats_in_the_lab_and_rolls():
