@@ -199,7 +199,9 @@ class SimConfig(eqx.Module):
       are left at their defaults under RFT, None when either is set (a resolution you choose
       is the one you get) and under nonlocal hydrodynamics (`hydrodynamics`). A run below
       64 steps per cycle is refined to 64 before it is judged (`_accuracy.MIN_STEPS`).
-      Traced runs (inside jit / vmap / grad) use the resolution given: `choose_resolution`
+      Under `jax.grad` without `jit` a run is controlled as a concrete one (its derivative is
+      that of the run it returns); traced runs (inside jit / vmap) use the resolution given:
+      `choose_resolution`
       finds a point's resolution to use there.
     - `periodic_tol`: the averaged cycles' speeds may differ from their mean by this fraction
       of max(|U|, 1e-3 L f) before the status is `not_periodic`; None skips the check (a field

@@ -150,7 +150,7 @@ def transient_cycles(robot, fluid, field, decay=10.0, max_cycles=400):
             TypeError) as err:
         raise ValueError(
             "SimConfig.n_transient=None chooses the transient from concrete parameter values; "
-            "inside jit/vmap/grad pass SimConfig(n_transient=...) (e.g. the maximum of "
+            "inside jit/vmap pass SimConfig(n_transient=...) (e.g. the maximum of "
             "rsj.transient_cycles over your grid)") from err
     length, moment, ei, freq, b_ref = vals
     c_t, c_n = (float(np.asarray(c)) for c in rft_coefficients(robot, fluid))
@@ -760,7 +760,7 @@ def _with_estimate(result, first, estimate, status):
 def choose_resolution(robot, fluid, field, config=None):
     """The `SimConfig` at the resolution that meets `config.accuracy` (default "auto": 0.5 %)
     for this point, with error control off (`accuracy=None`): pass it to runs of this point
-    inside jit / vmap / grad, where the resolution cannot adapt. Concrete parameters.
+    inside jit / vmap, where the resolution cannot adapt. Concrete parameters.
 
     **Returns:** `(config, result)`: the chosen config and the controlled `Result` (check its
     `status`: `inaccurate` where the target was not met; `speed_error`, m/s)."""
@@ -768,6 +768,94 @@ def choose_resolution(robot, fluid, field, config=None):
     result = simulate(robot, fluid, field, config, throw=False)
     chosen = _accuracy.at_resolution(config, result.n_nodes, result.steps_per_cycle)
     return chosen, result
+
+
+def _simulate(robot, fluid, field, config, throw, start, full, checked=False):
+    """The driver of `simulate` (`full`: a `Result`) and `mean_speed` (the speed, or with
+    `throw=False` (speed, status)): resolve the start, run, settle a run the engine did not
+    converge on, control the error, raise or flag. Returns (that output, the `SimConfig` that
+    reproduces it as a plain run: the accepted resolution, the transient resolved, no error
+    control; the run's `orbit_state`, a start from which that run returns it). `checked`:
+    traced parameters whose values were checked already (`_run`)."""
+    n_tr, start = resolve_start(field, config, start,
+                                lambda: _resolve_transient(robot, fluid, field, config))
+    first = _run(robot, fluid, field, config, n_tr, full=full, start=start, checked=checked)
+    settled = _settle(robot, fluid, field, config, n_tr, first.status)
+    run = first if settled is None else settled
+    # A settled run is a `Result`; so is the control's refined run where `full` or settled.
+    controlled = _error_control(robot, fluid, field, config, run,
+                                full=full or settled is not None)
+    used = dataclasses.replace(config, accuracy=None, n_transient=n_tr)
+    if controlled is not None:
+        out, used, estimate, status = controlled
+        used = dataclasses.replace(used, n_transient=n_tr)
+        speed, orbit_state = out[0], out[2]
+        if full:
+            run = _with_estimate(out[3], run, estimate, status)
+        status = jnp.asarray(status, jnp.int32)
+        failure_time = jnp.asarray(jnp.nan, jnp.result_type(speed))
+    else:
+        speed = run.mean_speed if isinstance(run, Result) else run.speed
+        status, failure_time, orbit_state = run.status, run.failure_time, run.orbit_state
+    if full:
+        if throw:  # attached to the speed, so that under jit the check is part of the output
+            run = eqx.tree_at(lambda r: r.mean_speed, run,
+                              _raise_or_flag(run.mean_speed, run.status, run.failure_time))
+        return run, used, orbit_state
+    if throw:
+        return _raise_or_flag(speed, status, failure_time), used, orbit_state
+    return (jnp.where(_usable(status), speed, jnp.nan), status), used, orbit_state
+
+
+@functools.partial(jax.custom_jvp, nondiff_argnums=(0, 1, 2, 3))
+def _differentiable(static, config, throw, full, dynamic):
+    """`_simulate`'s output as a function of the inexact arrays `dynamic` of (robot, fluid,
+    field, start) (the rest, `static`, is held): differentiable, so that a derivative is
+    the derivative of what the same call returns (`_differentiable_jvp`)."""
+    robot, fluid, field, start = eqx.combine(dynamic, static)
+    return _simulate(robot, fluid, field, config, throw, start, full)[0]
+
+
+@_differentiable.defjvp
+def _differentiable_jvp(static, config, throw, full, primals, tangents):
+    """The derivative of `simulate` / `mean_speed`.
+
+    Under `jax.grad`, `jax.jacfwd` and kin without `jit` the primal values are concrete: the
+    call runs as it would undifferentiated (its transient chosen from the physics, its
+    resolution refined by the error control, a run the engine did not converge on settled),
+    and the derivative is that of the plain run which returns the same numbers: at the
+    accepted resolution, from the run's own periodic state (one period of the solve,
+    then the implicit gradient, `_periodic`). Under `jit` (traced primal values) nothing can
+    be chosen: the run is at `config`'s resolution and transient (which must be set), without
+    error control, and differentiated as it stands."""
+    (dynamic,), (tangent,) = primals, tangents
+
+    def plain(cfg, start_from, checked=True):
+        def f(d):
+            robot, fluid, field, start = eqx.combine(d, static)
+            start = start if start_from is None else start_from
+            return _simulate(robot, fluid, field, cfg, throw, start, full, checked)[0]
+        return f
+
+    if not _accuracy.concrete(dynamic):
+        return jax.jvp(plain(config, None, checked=False), (dynamic,), (tangent,))
+    robot, fluid, field, start = eqx.combine(dynamic, static)
+    # Checked here on the host (`_run`), the plain runs' values need no runtime checks.
+    out, used, orbit_state = _simulate(robot, fluid, field, config, throw, start, full)
+    if not uses_orbit(field, used):  # a transient run: the same run, differentiated
+        return jax.jvp(plain(used, None), (dynamic,), (tangent,))
+    # The orbit is the accepted run's: started on it, the plain run converges at once.
+    _, d_out = jax.jvp(plain(used, orbit_state), (dynamic,), (tangent,))
+    if full:  # the plain run's static record of its (zero) warm-up is the call's
+        d_out = dataclasses.replace(d_out, n_transient=out.n_transient)
+    return out, d_out
+
+
+def _entry(robot, fluid, field, config, throw, start, full):
+    """`_differentiable` on the arguments of `simulate` / `mean_speed`."""
+    config = SimConfig() if config is None else config
+    dynamic, static = eqx.partition((robot, fluid, field, start), eqx.is_inexact_array)
+    return _differentiable(static, config, throw, full, dynamic)
 
 
 def simulate(robot, fluid, field, config=None, *, throw=True, start=None) -> Result:
@@ -792,21 +880,14 @@ def simulate(robot, fluid, field, config=None, *, throw=True, start=None) -> Res
     concrete periodic-orbit run estimates its discretisation error and is refined until the
     estimate is under the target (`_accuracy`); the `Result` is the refined run's
     (`Result.n_nodes`, `Result.steps_per_cycle`) with its `speed_error`, or `inaccurate`.
+
+    Derivatives: under `jax.grad`, `jax.value_and_grad` or `jax.jacfwd` (without `jit`) the
+    call runs as it does undifferentiated, and its derivative is that of the run it returns
+    (at the resolution the control accepted). Under `jit` and `vmap` nothing is concrete:
+    the run is at `config`'s resolution without error control, and `n_transient` must be set;
+    `choose_resolution` gives a point's controlled resolution to use there.
     """
-    config = SimConfig() if config is None else config
-    n_tr, start = resolve_start(field, config, start,
-                                lambda: _resolve_transient(robot, fluid, field, config))
-    result = _run(robot, fluid, field, config, n_tr, full=True, start=start)
-    settled = _settle(robot, fluid, field, config, n_tr, result.status)
-    result = result if settled is None else settled
-    controlled = _error_control(robot, fluid, field, config, result, full=True)
-    if controlled is not None:
-        out, _, estimate, status = controlled
-        result = _with_estimate(out[3], result, estimate, status)
-    if throw:  # attached to the speed, so that under jit the check is part of the output
-        checked = _raise_or_flag(result.mean_speed, result.status, result.failure_time)
-        result = eqx.tree_at(lambda r: r.mean_speed, result, checked)
-    return result
+    return _entry(robot, fluid, field, config, throw, start, full=True)
 
 
 def mean_speed(robot, fluid, field, config=None, *, throw=True, start=None):
@@ -821,20 +902,8 @@ def mean_speed(robot, fluid, field, config=None, *, throw=True, start=None):
     `ok`, or `asynchronous`, whose speed is a long-time mean), so one bad point does not stop
     a batch. A concrete run that the engine does not converge on is settled by a long transient
     (`asynchronous_fallback`), and one with an accuracy target is error-controlled as in
-    `simulate` (the speed is the refined run's). `start`: as for `simulate`.
+    `simulate` (the speed is the refined run's). `start`: as for `simulate`. Derivatives
+    and traced calls: as for `simulate` (`jax.grad` of this function is the derivative of
+    what it returns; under `jit` / `vmap`, `config`'s resolution).
     """
-    config = SimConfig() if config is None else config
-    n_tr, start = resolve_start(field, config, start,
-                                lambda: _resolve_transient(robot, fluid, field, config))
-    out = _run(robot, fluid, field, config, n_tr, full=False, start=start)
-    settled = _settle(robot, fluid, field, config, n_tr, out.status)
-    speed, status, failure_time = (out.speed, out.status, out.failure_time) if settled is None \
-        else (settled.mean_speed, settled.status, settled.failure_time)
-    controlled = _error_control(robot, fluid, field, config, settled if settled is not None
-                                else out, full=settled is not None)
-    if controlled is not None:
-        speed, status = controlled[0][0], jnp.asarray(controlled[3], jnp.int32)
-        failure_time = jnp.asarray(jnp.nan, jnp.result_type(speed))
-    if throw:
-        return _raise_or_flag(speed, status, failure_time)
-    return jnp.where(_usable(status), speed, jnp.nan), status
+    return _entry(robot, fluid, field, config, throw, start, full=False)

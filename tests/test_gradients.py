@@ -76,14 +76,20 @@ def test_every_parameter_gradient_matches_central_differences(case):
     logp = {k: jnp.log(jnp.asarray(p[k], jnp.float64)) for k in NAMES}
     f, grad = _log_speed_programs(mode)
     grads = grad(logp)
-    h = 1e-5
+    # The central difference's error: truncation h^2 |U'''| / 6 (<= 5e-8 U measured at h =
+    # 1e-4) and the speed's own noise delta / h, delta <= 4e-11 U (where each orbit solve
+    # stops, measured): <= 4e-7 U at h = 1e-4 (measured <= 1.8e-7 U, AVX2 alike), under the
+    # floor below; at h = 1e-5 that noise reached 2e-6 U, above the floor.
+    h = 1e-4
     for name in NAMES:
         up = dict(logp, **{name: logp[name] + h})
         down = dict(logp, **{name: logp[name] - h})
         fd = (float(f(up)) - float(f(down))) / (2 * h)
         g = float(grads[name])
         assert np.isfinite(g)
-        # An absolute floor of 1e-6 of the speed for parameters that barely matter.
+        # An absolute floor of 1e-6 of the speed for parameters that barely matter (the
+        # difference's error above is <= 4e-7 U). The 1e-4 relative part: the gradient's own
+        # adjoint solve (measured up to 2.8e-5 at planar 5 Pa s, the same at every h).
         scale = abs(float(f(logp)))
         print(f"| {case} | {name} | {g:+.6e} | {fd:+.6e} | {abs(g - fd) / abs(fd):.1e} |")
         assert abs(g - fd) <= 1e-4 * abs(fd) + 1e-6 * scale, (case, name, g, fd)
@@ -123,13 +129,49 @@ def test_gradient_across_tail_lengths_keeps_shapes_and_vmaps():
     grad = jax.jit(jax.grad(speed))
     batched = jax.jit(jax.vmap(grad))(lengths)
     single = [float(grad(x)) for x in lengths]
+    # vmap and single calls fuse differently: rounding through 3 periods' stiff steps and
+    # their adjoint. In float32 they differ by <= 1.4e-3, for float64 a bound of 2.5e-11
+    # (helpers.rounding_tolerance); measured 3.3e-12 (AVX2 1.6e-12), one point 26x its own
+    # float32 share: 1e-10 (4x the bound) for that spread.
     np.testing.assert_allclose(np.asarray(batched), single, rtol=1e-10)
 
 
-def test_n_transient_none_under_tracing_raises_a_clear_error():
+def test_a_differentiated_call_returns_the_concrete_calls_number_and_its_derivative():
+    """Under jax.grad without jit the call runs as it does undifferentiated: its transient
+    from the physics (n_transient None) and its resolution from the error control. The
+    value is the concrete call's, and the gradient is the derivative of what that call
+    returns (at the resolution it chose, which is held over a small step)."""
+    fluid, field = rsj.Fluid(viscosity=2.0), rsj.PlanarField(frequency=3.0, sweep=0.6)
+    cfg = rsj.SimConfig(n_nodes=12, steps_per_cycle=64, shapes_per_cycle=16, accuracy=0.01)
+
+    def speed(m):
+        return rsj.mean_speed(rsj.Robot(magnetic_moment=m), fluid, field, cfg)
+
+    m0 = rsj.DEFAULT_MAGNETIC_MOMENT
+    res = rsj.simulate(rsj.Robot(magnetic_moment=m0), fluid, field, cfg)
+    # The point is refined (16 x 256 measured): a traced run at 12 x 64 would be another one.
+    assert (res.n_nodes, res.steps_per_cycle) != (cfg.n_nodes, cfg.steps_per_cycle)
+    value, grad = jax.value_and_grad(speed)(m0)
+    # The same computation as the concrete call: equal to its rounding.
+    assert float(value) == pytest.approx(float(res.mean_speed), rel=1e-13)
+    # Central differences of the concrete call: truncation ~(h/m)^2 = 1e-6, and noise
+    # (orbit residual <= 1e-8 relative, measured 1e-10) / (h/m) = 1e-7; the run's own gradient
+    # is the implicit one at the orbit (GMRES to 1e-8). Measured 4e-7 at the default 24 x 128.
+    h = 1e-3 * m0
+    fd = (float(speed(m0 + h)) - float(speed(m0 - h))) / (2 * h)
+    assert float(grad) == pytest.approx(fd, rel=1e-5)
+    # A Result differentiates the same way, and so does forward mode.
+    d_sim = jax.grad(lambda m: rsj.simulate(rsj.Robot(magnetic_moment=m), fluid, field,
+                                            cfg).mean_speed)(m0)
+    assert float(d_sim) == pytest.approx(float(grad), rel=1e-9)
+    assert float(jax.jacfwd(speed)(m0)) == pytest.approx(float(grad), rel=1e-9)
+
+
+def test_under_jit_a_transient_to_choose_raises_a_clear_error():
+    """Under jit nothing is concrete: the transient cannot be chosen from the physics."""
     def f(e):
         return rsj.mean_speed(rsj.Robot(youngs_modulus=e), rsj.Fluid(), rsj.PlanarField(),
                               rsj.SimConfig(n_nodes=12, steps_per_cycle=64))
 
     with pytest.raises(ValueError, match="n_transient"):
-        jax.grad(f)(0.58e9)
+        jax.jit(jax.grad(f))(0.58e9)
