@@ -31,6 +31,7 @@ hypothesis = pytest.importorskip("hypothesis")
 from hypothesis import given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
+EPS = np.finfo(np.float64).eps
 
 @pytest.mark.parametrize("rod", [False, True])
 def test_the_start_carries_a_linear_shape_and_rates_per_period(rod):
@@ -49,13 +50,23 @@ def test_the_start_carries_a_linear_shape_and_rates_per_period(rod):
         dx_prev=jnp.array([1e-3, 0, 0]), theta_prev=jnp.array([0, 2e-3, 0]))
     out = _accuracy.regrid(state, a, b)
     inside = (qb >= q[0]) & (qb <= q[-1]) if rod else np.ones(len(qb), bool)
+    # Interpolation is exact on a linear shape but for rounding: two-term sums of entries
+    # <= 0.3 and their weights', a few eps x 0.3 (1e-15 is 15 eps x 0.3). Measured 0.25 eps.
     np.testing.assert_allclose(np.asarray(out.phi)[inside], (qb[:, None] * slope)[inside],
                                atol=1e-15)
     step = np.asarray(out.phi - out.phi_prev)[inside] * 256  # per period at the new step
-    np.testing.assert_allclose(step, (qb[:, None] * rate)[inside], atol=1e-14)
+    # A rate per period is a difference of two shapes (entries <= 0.3) over the step 1/256:
+    # their ~4 roundings (interpolation, the increment, phi - increment, this difference)
+    # times 256, 4 x 256 eps x 0.3 = 7e-14 (1e-14 was below that). Measured 5.7e-15.
+    np.testing.assert_allclose(step, (qb[:, None] * rate)[inside], rtol=0,
+                               atol=4 * 256 * EPS * np.max(np.abs(shape)))
+    # Increments rescaled by 64 / 256 and back by 256, powers of two: exact but for the
+    # literals' rounding, 1 ulp of 0.128 = 3e-17. Measured 0.
     np.testing.assert_allclose(np.asarray(out.dx_prev) * 256, [0.064, 0, 0], atol=1e-15)
     np.testing.assert_allclose(np.asarray(out.theta_prev) * 256, [0, 0.128, 0], atol=1e-15)
     same = _accuracy.regrid(state, a, a)
+    # At equal resolution the interpolation is the identity and the step ratio 1: only the
+    # increments' round trip phi - (phi - phi_prev), 1 ulp of entries <= 1. Measured 0.
     for x, y in zip(jax.tree_util.tree_leaves(same), jax.tree_util.tree_leaves(state),
                     strict=True):
         np.testing.assert_allclose(np.asarray(x), np.asarray(y), atol=1e-15)
@@ -90,6 +101,7 @@ def test_the_estimate_equals_the_true_time_and_space_errors():
     assert 0.9 <= e_t / true_time <= 7 / 3
     # Space: second order holds to ~10 % of the part at 16 nodes.
     assert float(res.speed_error_space) == pytest.approx(true_space, rel=0.2)
+    # The bound is that sum in float64: one addition's rounding, eps / 2 (1e-12 leaves 4500x).
     assert float(res.speed_error) == pytest.approx(
         abs(float(res.speed_error_time)) + abs(float(res.speed_error_space)), rel=1e-12)
 
@@ -271,11 +283,17 @@ def test_the_control_logic_on_a_solver_with_exactly_the_assumed_errors():
         rec = batched[p]
         assert (rec.level.n_nodes, rec.level.steps_per_cycle) == (level.n_nodes,
                                                                   level.steps_per_cycle), p
+        # The same float64 formulas on the same speeds: equal but for a differently ordered
+        # sum, a few eps (1e-12 leaves 1000x). Measured: equal to the bit.
         assert rec.status is code and rec.bound == pytest.approx(est.bound, rel=1e-12), p
-        # The companions' Richardson estimate is exact for this model.
+        # The companions' Richardson estimate is exact for this model, up to rounding: the
+        # speeds (size u) each round at ~1.5 eps u, their difference over r^2 - 1 >= 1.25
+        # (space) or 3 (time): <= 4 eps u; 16 eps u (in place of 1e-6 relative, 1e7 times
+        # that). Measured <= 0.35 eps u.
         a, b = SYNTHETIC[p]
-        assert est.space == pytest.approx(a / (level.n_nodes - 1) ** 2, rel=1e-6, abs=1e-20)
-        assert est.time == pytest.approx(b / level.steps_per_cycle**2, rel=1e-6, abs=1e-20)
+        u_tol = 16 * EPS * _synthetic_speed(p, level)
+        assert est.space == pytest.approx(a / (level.n_nodes - 1) ** 2, rel=0, abs=u_tol)
+        assert est.time == pytest.approx(b / level.steps_per_cycle**2, rel=0, abs=u_tol)
         tol = 0.005 * abs(float(out[0]))
         if p == "hopeless":  # beyond the ladder's reach: said so, not passed off as ok
             assert code is rsj.Status.inaccurate

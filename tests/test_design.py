@@ -40,10 +40,14 @@ def _release_design_programs():
 def test_reparameterisation_round_trips_and_never_leaves_the_box():
     x = {"tail_length": jnp.asarray(123e-6), "frequency": jnp.asarray(7.0)}
     back = from_unconstrained(to_unconstrained(x, BOUNDS), BOUNDS)
+    # log, logit, sigmoid, exp: a few roundings of values up to |log x| ~ 10, which the exp
+    # turns into relative errors of x: ~40 eps = 1e-14 (1e-12 leaves 100x). Measured 4 eps.
     for n in x:
         np.testing.assert_allclose(float(back[n]), float(x[n]), rtol=1e-12)
     for u in (-40.0, 40.0):
         y = from_unconstrained({n: jnp.asarray(u) for n in BOUNDS}, BOUNDS)
+        # At sigmoid(+-40) = 1 - 4e-18 or 4e-18, exp(log(bound)): eps |log bound| ~ 10 eps.
+        # Measured <= 3.7 eps.
         for n, (lo, hi) in BOUNDS.items():
             assert lo * (1 - 1e-12) <= float(y[n]) <= hi * (1 + 1e-12)
 
@@ -65,6 +69,8 @@ def test_objectives_are_the_speed_rescaled():
                                     objective="speed_per_strength")
     assert np.isfinite(values[0]) and values[0] != 0
     total = float(robot.tail_length + robot.head_length)
+    # The same compiled speed times its factor in float64, against a division here: a few
+    # roundings, a few eps (1e-12 leaves 1000x). Measured 0.5 eps and 0 (AVX2: 0, 0).
     np.testing.assert_allclose(per_cycle[0], values[0] / (total * 2.0), rtol=1e-12)
     np.testing.assert_allclose(per_b[0], values[0] / float(field.strength), rtol=1e-12)
 
@@ -83,6 +89,10 @@ def test_batched_evaluation_matches_single_runs_across_transient_buckets():
     for f, v, n in zip(freqs, values, n_tr, strict=True):
         single = _run(robot, fluid, rsj.PlanarField(frequency=f), BATCH, int(n),
                       full=False).speed
+        # vmap and a single call fuse differently: rounding through 4-16 periods of stiff
+        # steps. The same runs in float32 differ by <= 9.2e-5, for float64 a bound of 1.7e-12
+        # (helpers.rounding_tolerance); measured <= 1.9e-13, under AVX2 <= 2.1e-13 (one point
+        # 4x up while float32 stayed bit-identical): 1e-10 keeps 50x over the bound for that.
         np.testing.assert_allclose(v, float(single), rtol=1e-10)
 
 
@@ -163,7 +173,12 @@ def test_an_iterate_outside_the_model_is_stepped_back_half_way():
             last_ok = h
             continue
         assert np.isnan(h.objective)
-        np.testing.assert_allclose(_u(nxt), 0.5 * (_u(last_ok) + _u(h)), rtol=1e-9)
+        # Half-way in u, up to the three iterates' round trips u -> value -> u, each within
+        # 17 eps / (s (1 - s)) (s = sigmoid(u); measured over u in [-4, 1]): 3 x 32 eps / (s (1 -
+        # s)), 1.4e-13 here, in place of 1e-9 relative. Measured 3-7 eps (AVX2 alike).
+        s = 1.0 / (1.0 + np.exp(-_u(nxt)))
+        np.testing.assert_allclose(_u(nxt), 0.5 * (_u(last_ok) + _u(h)), rtol=0,
+                                   atol=3 * 32 * np.finfo(float).eps / (s * (1 - s)))
     assert res.objective == max(h.objective for h in res.history if h.status == "ok")
     assert res.stopped == ""
 

@@ -24,7 +24,9 @@ def test_a_spherical_head_has_stokes_drag(width):
     a = 10e-6  # head_length 20 um: radius 10 um
     sphere = [6 * np.pi * MU * a, 6 * np.pi * MU * a, 8 * np.pi * MU * a**3, 8 * np.pi * MU * a**3]
     # Exactly at the sphere, and continuous into the slightly prolate heads around it: O(e^2)
-    # away, e^2 = 2e-9 and 2e-3 (the coefficients' slopes in e^2 are below 1.5).
+    # away, e^2 = 2e-9 and 2e-3 (the coefficients' slopes in e^2 are below 1.5: measured -0.4,
+    # -0.3, -1.2, -0.9; rounding, ~1e-15, is far below either). At the sphere the series'
+    # first term times the prefactors, a few roundings: 1e-13 is 450 eps; measured 1 eps.
     e2 = 1 - (width / 20e-6) ** 2
     rtol = 1e-13 if e2 == 0 else 1.5 * e2
     np.testing.assert_allclose(resistances(20e-6, width), sphere, rtol=rtol)
@@ -34,6 +36,9 @@ def test_the_exact_resistance_is_smooth_where_its_evaluation_switches():
     # The series is summed below e^2 = 0.25 and the closed form above: the two agree there.
     a = 28e-6
     below, above = (a * np.sqrt(1 - e2) for e2 in (0.25 - 1e-9, 0.25 + 1e-9))
+    # The coefficients' own change over the 2e-9 in e^2 (slopes |d ln R / d e^2| <= 1.6,
+    # measured 1.57: 3.2e-9) plus any jump: the series' truncation (1e-17) and the closed
+    # form's cancellation at e = 0.5 (~10 eps). Measured 3.15e-9, the slopes' to 1e-13.
     np.testing.assert_allclose(resistances(2 * a, 2 * below), resistances(2 * a, 2 * above),
                                rtol=1e-8)
     grad = jax.grad(lambda w: rsj.head_resistance(rsj.Robot(head_width=w, tail_radius=w / 4),
@@ -71,6 +76,8 @@ def test_the_exact_resistance_matches_an_independent_stokeslet_solve():
 def test_how_far_the_paper_head_coefficients_are_off():
     # The figures docs/model.md states: Eqs 12-13 against the exact spheroid, 56 x 21 um.
     off = resistances(56e-6, 21e-6, "paper") / resistances(56e-6, 21e-6) - 1
+    # The figures are stated to 3 decimals (relative errors, so absolute is well-scaled):
+    # rounding leaves <= 5e-4. Measured 4.5e-4, 3.6e-4, 2.9e-4, 4e-5.
     np.testing.assert_allclose(off, [0.131, 0.013, -0.125, -0.008], atol=1e-3)
 
 

@@ -118,11 +118,16 @@ def test_right_jacobian_linearises_exp_and_inverts_dexp(theta):
     order in d, and J_r is the inverse of the integrator's dexp^-1."""
     theta = jnp.asarray(theta)
     j_r = _rotation.right_jacobian(theta)
+    # Two O(1) 3x3 matrices of ~10 operations an entry and their product: ~30 eps (1e-12 is
+    # 4500 eps). Measured 0.5 eps (and 2e-21 on the series branch).
     np.testing.assert_allclose(j_r @ _rotation.dexp_inv_matrix(theta), np.eye(3), atol=1e-12)
     d = 1e-6 * jnp.array([0.7, -0.4, 0.2])
     lhs = _rotation.expm_so3(theta + d)
     rhs = _rotation.expm_so3(theta) @ _rotation.expm_so3(j_r @ d)
-    np.testing.assert_allclose(lhs, rhs, atol=1e-11)  # O(|d|^2) ~ 1e-12
+    # The linearisation's remainder, O(|d|^2), plus rounding of O(1) entries (~10 eps):
+    # measured 2e-14 = 0.03 |d|^2 (1e-16 on the series branch), so |d|^2 + 64 eps = 7e-13 (in
+    # place of 1e-11: 15 |d|^2). J_r = I misses by ~|theta| |d| / 2, 1.6e-7 here.
+    np.testing.assert_allclose(lhs, rhs, rtol=0, atol=float(d @ d) + 64 * np.finfo(float).eps)
     if float(jnp.linalg.norm(theta)) > 0.1:  # there, J_r = I would fail the check above
         wrong = _rotation.expm_so3(theta) @ _rotation.expm_so3(d)
         assert float(jnp.max(jnp.abs(wrong - lhs))) > 1e-8

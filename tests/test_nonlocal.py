@@ -23,10 +23,12 @@ from robosperm_jax._nonlocal import (
     stokeslet_matrix,
     surface_mobility,
 )
+from robosperm_jax._stroke import time_derivative_matrix
 
 ROBOT = rsj.Robot()
 FLUID = rsj.Fluid(viscosity=1.0)
 COARSE = Nonlocal(head_points=100, tail_points=64)  # for exact properties of any resolution
+EPS = np.finfo(np.float64).eps
 
 
 def travelling_wave(q, t, amplitude=0.15, waves=1.2, length=300e-6, xp=np):
@@ -272,8 +274,13 @@ def test_the_dissipation_is_positive(profile):
         shape = np.stack([-q, bend[0], bend[1]], axis=1) * 300e-6
         m, points = _jitted(robot_mobility)(ROBOT, FLUID, jnp.asarray(shape), method)
         m = np.asarray(m)
-        np.testing.assert_allclose(m, m.T, rtol=0, atol=1e-12 * np.abs(m).max())
-        assert np.linalg.eigvalsh(m).min() > 0
+        # Symmetric by construction (the kernel of -d is that of d; the links' block is
+        # 0.5 (G + G^T)): only a contraction (FMA) fused otherwise at (i, j) than at (j, i)
+        # parts them, by an ulp. 16 eps of the largest entry (1e-12 before); measured 0.2 eps.
+        np.testing.assert_allclose(m, m.T, rtol=0, atol=16 * EPS * np.abs(m).max())
+        eig = np.linalg.eigvalsh(m)
+        assert eig.min() > 0  # measured 1e-3 of the largest, far beyond rounding (n eps)
+        cond = eig.max() / eig.min()  # 1.0e3 measured
         n_head = method.head_points
         for _ in range(4):
             xi = rng.normal(size=6) * np.array([1, 1, 1, 1e4, 1e4, 1e4]) * 1e-5
@@ -290,28 +297,49 @@ def test_the_dissipation_is_positive(profile):
         u_def[3 * n_head:] = tail_point_rates(shape, rate, method).ravel()
         dense = modes.T @ np.linalg.solve(m, modes)
         scale = np.sqrt(np.diag(dense))  # N s/m, N s, N m s blocks: compare in their units
+        # Two backward-stable solves with M (Cholesky by blocks; dense LU): they agree to
+        # ~eps cond(M) of the result. 8 eps cond = 1.8e-12 allowed (1e-9 before); measured
+        # <= 2.5 eps for the resistance, <= 8 eps for the load.
         np.testing.assert_allclose(resist[0] / np.outer(scale, scale),
-                                   dense / np.outer(scale, scale), rtol=0, atol=1e-9)
+                                   dense / np.outer(scale, scale), rtol=0, atol=8 * EPS * cond)
         dense_load = -modes.T @ np.linalg.solve(m, u_def)
         np.testing.assert_allclose(load[0] / scale, dense_load / scale, rtol=0,
-                                   atol=1e-9 * np.abs(dense_load / scale).max())
+                                   atol=8 * EPS * cond * np.abs(dense_load / scale).max())
 
 
 def test_the_stokes_invariances_hold():
     t, shapes, rot = sampled_stroke()
     still = rsj.stroke_speed(ROBOT, FLUID, t, np.broadcast_to(shapes[:1], shapes.shape),
                              gravity=False, hydrodynamics=COARSE)
-    np.testing.assert_allclose(still.mean_velocity, 0.0, atol=1e-16)  # speeds ~1e-5
     forward = rsj.stroke_speed(ROBOT, FLUID, t, shapes, hydrodynamics=COARSE)
     backward = rsj.stroke_speed(ROBOT, FLUID, t, shapes[::-1], hydrodynamics=COARSE)
     assert abs(float(forward.mean_speed)) > 1e-6
+    peak = np.abs(np.asarray(forward.velocity)).max()  # m/s, the moving stroke's scale
+    # A still tail: its rates are the time stencils' row sums (zero but for rounding, 7 eps of
+    # the rows' absolute sums) times the shape; its velocity is at most that fraction of the
+    # moving stroke's rates times the moving stroke's velocity: 3e-17 m/s (a bare 1e-16
+    # before, for speeds ~1e-5). Measured 2.5e-19.
+    deriv = time_derivative_matrix(len(t)) / (t[1] - t[0])
+    rate_rounding = 7 * EPS * np.abs(deriv).sum(1).max() * np.abs(shapes).max()
+    rate = np.abs(np.einsum("st,tnk->snk", deriv, shapes)).max()
+    np.testing.assert_allclose(still.mean_velocity, 0.0, atol=rate_rounding / rate * peak)
+    # Time reversal: the same solves with the rates negated (mirrored stencils), in exact
+    # arithmetic; the orientations are products of the 24 Magnus steps in either order, ~16
+    # roundings each: ~2 x 24 x 16 eps of the velocities. 32 n eps of the peak allowed (n = 25
+    # samples: 5e-18 m/s; rtol 1e-6 before). Measured 80 eps of the peak.
     np.testing.assert_allclose(
         forward.orientation[-1].T @ forward.mean_velocity,
-        -(backward.orientation[0].T @ backward.mean_velocity), rtol=1e-6, atol=1e-15)
+        -(backward.orientation[0].T @ backward.mean_velocity), rtol=0,
+        atol=32 * len(t) * EPS * peak)
     ref = rsj.stroke_speed(ROBOT, FLUID, t, shapes, rot, gravity=False, hydrodynamics=COARSE)
     thick = rsj.stroke_speed(ROBOT, rsj.Fluid(viscosity=7.0), t, shapes, rot, gravity=False,
                              hydrodynamics=COARSE)
-    np.testing.assert_allclose(thick.mean_velocity, ref.mean_velocity, rtol=1e-9, atol=1e-18)
+    # Stokes: the resistance and the load are computed at unit viscosity and scaled by mu (a
+    # rounding each), which the 3x3 force solve amplifies by its condition (~3): a few eps of
+    # each sample's velocity. 32 eps of the peak allowed (rtol 1e-9 and a bare 1e-18 m/s
+    # before); measured 1.3 eps a sample, 0 on the mean.
+    np.testing.assert_allclose(thick.mean_velocity, ref.mean_velocity, rtol=0,
+                               atol=32 * EPS * np.abs(np.asarray(ref.velocity)).max())
 
 
 def test_a_reciprocal_stroke_does_not_swim():
@@ -325,9 +353,12 @@ def test_a_reciprocal_stroke_does_not_swim():
     res = rsj.stroke_speed(ROBOT, FLUID, t, shapes, hydrodynamics=COARSE)
     peak = float(np.abs(np.asarray(res.velocity)).max())
     assert peak > 1e-6  # it moves back and forth ...
-    # ... and comes back: rounding (2e-14 measured), against 0.29 of the peak for the
-    # travelling wave of `sampled_stroke`.
-    assert float(np.linalg.norm(res.mean_velocity)) < 1e-9 * peak
+    # ... and comes back: the velocities at t and 1 - t are opposite in exact arithmetic (the
+    # same shape, the rates reversed); rounding parts them, chiefly the orientations there,
+    # products of different numbers of the 24 Magnus steps (~16 roundings each). 32 n eps of
+    # the peak allowed (n = 25 samples: 1.8e-13; 1e-9 before), against 0.29 of the peak for
+    # the travelling wave of `sampled_stroke`. Measured 70 eps of the peak.
+    assert float(np.linalg.norm(res.mean_velocity)) < 32 * len(t) * EPS * peak
 
 
 def test_the_speed_has_a_finite_gradient_in_the_stroke_amplitude():
@@ -356,6 +387,9 @@ def test_the_speed_vmaps_over_strokes_and_fluids():
     batched = jax.vmap(speed)(amps, mus)
     one_by_one = [float(speed(a, m)) for a, m in zip(amps, mus, strict=True)]
     # With gravity on (the default), the viscosity changes the sinking and so the speed.
+    # The same solves batched or not, fused otherwise: rounding apart, amplified by the
+    # solves' conditions (cond M ~ 1e3, as in test_the_dissipation_is_positive, times the
+    # 3x3 force solve's ~3): ~1e-12. 1e-10 kept; measured 1 eps (float32: 1.5 eps32).
     np.testing.assert_allclose(batched, one_by_one, rtol=1e-10)
     assert abs(one_by_one[1] / one_by_one[0] - 1) > 0.1
 

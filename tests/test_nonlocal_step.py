@@ -21,6 +21,7 @@ ROBOT = rsj.Robot()
 FLUID = rsj.Fluid(viscosity=1.0)
 nonlocal_resistance = jax.jit(_rod.nonlocal_resistance)  # one compile per shape, not per op
 link_mobility = jax.jit(_nonlocal.link_mobility, static_argnums=2)
+EPS = np.finfo(np.float64).eps
 
 
 def setup(n_nodes, head_points=200, field=None):
@@ -55,7 +56,12 @@ def test_the_segment_integral_is_the_line_integral():
         quad = (kernel.reshape(3, -1, 3) * (0.5 * length * weights)[None, :, None]).sum(1)
         exact = np.asarray(_nonlocal.segment_stokeslet(jnp.asarray(x), jnp.asarray(start),
                                                        jnp.asarray(tangent), length, eps))
-        np.testing.assert_allclose(exact, quad, rtol=0, atol=1e-9 * np.abs(quad).max())
+        # Gauss's own error is ~rho^-800 < 1e-60 (the kernel's poles >= eps = 0.2 half-lengths
+        # off the segment: rho = 1.22; 200 points agree with 800 to 15 eps), so both sides are
+        # rounding: 400 terms summed, <= ~n eps of the largest; 4 n eps = 3.6e-13 of it allowed
+        # (1e-9 before). Measured <= 73 eps.
+        np.testing.assert_allclose(exact, quad, rtol=0,
+                                   atol=4 * len(weights) * EPS * np.abs(quad).max())
 
 
 def test_the_dissipation_is_positive_and_the_head_reduction_sound():
@@ -64,8 +70,11 @@ def test_the_dissipation_is_positive_and_the_head_reduction_sound():
     for amplitude in (0.0, 0.6, 1.5):
         full, on_tail, _, _ = nonlocal_resistance(s, wave(16, amplitude))
         full = np.asarray(full)
+        # Symmetric in exact arithmetic; its entries sum ~3 M = 45 link terms, in a different
+        # order at (i, j) than at (j, i): ~45 eps of the largest entry. 1e-12 (4500 eps) kept;
+        # measured 0.2 eps.
         np.testing.assert_allclose(full, full.T, rtol=0, atol=1e-12 * np.abs(full).max())
-        assert np.linalg.eigvalsh(full).min() > 0
+        assert np.linalg.eigvalsh(full).min() > 0  # measured >= 1.4e-5 of the largest (cond <= 7e4)
         for _ in range(3):
             xi = rng.normal(size=full.shape[0])
             assert xi @ full @ xi > 0
@@ -139,8 +148,10 @@ def test_the_beams_nonlocal_drag_is_the_surface_and_line_solves():
         rate = np.stack([q**3, 0.3 * q**2], 1)  # per period, tail lengths
         full, on_tail = beam_resistance(s, grid, phi)
         full = np.asarray(full)
+        # As the rod's above: sums of ~3 M (<= 141) chord terms, ordered otherwise at (j, i):
+        # <= ~141 eps of the largest entry; 1e-12 (4500 eps) kept. Measured 0.3 eps.
         np.testing.assert_allclose(full, full.T, rtol=0, atol=1e-12 * np.abs(full).max())
-        assert np.linalg.eigvalsh(full).min() > 0  # the dissipation of every motion
+        assert np.linalg.eigvalsh(full).min() > 0  # the dissipation of every motion (cond 5e4)
         m = n - 1
         load = -full[2 * m:, :2 * m] @ rate.T.reshape(-1)
         shape = _model.geometry(grid, phi).p * ROBOT.tail_length
@@ -277,7 +288,12 @@ def test_the_nonlocal_step_vmaps_and_runs_in_float32(tail_model):
     batched = jax.vmap(lambda fl: rsj.mean_speed(ROBOT, fl, rsj.PlanarField(), config))(fluids)
     single = [float(rsj.mean_speed(ROBOT, rsj.Fluid(viscosity=mu), rsj.PlanarField(), config))
               for mu in (1.0, 5.0)]
-    np.testing.assert_allclose(np.asarray(batched), single, rtol=1e-8)
+    # Each solve stops at an orbit residual <= tol = 1e-8, its speed then within ~10 tol of the
+    # orbit's (measured against tol 1e-11: the beam 1.8e-8 / 3.5e-8 at 1 / 5 Pa s, the rod
+    # 6e-10). While batched and single solves take the same iterations they agree to rounding
+    # (measured 8e-12 beam, 3e-14 rod), but one stopping test flipped by rounding leaves them
+    # the solver's error apart: 1e-7 (1e-8 before).
+    np.testing.assert_allclose(np.asarray(batched), single, rtol=1e-7)
     f32 = jnp.float32
     low = rsj.mean_speed(*(jax.tree_util.tree_map(lambda x: jnp.asarray(x, f32), m)
                            for m in (ROBOT, FLUID, rsj.PlanarField())), config)

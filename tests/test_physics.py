@@ -9,12 +9,19 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import COARSE, Mirrored, TimeShifted, speed
+from helpers import COARSE, Mirrored, TimeShifted, as_dtype, rounding_tolerance, speed
 
 import robosperm_jax as rsj
 from robosperm_jax import _integrate, _model
 
 GRAVITY_OFF = rsj.Fluid(viscosity=1.0, gravity=0.0)
+EPS = np.finfo(np.float64).eps
+
+
+def _float32_speeds(robot, fluid, *fields):
+    """`speed` of each field with every input cast to float32 (a run's precision follows its
+    inputs'): the rounding probe of helpers.rounding_tolerance."""
+    return [speed(*(as_dtype(m, jnp.float32) for m in (robot, fluid, f))) for f in fields]
 
 
 def test_force_torque_and_lateral_balance_at_every_step():
@@ -40,7 +47,11 @@ def test_force_torque_and_lateral_balance_at_every_step():
     r = jax.jit(jax.vmap(residual))(phi, res.orientation, x, t)
     assert r.shape == (65, 3)
     assert float(jnp.max(jnp.abs(phi))) > 1e-2  # the tail is really bent
-    assert float(jnp.max(r)) < 1e-10
+    # Each balance sums the n = 16 nodes' terms (a few roundings each), the head's and the
+    # field's, and the 6x6 solve is backward stable: the residual is rounding of the terms,
+    # ~3 n eps of the largest; 16 n eps = 5.7e-14 allowed. Measured 5 eps (6 with XLA at AVX2);
+    # the same residuals in float32, 5 eps32: no conditioning amplifies them.
+    assert float(jnp.max(r)) < 16 * 16 * EPS, float(jnp.max(r))
 
 
 def test_scallop_theorem_stiff_tail_does_not_swim():
@@ -56,15 +67,30 @@ def test_reversing_the_sweep_phase_leaves_the_speed_unchanged():
     field = rsj.PlanarField(frequency=1.0)
     shifted = TimeShifted(field, 0.5)  # cos(2 pi f t) -> -cos(2 pi f t)
     u0, u1 = speed(robot, fluid, field), speed(robot, fluid, shifted)
-    # The reversed run is the mirror image (y -> -y) of the original, initial state included.
-    np.testing.assert_allclose(u1, u0, rtol=1e-9)
+    # The reversed run is the mirror image (y -> -y) of the original, initial state included:
+    # equal in exact arithmetic, but cos(2 pi f (t + 1/2)) rounds otherwise than -cos(2 pi f t)
+    # and the stiff run amplifies that rounding, by a factor the same run in float32 measures
+    # (helpers.rounding_tolerance). Measured 1.2e-13 (2.8e-13 with XLA at AVX2), float32 8e-5:
+    # a tolerance of 1.5e-12.
+    low = _float32_speeds(robot, fluid, field, shifted)
+    tol = rounding_tolerance(abs(low[1] / low[0] - 1))
+    assert tol < 1e-9  # the float32 runs agree to 5 %: the probe measured rounding
+    np.testing.assert_allclose(u1, u0, rtol=tol)
 
 
 def test_mirroring_the_helical_sense_leaves_the_speed_unchanged():
     robot, fluid = rsj.Robot(), GRAVITY_OFF
     field = rsj.HelicalField(frequency=1.0)
     u0, u1 = speed(robot, fluid, field), speed(robot, fluid, Mirrored(field))
-    np.testing.assert_allclose(u1, u0, rtol=1e-9)
+    # Negating z is exact and rounding sign-symmetric: the mirrored run is the original's image
+    # bit for bit (measured 0, either XLA ISA). A program fused otherwise rounds otherwise, and
+    # the run amplifies any rounding: by the factor the same run in float32 shows for a change
+    # of its input that only rounding sees, the field a period later (6.4e-5 measured; helpers.
+    # rounding_tolerance), a tolerance of 1.2e-12.
+    low = _float32_speeds(robot, fluid, field, TimeShifted(field, 1.0))
+    tol = rounding_tolerance(abs(low[1] / low[0] - 1))
+    assert tol < 1e-9  # the float32 runs agree to 5 %: the probe measured rounding
+    np.testing.assert_allclose(u1, u0, rtol=tol)
 
 
 def test_helical_is_twice_planar_at_small_angles():

@@ -8,13 +8,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import COARSE, Mirrored, TimeShifted, speed
+from helpers import COARSE, Mirrored, TimeShifted, as_dtype, rounding_tolerance, speed
 from scipy.integrate import quad
 
 import robosperm_jax as rsj
 from robosperm_jax import _model, _rod
 
 GRAVITY_OFF = rsj.Fluid(viscosity=1.0, gravity=0.0)
+EPS = np.finfo(np.float64).eps
 ROD = rsj.SimConfig(n_nodes=16, steps_per_cycle=128, shapes_per_cycle=32, n_cycles=2,
                     n_transient=3, tail_model="rod")
 
@@ -122,7 +123,10 @@ def test_dissipation_matrix_matches_brute_force_quadrature():
         return total
 
     brute = 0.5 * jax.jit(jax.hessian(power))(jnp.zeros(2 * m + 6))  # power = xi^T R xi
-    np.testing.assert_allclose(r_tail, brute, rtol=1e-10, atol=1e-12 * float(jnp.max(brute)))
+    # Equal in exact arithmetic (3 Gauss points integrate the quadratic along straight links):
+    # each entry sums 3 m = 45 products of a few O(1) factors, on both sides, so they agree to
+    # ~2 x 50 eps of the largest entry; 128 eps (2.8e-14) allowed. Measured 0.9 eps.
+    np.testing.assert_allclose(r_tail, brute, rtol=0, atol=128 * EPS * float(jnp.max(brute)))
 
 
 def test_bending_gradient_and_hessian_are_those_of_the_energy():
@@ -131,15 +135,22 @@ def test_bending_gradient_and_hessian_are_those_of_the_energy():
     psi = _random_bent(jax.random.PRNGKey(1), 15, 0.8)
     grad, hess = jax.jit(_rod.bending_gradient_hessian)(s, grid, psi)
     energy = jax.jit(lambda p: _rod.bending_energy(s, grid, p))
-    np.testing.assert_allclose(grad, jax.jit(jax.grad(energy))(psi), rtol=1e-12, atol=1e-12)
+    # Hand-assembled against autodiff of the energy: each component sums two joints' terms of
+    # ~20 roundings each, no larger than the largest component (169 here): 32 eps of it
+    # (1.2e-12, the old absolute 1e-12, now scaled). Measured 0.4 eps of it.
+    np.testing.assert_allclose(grad, jax.jit(jax.grad(energy))(psi), rtol=0,
+                               atol=32 * EPS * float(jnp.max(jnp.abs(grad))))
+    # The same for the Hessian's 4x4 joint blocks, ~2 x 50 roundings of the largest entry
+    # (495): 128 eps of it, 2.8e-14 (1e-10 before). Measured 0.5 eps.
     np.testing.assert_allclose(hess, jax.jit(jax.hessian(energy))(psi).reshape(30, 30),
-                               rtol=1e-10,
-                               atol=1e-10 * float(jnp.max(jnp.abs(hess))))
+                               rtol=0, atol=128 * EPS * float(jnp.max(jnp.abs(hess))))
     # Rigid rotations of the whole tail about the head axis do not strain it: E(R psi) = E(psi)
-    # for a rotation of the chart's lateral plane.
+    # for a rotation of the chart's lateral plane. Rounding: psi turned (an eps each, E ~ psi^2:
+    # 2 eps), 15 positive joint energies of ~20 roundings summed: ~40 eps; 64 eps (1.4e-14)
+    # allowed (1e-12 before). Measured 1 eps.
     c, sn = np.cos(0.7), np.sin(0.7)
     turned = psi @ jnp.array([[c, sn], [-sn, c]])
-    np.testing.assert_allclose(energy(turned), energy(psi), rtol=1e-12)
+    np.testing.assert_allclose(energy(turned), energy(psi), rtol=64 * EPS)
 
 
 # ---- the balance of every state of a run ------------------------------------------------------
@@ -207,7 +218,11 @@ def test_balance_of_every_subchain_and_of_the_whole_robot():
                                      res.time / s.period)
     assert r.shape == (9, 3)
     assert float(res.max_slope) > 0.5  # the tail is strongly bent
-    assert float(jnp.max(r)) < 1e-9, r
+    # Rounding only: the solve is backward stable against the base's loads, and a cut near the
+    # tip carries one link's (~h of them) about a node, taken as moments about the junction
+    # (arms ~1, not ~h): ~M^2 eps of the cut. 64 M^2 eps = 3.2e-12 allowed (1e-9 before).
+    # Measured 430 eps (330 with XLA at AVX2); in float32 370 eps32, the same factor.
+    assert float(jnp.max(r)) < 64 * m**2 * EPS, r
 
 
 # ---- dynamics: limits, invariants, symmetries ------------------------------------------------
@@ -234,7 +249,11 @@ def test_tail_length_is_conserved_and_the_graph_stretches():
         return jnp.sum(seg, axis=1) / robot.tail_length
 
     assert float(rod.max_slope) > 0.8  # a 45-degree sweep bends the tail strongly
-    assert float(jnp.max(jnp.abs(lengths(rod) - 1.0))) < 1e-6
+    # Exact in exact arithmetic (M links of length 1/M along unit tangents); rounding: node k
+    # sums k steps (k eps), each link a difference of two, summed over M = 15 links:
+    # <= M^2 eps; 4 M^2 eps = 2e-13 allowed (1e-6 before). Measured 2 eps.
+    m = ROD.n_nodes - 1
+    assert float(jnp.max(jnp.abs(lengths(rod) - 1.0))) < 4 * m**2 * EPS
     assert float(jnp.max(lengths(beam) - 1.0)) > 1e-2  # the graph model's chord stretch
 
 
@@ -242,11 +261,25 @@ def test_tail_length_is_conserved_and_the_graph_stretches():
 def test_rod_symmetries_and_scallop_theorem():
     robot, fluid = rsj.Robot(), GRAVITY_OFF
     planar, helical = rsj.PlanarField(), rsj.HelicalField()
+
+    def float32_defect(field, image):  # the rounding probe of helpers.rounding_tolerance
+        low = [speed(*(as_dtype(m, jnp.float32) for m in (robot, fluid, f)), ROD)
+               for f in (field, image)]
+        return abs(low[1] / low[0] - 1)
+
+    # Equal in exact arithmetic (tests/test_physics.py): the shifted field rounds otherwise,
+    # the mirror is bitwise (measured 0) unless fused otherwise; the run amplifies rounding by
+    # the factor its float32 twin shows, for the mirror on a change only rounding sees (the
+    # field a period later). Measured 1 eps and 0, float32 4.4e-7 and 3e-7: tolerances 8e-15
+    # and 6e-15 (1e-9 before). The rod's step amplifies rounding far less than the beam's.
     u0 = speed(robot, fluid, planar, ROD)
-    np.testing.assert_allclose(speed(robot, fluid, TimeShifted(planar, 0.5), ROD), u0,
-                               rtol=1e-9)
+    tol = rounding_tolerance(float32_defect(planar, TimeShifted(planar, 0.5)))
+    assert tol < 1e-9  # the float32 runs agree to 5 %: the probe measured rounding
+    np.testing.assert_allclose(speed(robot, fluid, TimeShifted(planar, 0.5), ROD), u0, rtol=tol)
     h0 = speed(robot, fluid, helical, ROD)
-    np.testing.assert_allclose(speed(robot, fluid, Mirrored(helical), ROD), h0, rtol=1e-9)
+    tol = rounding_tolerance(float32_defect(helical, TimeShifted(helical, 1.0)))
+    assert tol < 1e-9
+    np.testing.assert_allclose(speed(robot, fluid, Mirrored(helical), ROD), h0, rtol=tol)
     stiff = speed(rsj.Robot(youngs_modulus=0.58e9 * 1e6), fluid, planar, ROD)
     assert u0 > 1e-7
     assert abs(stiff) * 1000 < abs(u0)
