@@ -115,7 +115,9 @@ def _resistance(shape, c_t, c_n, d_head, n_head, c_h):
 def _magnus_step(omega_0, omega_1, omega_2, omega_3, dt):
     """exp of the fourth-order Magnus exponent of dR/dt = R [Omega]x over one sample interval,
     Omega at the Gauss points from the cubic through four samples around the interval."""
-    g1, g2 = 0.5 - np.sqrt(3) / 6, 0.5 + np.sqrt(3) / 6
+    # Python floats (weakly typed), so that a float32 stroke stays float32 under x64.
+    root3 = 3.0**0.5
+    g1, g2 = 0.5 - root3 / 6, 0.5 + root3 / 6
 
     def cubic(u):  # Lagrange through u = -1, 0, 1, 2
         w = [-u * (u - 1) * (u - 2) / 6, (u + 1) * (u - 1) * (u - 2) / 2,
@@ -123,7 +125,7 @@ def _magnus_step(omega_0, omega_1, omega_2, omega_3, dt):
         return w[0] * omega_0 + w[1] * omega_1 + w[2] * omega_2 + w[3] * omega_3
 
     a1, a2 = cubic(g1), cubic(g2)
-    exponent = 0.5 * dt * (a1 + a2) + np.sqrt(3) / 12 * dt**2 * jnp.cross(a1, a2)
+    exponent = 0.5 * dt * (a1 + a2) + root3 / 12 * dt**2 * jnp.cross(a1, a2)
     return expm_so3(exponent)
 
 
