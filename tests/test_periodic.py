@@ -49,7 +49,10 @@ def test_fixed_point_is_the_long_transients_limit(mode, mu, f, tail_model, n_tra
     long = rsj.simulate(robot, fluid, field, rsj.SimConfig(
         **BASE, tail_model=tail_model, steady_state=rsj.Transient(), n_transient=n_transient))
     assert orbit.status_name == "ok" and long.status_name == "ok"
-    assert float(orbit.orbit_residual) < 1e-10
+    assert float(orbit.orbit_residual) < 1e-10  # the solve's own residual, <= its tol 1e-11
+    # The orbit is off by <= tol A (A = |(I - dPhi/dz)^-1| <= 28 at these points, error_check)
+    # in scaled units, the speed by S_U ~ 6 times that (measured, planar 5 Pa s 4 Hz): 2e-9;
+    # the transient by multiplier^n ~ 1e-11. Measured 2.8e-12, 9.6e-12 (AVX2 2.7e-12, 9.6e-12).
     rel = abs(float(orbit.mean_speed) / float(long.mean_speed) - 1)
     assert rel < 1e-8, rel
     # The engine costs a small fraction of the transient.
@@ -114,14 +117,22 @@ def test_helical_orbit_repeats_in_the_lab_and_rolls():
     robot, fluid, field = _case("helical", 1.0, 1.0)
     r = rsj.simulate(robot, fluid, field, ORBIT)
     k = ORBIT.shapes_per_cycle
-    assert np.allclose(r.orientation[0][:, 0], r.orientation[k][:, 0], atol=1e-7)
+    eps = np.finfo(np.float64).eps
+    # The head axis after a period is the start's swung by the swing unknowns' change, which
+    # the reported period's residual bounds (radians, weight 1; 2 for its two components):
+    # measured 3.5e-13 against a residual of 6.4e-13 (AVX2 3.1e-13, 6.0e-13).
+    swing = 2 * float(r.orbit_residual) + 16 * eps
+    assert np.allclose(r.orientation[0][:, 0], r.orientation[k][:, 0], rtol=0, atol=swing)
     y_turn = np.arccos(np.clip(np.dot(r.orientation[0][:, 1], r.orientation[k][:, 1]), -1, 1))
     assert abs(float(r.roll_rate)) / field.frequency > 0.1  # rad per period
-    assert abs(y_turn - abs(float(r.roll_rate)) / float(field.frequency)) < 1e-6
+    # The twist (atan2) against the y axis's turn (arccos at 0.9 rad): equal but for that
+    # swing and a few eps of rounding (measured 0, AVX2 2.2e-16).
+    assert abs(y_turn - abs(float(r.roll_rate)) / float(field.frequency)) <= swing + 64 * eps
     _, st = _warm_state("helical", 1.0, 1.0)
     z = _periodic.pack(st, st.rot, 64)
+    # A rotation and its inverse on unknowns of size 6.7: a few eps of that (measured 0).
     assert np.max(np.abs(_periodic.pack(_periodic.unpack(z, st.rot, 64, st), st.rot, 64) - z)) \
-        < 1e-14
+        <= 16 * eps * float(jnp.max(jnp.abs(z)))
 
 
 def test_anderson_solves_a_linear_map_with_slow_modes():
@@ -135,6 +146,8 @@ def test_anderson_solves_a_linear_map_with_slow_modes():
     out = _periodic.anderson(lambda z: a @ z + b, jnp.zeros(30), 1e-10, 60, 6)
     exact = np.linalg.solve(np.eye(30) - np.asarray(a), np.asarray(b))
     assert float(out.residual) <= 1e-10 and int(out.iterations) < 40
+    # z - z* = (I - A)^-1 (g(z) - z): |(I - A)^-1|_inf = 235 times the residual, 2.4e-8
+    # (measured 2.3e-9, AVX2 the same).
     assert np.max(np.abs(np.asarray(out.z) - exact)) < 1e-7
 
 
@@ -161,7 +174,9 @@ def test_anderson_carries_the_components_its_least_squares_leaves_out():
     exact = np.concatenate([u, np.tile(np.tanh(u), 2)])
     assert float(out.residual) <= 1e-10
     err = np.abs(np.asarray(out.z) - exact)
-    # u as in the test above; v through its slaving, whose scale is 128 times u's.
+    # u as in the test above: |(I - A)^-1|_inf = 178 times the residual, 1.8e-8 (measured
+    # 2.1e-9). v through its slaving: its own residual (128 x 1e-10) + |c|_inf (3000) x u's
+    # residual + u's error: 3.5e-7 (measured 4.9e-8; AVX2 the same for both).
     assert np.max(err[:n]) < 1e-7 and np.max(err[n:]) < 128 * 1e-7
 
 
@@ -186,8 +201,12 @@ def test_gmres_meets_its_tolerance_across_restarts_at_one_product_per_step():
     with jax.disable_jit():
         x = _periodic.gmres(linear, b, 1e-10, 5, 40)
     true = np.linalg.norm(np.asarray(m @ x - b)) / np.linalg.norm(np.asarray(b))
+    # The Arnoldi residual meets 1e-10; the true one differs by rounding, ~ steps x eps x
+    # cond (108 x 2.2e-16 x 191 = 5e-12): measured 9.3e-11 (AVX2 the same).
     assert true <= 2e-10, true
     exact = np.linalg.solve(np.asarray(m), np.asarray(b))
+    # |x - x*| <= |M^-1|_2 |r| = 112 x 2e-10 x |b| (5.4) = 1.2e-7, below 1e-8 x 100 (measured
+    # 3.5e-8).
     assert np.max(np.abs(np.asarray(x) - exact)) < 1e-8 * np.max(np.abs(exact))
     assert len(calls) > 10, len(calls)  # several restarts
     for cycles in (1, 2, 3):  # short of the tolerance: every cycle takes all its 5 steps
@@ -208,11 +227,14 @@ def test_amplification_estimates_the_slow_mode_from_below():
     # Beside the slow mode, moderately slow ones (12 Arnoldi steps gave 103 here, not 500).
     mult = np.concatenate([[0.998, 0.95, 0.9, 0.8, -0.6], 0.5 * rng.random(d - 5)])
     b = q @ np.diag(mult) @ q.T
+    # From below in exact arithmetic; rounding may put it above by eps x cond(I - B) (800):
+    # 64 of those, 1.1e-11 (measured 3.6e-14 above, AVX2 the same).
+    rounding = 64 * np.finfo(np.float64).eps * np.linalg.cond(np.eye(d) - b)
     for weights in (np.ones(d), np.concatenate([np.ones(30), np.full(d - 30, 1 / 128)])):
         a = jnp.asarray(b / weights[:, None] * weights[None, :])
         est = float(jax.jit(lambda w, a=a: _periodic.amplification(lambda v: a @ v, w))(
             jnp.asarray(weights)))
-        assert 0.95 * 500 <= est <= 500 * (1 + 1e-9), est
+        assert 0.95 * 500 <= est <= 500 * (1 + rounding), est
 
 
 def test_a_loose_tolerance_is_bounded_and_flagged_where_the_alignment_is_slow():
@@ -229,6 +251,7 @@ def test_a_loose_tolerance_is_bounded_and_flagged_where_the_alignment_is_slow():
     tight = run(tol=1e-11, max_iterations=120)
     loose = run(tol=1e-4)
     assert tight.status_name == loose.status_name == "ok"
+    # max(residual, tol 1e-11) x A (~10 here): measured 9.9e-11 (AVX2 1.0e-10).
     assert float(tight.orbit_error) < 1e-8
     distance = max(float(jnp.max(jnp.abs(loose.orbit_state.phi - tight.orbit_state.phi))),
                    float(jnp.max(jnp.abs(loose.orbit_state.rot - tight.orbit_state.rot))))
@@ -295,7 +318,11 @@ def test_a_rematerialised_period_gives_the_same_gradient_in_less_memory():
         plan = program.memory_analysis()
         plans.append(plan.argument_size_in_bytes + plan.output_size_in_bytes
                      + plan.temp_size_in_bytes)
-    np.testing.assert_allclose(grads[1], grads[0], rtol=1e-9)
+    # Not measured here (nightly). The same GMRES iterations on the same linearisation, the
+    # products rounded apart (2e-12, the docstring); if a Krylov stop fell the other way (a
+    # residual within rounding of gmres_tol), up to gmres_tol 1e-8 x cond(I - dPhi/dz) (~3 at
+    # 1 Pa s, 1 Hz: A <= 1.4) per solve: 1e-7.
+    np.testing.assert_allclose(grads[1], grads[0], rtol=1e-7)
     assert plans[1] < plans[0] / 2
 
 
@@ -314,7 +341,11 @@ def test_vmap_converges_per_point():
     for i, f in enumerate(freqs):
         single = rsj.mean_speed(rsj.Robot(), rsj.Fluid(viscosity=5.0),
                                 rsj.PlanarField(frequency=f), cfg)
-        assert abs(float(batched[i]) / float(single) - 1) < 1e-9
+        # Each solve ends within tol A of the orbit (A <= 36 at these points, error_check),
+        # on whichever iterate its rounding leads to; the speed moves by S_U ~ 6 per unit of
+        # that (measured at 4 Hz): 2 x 1e-11 x 36 x 6 = 4.3e-9. Measured <= 3.1e-13 (AVX2
+        # 3.6e-13): here both took the same iterates.
+        assert abs(float(batched[i]) / float(single) - 1) < 5e-9
 
 
 def test_a_forward_run_reports_the_period_its_solve_ended_on():
@@ -332,9 +363,13 @@ def test_a_forward_run_reports_the_period_its_solve_ended_on():
 
     forward = float(jax.jit(speed)(4.0))
     value, _ = jax.jit(jax.value_and_grad(speed))(4.0)
-    assert abs(float(value) / forward - 1) < 1e-12
+    # Three programs, the same iterations: the residuals about the stop (1.7e-6, then 1.1e-9,
+    # against tol 1e-8) are far from tol, so rounding cannot move the stop, and they differ by
+    # rounding through the periods alone: measured 9.5e-14 and 1.3e-13 (AVX2 3.1e-13, 8.5e-14,
+    # which 1e-12 left a factor 3 from failing). A mismatch of one iterate: 3.5e-8.
+    assert abs(float(value) / forward - 1) < 1e-10
     res = rsj.simulate(rsj.Robot(), fluid, rsj.PlanarField(frequency=4.0), cfg)
-    assert float(res.mean_speed) == pytest.approx(forward, rel=1e-12)
+    assert float(res.mean_speed) == pytest.approx(forward, rel=1e-10)
     assert 0 < float(res.orbit_residual) <= cfg.steady_state.tol
 
 
@@ -352,10 +387,14 @@ def test_a_coarse_start_reaches_the_same_orbit_in_fewer_periods(mode, tail_model
         **base, steady_state=rsj.PeriodicOrbit(tol=1e-11, coarse=c))) for c in (1, 4)]
     assert [r.status_name for r in runs] == ["ok", "ok"]
     assert float(runs[1].orbit_residual) <= 1e-11
+    # Each orbit within tol A of the scheme's (A <= 23 planar, 27 helical here, error_check):
+    # 2 x 1e-11 x 27 = 5.4e-10 apart, scaled units; the speed S_U ~ 6 (planar), 2.4 (helical)
+    # times that: 2.8e-9. Measured 9.4e-12, 1.8e-14 (AVX2 9.8e-12, 1.1e-14).
     np.testing.assert_allclose(float(runs[1].mean_speed), float(runs[0].mean_speed),
-                               rtol=1e-9)
+                               rtol=5e-9)
     # The lab-frame geometry (the body frame may come back rolled about the head axis, the
-    # symmetry the orbit is taken modulo).
+    # symmetry the orbit is taken modulo): ~1.5 x 5.4e-10 tail lengths (measured 9e-12 and
+    # 1e-13 L, AVX2 the same).
     np.testing.assert_allclose(np.asarray(runs[1].tail_lab()), np.asarray(runs[0].tail_lab()),
                                rtol=0, atol=1e-9 * float(robot.tail_length))
     assert int(runs[1].orbit_iterations) < int(runs[0].orbit_iterations)
@@ -386,7 +425,8 @@ def test_a_coarse_stage_that_fails_falls_back_to_the_full_warm_up():
     assert 0 < int(inside[2].iterations) < 60 and float(inside[2].residual) <= 1e-11
     warm, _ = warm_up(make(theta), rest, 3, 32, 4)
     outside = _periodic.solve_orbit(make, theta, warm, 128, 32, orbit)
-    # (modulo the roll about the head axis: the body-frame shape's size per link)
+    # (modulo the roll about the head axis: the body-frame shape's size per link, rad) Both
+    # within tol A of the orbit (A <= 1.4 here): 3e-11 apart; measured 6.3e-12 (AVX2 7.8e-14).
     np.testing.assert_allclose(np.linalg.norm(inside[0].phi, axis=-1),
                                np.linalg.norm(outside[0].phi, axis=-1), rtol=0, atol=1e-9)
 
@@ -401,10 +441,12 @@ def test_one_compiled_program_serves_every_warmup_length():
     assert _run_program._cache_size() - before <= 1
     assert (r4.n_transient, r8.n_transient) == (4, 8)
     period = 1.0 / float(field.frequency)
-    for r, n in ((r4, 4), (r8, 8)):
+    for r, n in ((r4, 4), (r8, 8)):  # (periods x the period: exact to an ulp; measured 0)
         assert float(r.transient_time) == pytest.approx((n + int(r.orbit_iterations)) * period)
-    # The same orbit from either warm-up (each solve stops below 1e-8 of residual).
-    np.testing.assert_allclose(float(r8.mean_speed), float(r4.mean_speed), rtol=1e-7)
+    # The same orbit from either warm-up: each solve stops below 1e-8 of residual, within
+    # 1e-8 A of the orbit (A <= 1.4 here), the speed S_U ~ 6 times that: 2 x 1e-8 x 1.4 x 6 =
+    # 1.7e-7, which 1e-7 did not allow. Measured 5.2e-8 (AVX2 the same).
+    np.testing.assert_allclose(float(r8.mean_speed), float(r4.mean_speed), rtol=2e-7)
 
 
 def test_unconverged_orbit_is_a_status_not_a_number():
@@ -433,6 +475,9 @@ def test_float32_orbit_matches_float64():
         lambda x: jnp.asarray(x, jnp.float32) if jnp.issubdtype(x.dtype, jnp.floating) else x, m)
     u32 = rsj.mean_speed(to32(robot), to32(fluid), to32(field), cfg)
     assert u32.dtype == jnp.float32
+    # float32 stops at its floor 3e-4 (FLOAT32_FLOOR), within A (<= 1.5 here) of it, the
+    # speed S_U (~2.4, helical) times that: 1.1e-3. Measured 3.6e-4, amplitude 1.9e-4 (AVX2
+    # the same).
     assert abs(float(u32) / u64 - 1) < 2e-3
     # The whole Result too (its wave fit kept float32 inputs' precision), in this float64
     # session.

@@ -10,6 +10,8 @@ def test_standard_sperm_number_value_and_scaling():
     c_t, c_n = rsj.rft_coefficients(robot, fluid)
     expected = 300e-6 * (float(c_n) * 2 * np.pi * 1.0 / float(robot.bending_stiffness)) ** 0.25
     sp = float(rsj.sperm_number(robot, fluid, 1.0))
+    # Here and below: a quartic root of a product of a few O(1)-relative factors, so a few
+    # eps (measured <= 1 ulp, AVX2 the same); 1e-12 is loose but far below a wrong power law.
     np.testing.assert_allclose(sp, expected, rtol=1e-12)
     # Sp ~ (mu f)^(1/4): 16 x frequency doubles it, and so does 16 x viscosity.
     np.testing.assert_allclose(float(rsj.sperm_number(robot, fluid, 16.0)), 2 * sp, rtol=1e-12)

@@ -45,6 +45,7 @@ def test_the_default_robot_is_ok_with_margins_it_reports():
     speed, status = rsj.mean_speed(rsj.Robot(), rsj.Fluid(), rsj.PlanarField(), COARSE,
                                    throw=False)
     assert int(status) == rsj.Status.ok
+    # Exactly: `throw` only changes what is done with the one compiled run's outcome.
     assert float(speed) == float(rsj.mean_speed(rsj.Robot(), rsj.Fluid(), rsj.PlanarField(),
                                                 COARSE))
 
@@ -159,7 +160,8 @@ def test_divergence_is_reported_with_its_time(t_fail):
                         n_transient=2, steady_state=rsj.Transient())
     r = rsj.simulate(rsj.Robot(), rsj.Fluid(), FailingField(t_fail=t_fail), cfg, throw=False)
     assert r.status_name == "diverged"
-    # To within one saved interval (1/16 period) after the field's first NaN.
+    # To within one saved interval (1/16 period) after the field's first NaN; the saved times
+    # are k T / 16 to a few eps of 4 s (1e-15): 1e-12 is for that rounding alone.
     assert t_fail <= float(r.failure_time) <= t_fail + 1.0 / 16 + 1e-12
     with pytest.raises(rsj.SimulationError, match="diverged"):
         rsj.mean_speed(rsj.Robot(), rsj.Fluid(), FailingField(t_fail=t_fail), cfg)

@@ -33,6 +33,14 @@ def run(path=None, callback=None):
 ns = {}
 exec(SETUP, ns)
 
+# A sweep's point and its single run are the same Transient integration (no iterative solve)
+# compiled batched and alone: they differ by rounding, which the scheme amplifies over its
+# periods by an amount measured, not assumed: the same comparison in float32 differs by
+# 7e-5 (planar; helical 5e-5), so float64 by ~1e-13 (helpers.rounding_tolerance: 1.3e-12).
+# The sweeps here differ from their single runs by <= 2.7e-13 (AVX2 5.7e-13); 1e-10 keeps a
+# margin for longer transients and other CPUs, far below a physical difference.
+ROUNDING_RTOL = 1e-10
+
 
 def _worker(code, tmp_path, env=None):
     script = tmp_path / "worker.py"
@@ -64,8 +72,9 @@ def test_sweep_values_dims_and_metadata(reference):
                               ns["CFG"], int(point.n_transient), full=False)
                 assert int(point.status) == int(single.status)
                 if int(single.status) == rsj.Status.ok:
+                    # ROUNDING_RTOL: measured <= 1.5e-13 (AVX2 1.2e-13).
                     np.testing.assert_allclose(float(point.mean_speed), float(single.speed),
-                                               rtol=1e-10)
+                                               rtol=ROUNDING_RTOL)
                     assert np.isnan(float(point.failure_time))
                 else:  # masked: NaN, with the time of the failure kept
                     assert np.isnan(float(point.mean_speed))
@@ -82,7 +91,9 @@ def test_sweep_keeps_outside_model_values_when_asked(monkeypatch):
     assert int(kept.status[0]) == rsj.Status.large_slope
     single = _run(rsj.Robot(), rsj.Fluid(viscosity=5.0), rsj.PlanarField(frequency=1.0),
                   ns["CFG"], int(kept.n_transient[0]), full=False)
-    np.testing.assert_allclose(float(kept.mean_speed[0]), float(single.speed), rtol=1e-10)
+    # ROUNDING_RTOL: measured 9.7e-14 (AVX2 7.7e-14).
+    np.testing.assert_allclose(float(kept.mean_speed[0]), float(single.speed),
+                               rtol=ROUNDING_RTOL)
     # The same sweep again (equal, freshly built arguments) reuses the compiled program:
     # nothing is traced.
     traced = []
@@ -130,8 +141,11 @@ run(path={str(out)!r})
     assert proc.returncode == 0, proc.stderr
     sharded = xr.open_dataset(out, engine="scipy")
     assert int(sharded.attrs["jax_devices"]) == 4
+    # Not measured here (nightly): the points are batched differently on four devices, so
+    # they may round apart as a sweep and its single runs do (ROUNDING_RTOL: those measured
+    # up to 5.7e-13, which 1e-12 did not safely allow).
     np.testing.assert_allclose(sharded.mean_speed.values, reference.mean_speed.values,
-                               rtol=1e-12, atol=0)
+                               rtol=ROUNDING_RTOL, atol=0)
     assert np.array_equal(sharded.status.values, reference.status.values)
     sharded.close()
 
@@ -147,7 +161,8 @@ def test_sweep_groups_points_by_the_transient_each_needs():
     for f, ni, v in zip([0.5, 4.0], n, ds.mean_speed.values, strict=True):
         single = _run(rsj.Robot(), rsj.Fluid(), rsj.PlanarField(frequency=f), cfg, int(ni),
                       full=False).speed
-        np.testing.assert_allclose(v, float(single), rtol=1e-10)
+        # ROUNDING_RTOL: measured 2.7e-13 (AVX2 5.7e-13, after 32 periods).
+        np.testing.assert_allclose(v, float(single), rtol=ROUNDING_RTOL)
 
 
 def test_bad_sweep_requests_raise():
@@ -224,6 +239,8 @@ def test_orbit_sweep_continues_along_frequency_and_resumes_exactly(tmp_path):
         for j, f in enumerate(grid["frequency"]):
             cold = rsj.mean_speed(rsj.Robot(), rsj.Fluid(viscosity=5.0),
                                   type(field)(frequency=f), cold_cfg)
+            # Both within tol A of the orbit (A <= 10 at these points, error_check), the speed
+            # S_U ~ 2.4 times that: 2 x 1e-11 x 10 x 2.4 = 5e-10. Measured <= 2.3e-11 (AVX2 too).
             np.testing.assert_allclose(float(ref.mean_speed.sel(mode=m)[0, j]), float(cold),
                                        rtol=1e-8)
     path = tmp_path / "orbit.nc"

@@ -57,11 +57,18 @@ def test_a_field_driven_tethered_robot_pushes_the_way_it_swims():
         res = rsj.tethered(rsj.Robot(), NO_GRAVITY, field, cfg)
         speed = rsj.mean_speed(rsj.Robot(), NO_GRAVITY, field, cfg)
         assert float(res.mean_thrust) > 0 and float(speed) > 0
-        # The head is free to turn about the pin: the holder supplies a force, no torque.
+        # The head is free to turn about the pin: the holder supplies a force, no torque. Its
+        # torque is the residual of the kept torque rows of the step's direct solve, ~n eps of
+        # the rows' terms (36 unknowns; the drag torques of tail and head, which cancel to the
+        # net): measured 6e-14 and 1.2e-12 of the scale (AVX2 9e-14, 8e-13), 1e-9 kept.
         scale = float(jnp.max(jnp.abs(res.thrust))) * float(rsj.Robot().tail_length)
         assert float(jnp.max(jnp.abs(res.torque))) < 1e-9 * scale
-        # Held at the junction: the tail's shape in the lab turns with the head only.
-        np.testing.assert_allclose(np.asarray(res.tail_position[:, 0]), 0.0, atol=1e-18)
+        # Held at the junction: the tail's shape in the lab turns with the head only. The
+        # junction is the body shape's first node, rotated: a few eps of the tail length
+        # (measured exactly 0).
+        length = float(rsj.Robot().tail_length)
+        np.testing.assert_allclose(np.asarray(res.tail_position[:, 0]), 0.0, rtol=0,
+                                   atol=16 * np.finfo(np.float64).eps * length)
 
 
 def test_a_tethered_orbit_reports_its_error_bound_and_is_judged_on_it():
@@ -89,13 +96,21 @@ def test_a_tethered_orbit_thrust_is_the_long_transients():
     base = dict(n_nodes=16, steps_per_cycle=64, shapes_per_cycle=16, accuracy=None)
     # Without the fallback: the solve itself converges here (from a warm-up of one relaxation
     # time, `_tethered.WARMUP_DECAY`; from half of one it did not within 60 periods under the
-    # suite's XLA flags).
+    # suite's XLA flags). Solved to 1e-10, not the default 1e-8 (one period more, 36): the
+    # orbit is then within tol A = 6.9e-9 (A <= 69 here, error_check) in scaled units, where
+    # the thrust series moves by S ~ 12 of its largest value per unit and the mean by up to
+    # ~110 of itself (measured between orbits solved to 1e-8 and 1e-11, here and at 16 x
+    # 128): 8e-8 and 8e-7. At 1e-8 those were 8e-6 and 8e-5, above the tolerances (measured
+    # 4.6e-7 of the largest and 4.4e-8).
     orbit = rsj.tethered(robot, fluid, field, rsj.SimConfig(
-        **base, steady_state=rsj.PeriodicOrbit(fallback=False)))
+        **base, steady_state=rsj.PeriodicOrbit(tol=1e-10, fallback=False)))
     assert orbit.status_name == "ok" and 0 < int(orbit.orbit_iterations) <= 60
+    # The transient is 400 periods from rest: ~1e-10 from the orbit (measured against one
+    # solved to 1e-11).
     long = rsj.tethered(robot, fluid, field, rsj.SimConfig(
         **base, steady_state=rsj.Transient(), n_transient=400))
     assert int(long.orbit_iterations) == 0
+    # Measured 1.1e-10 of the mean, 1.5e-10 of the largest thrust.
     assert float(orbit.mean_thrust) == pytest.approx(float(long.mean_thrust), rel=1e-6)
     np.testing.assert_allclose(np.asarray(orbit.thrust[-17:]), np.asarray(long.thrust[-17:]),
                                rtol=1e-6, atol=1e-6 * float(jnp.max(jnp.abs(long.thrust))))
@@ -119,6 +134,9 @@ def test_a_tethered_run_continued_from_a_nearby_orbit_has_the_thrust_of_one_from
     assert continued.status_name == "ok" and continued.n_transient == 0
     assert int(continued.orbit_iterations) <= 15
     assert int(continued.orbit_iterations) < rest.n_transient + int(rest.orbit_iterations)
+    # Both within 1e-8 A of the orbit (A <= 18 here, error_check), the mean thrust (here its
+    # largest value too) S ~ 12 per unit: 2 x 1e-8 x 18 x 12 = 4.3e-6. Measured 1.8e-8 (AVX2
+    # the same).
     assert float(continued.mean_thrust) == pytest.approx(float(rest.mean_thrust), rel=1e-5)
     with pytest.raises(ValueError, match=r"shape \(15, 2\), the run's are \(23, 2\)"):
         rsj.tethered(robot, fluid, field, rsj.SimConfig(accuracy=None), start=near.orbit_state)
@@ -139,10 +157,15 @@ def test_a_tethered_coarse_start_reaches_the_same_orbit_in_fewer_periods():
         steady_state=rsj.PeriodicOrbit(tol=1e-11, coarse=c, fallback=False))) for c in (1, 4)]
     assert [r.status_name for r in runs] == ["ok", "ok"]
     assert float(runs[1].orbit_residual) <= 1e-11
-    assert float(runs[1].mean_thrust) == pytest.approx(float(runs[0].mean_thrust), rel=1e-8)
+    # Each orbit within tol A of the scheme's (A <= 67 here, error_check): 2 x 1e-11 x 67 =
+    # 1.35e-9 apart in scaled units, which moves the mean thrust (a small mean of swings 290
+    # times larger) by up to ~110 of itself per unit and the series by ~12 of its largest
+    # value (measured between orbits solved to 1e-8 and 1e-11): 1.5e-7 and 1.6e-8, which
+    # 1e-8 and 1e-9 did not allow. Measured 7.5e-10, 5.1e-11 (AVX2 2.8e-10, 3.2e-11).
+    assert float(runs[1].mean_thrust) == pytest.approx(float(runs[0].mean_thrust), rel=2e-7)
     scale = float(jnp.max(jnp.abs(runs[0].thrust)))
     np.testing.assert_allclose(np.asarray(runs[1].thrust), np.asarray(runs[0].thrust),
-                               rtol=0, atol=1e-9 * scale)
+                               rtol=0, atol=2e-8 * scale)
     assert int(runs[1].orbit_iterations) < int(runs[0].orbit_iterations)
 
 
@@ -153,14 +176,18 @@ def test_a_tethered_solve_cut_short_is_settled_by_the_fallback():
     robot, fluid = rsj.Robot(), rsj.Fluid(viscosity=5.0, gravity=0.0)
     field = rsj.PlanarField(frequency=4.0)
     base = dict(n_nodes=16, steps_per_cycle=64, shapes_per_cycle=16, accuracy=None)
+    # Solved to 1e-10, as in test_a_tethered_orbit_thrust_is_the_long_transients (whose
+    # derivation this shares: the mean within 8e-7 of the orbit's, where 1e-8 allowed 8e-5).
+    orbit = dict(max_iterations=10, tol=1e-10)
     cut = rsj.tethered(robot, fluid, field, rsj.SimConfig(
-        **base, steady_state=rsj.PeriodicOrbit(max_iterations=10, fallback=False)), throw=False)
+        **base, steady_state=rsj.PeriodicOrbit(**orbit, fallback=False)), throw=False)
     assert cut.status_name == "not_converged" and int(cut.orbit_iterations) == 10
     settled = rsj.tethered(robot, fluid, field, rsj.SimConfig(
-        **base, steady_state=rsj.PeriodicOrbit(max_iterations=10)))
+        **base, steady_state=rsj.PeriodicOrbit(**orbit)))
     assert settled.status_name == "ok" and 0 < int(settled.orbit_iterations) < 10
     long = rsj.tethered(robot, fluid, field, rsj.SimConfig(
         **base, steady_state=rsj.Transient(), n_transient=400))
+    # Measured 2.5e-10 (at tol 1e-8 too: the second solve starts on the orbit).
     assert float(settled.mean_thrust) == pytest.approx(float(long.mean_thrust), rel=1e-6)
 
 
