@@ -45,6 +45,9 @@ from ._stroke import StrokeResult as StrokeResult
 from ._stroke import stroke_speed as stroke_speed
 from ._sweep import DIAGNOSTICS as DIAGNOSTICS
 from ._sweep import sweep as sweep
+from ._tails import AbstractTail as AbstractTail
+from ._tails import Beam as Beam
+from ._tails import Rod as Rod
 from ._tethered import PrescribedAngle as PrescribedAngle
 from ._tethered import TetheredResult as TetheredResult
 from ._tethered import tethered as tethered

@@ -73,35 +73,13 @@ SPACE_RATE = 2  # the order the space part is estimated at under RFT
 NONLOCAL_SPACE_RATE = 1  # ... and under nonlocal hydrodynamics (module docstring)
 
 
-def _link_positions(n_nodes, rod):
-    """q (tail lengths) of the tail unknowns: the beam's nodes 1..N-1, the rod's link
-    midpoints."""
-    m = n_nodes - 1
-    if rod:
-        return (np.arange(1, m + 1) - 0.5) / m
-    return np.arange(1, m + 1) / m
-
-
-def interpolation_matrix(n_from, n_to, rod):
-    """(n_to - 1, n_from - 1) linear interpolation of the tail unknowns along the tail: the
-    beam's deflections (zero at the clamp, q = 0), the rod's link angles (held constant
-    beyond the first and last midpoints)."""
-    qa, qb = _link_positions(n_from, rod), _link_positions(n_to, rod)
-    if not rod:
-        qa = np.concatenate([[0.0], qa])
-    eye = np.eye(len(qa))
-    w = np.stack([np.interp(qb, qa, eye[:, j]) for j in range(len(qa))], axis=1)
-    return w if rod else w[:, 1:]
-
-
 def regrid(state: State, config_from, config_to) -> State:
     """A start state at `config_to`'s resolution from `state` at `config_from`'s (works on
     batched states, leading axes first): tail unknowns interpolated along the tail, BDF
     increments (displacements per step) rescaled to the new step. A start guess for the
     orbit solve, not a solution."""
-    rod = config_from.tail_model == "rod"
-    w = jnp.asarray(interpolation_matrix(config_from.n_nodes, config_to.n_nodes, rod),
-                    state.phi.dtype)
+    w = jnp.asarray(config_from.tail.interpolation_matrix(config_from.n_nodes,
+                                                          config_to.n_nodes), state.phi.dtype)
     k = config_from.steps_per_cycle / config_to.steps_per_cycle
 
     def along(a):

@@ -33,10 +33,11 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array
 
-from . import _rod
-from ._banded import BANDED_FROM, FACTOR_NAME, BandedElastic
-from ._model import implicit_solve
+from ._banded import FACTOR_NAME
 from ._rotation import expm_so3, orthonormalize, rotation_from_x
+from ._tails import Beam
+
+BEAM = Beam()  # make_step's default tail model
 
 
 class State(eqx.Module):
@@ -104,7 +105,7 @@ def _limited(theta):
     return theta / (1.0 + r * r) ** 0.25
 
 
-def make_step(s, field, grid, elastic, dt, inertia=False, hold=False, angle=None, rod=False,
+def make_step(s, field, grid, elastic, dt, inertia=False, hold=False, angle=None, tail=BEAM,
               banded=None, order=3):
     """One BDF step of `order` (2 or 3), `step(state, k) -> state` from t_k = k dt to t_{k+1}
     (t in periods).
@@ -118,28 +119,13 @@ def make_step(s, field, grid, elastic, dt, inertia=False, hold=False, angle=None
     Eq 3's inertial terms enter at first order in their tiny size (SPEC 1.4): phi_tt is the
     change of the step-mean rate over the last step.
 
-    With `rod` the tail is the Kirchhoff rod of `_rod` (its link angles psi in place of phi;
-    `elastic` is unused): the same BDF formulas advance it. `banded` picks the beam's O(n)
-    step solve (`_banded`); None: from `BANDED_FROM` nodes unless `inertia` (whose elastic
-    operator is dense) or nonlocal hydrodynamics (whose drag is).
+    `tail` (`_tails`) is the tail model whose implicit solve the step makes: the beam's
+    deflections phi or the rod's link angles psi, advanced by the same BDF formulas;
+    `elastic` is its `operator`. `banded` picks the beam's O(n) step solve (`_banded`);
+    None: from `BANDED_FROM` nodes unless `inertia` (whose elastic operator is dense) or
+    nonlocal hydrodynamics (whose drag is).
     """
-    if rod:
-        def solve(beta, t, rot, hist_phi, hist_th, th_ex, x_ex, phi_ex, acc, hold, omega):
-            return _rod.implicit_solve(s, field, grid, beta, t, rot, hist_phi, hist_th, th_ex,
-                                       x_ex, phi_ex, hold=hold, omega=omega)
-    else:
-        if banded is None:
-            # O(n) at high resolution; the nonlocal drag couples every node (dense).
-            banded = grid.q.shape[0] >= BANDED_FROM and not inertia and s.head_modes is None
-        if banded:
-            elastic2 = BandedElastic.from_dense(elastic)
-        else:
-            zero = jnp.zeros_like(elastic)
-            elastic2 = jnp.block([[elastic, zero], [zero, elastic]])  # phi_y, phi_z: one beam
-
-        def solve(beta, t, rot, hist_phi, hist_th, th_ex, x_ex, phi_ex, acc, hold, omega):
-            return implicit_solve(s, field, grid, elastic2, beta, t, rot, hist_phi, hist_th,
-                                  th_ex, x_ex, phi_ex, acc, hold=hold, omega=omega)
+    solve = tail.solver(s, field, grid, elastic, inertia, banded)
 
     def step(state, k):
         (h1, h2), b, (x1, x2) = _coefficients(k, order, state.x.dtype)

@@ -10,6 +10,7 @@ from jaxtyping import Array
 from ._hydro import HEAD_MODELS
 from ._nonlocal import Nonlocal
 from ._periodic import PeriodicOrbit, Transient
+from ._tails import AbstractTail, as_tail
 from ._validate import check_int, check_range
 
 # Not given by the paper (SPEC 1.1). Calibrated (optimize/calibrate.py, fit A): the weighted
@@ -131,7 +132,6 @@ class Fluid(eqx.Module):
         check_range("Fluid", "gravity", self.gravity, "m/s^2", 0.0, lo_open=False)
 
 
-TAIL_MODELS = ("small_deflection", "rod")
 SOLVERS = ("auto", "dense", "banded")
 TIME_ORDERS = (2, 3)
 DEFAULT_NODES, DEFAULT_STEPS = 24, 128
@@ -161,9 +161,11 @@ class SimConfig(eqx.Module):
       relaxation times). Default None.
     - `shapes_per_cycle`: tail shapes saved per period, -. Default 32.
     - `timoshenko`: include the Timoshenko-Rayleigh terms of Eq 3, bool. Default False.
-    - `tail_model`: `"small_deflection"`, the paper's graph p = [-q, phi_y, phi_z] (Eqs 1-3),
-      or `"rod"`, the inextensible, geometrically exact Kirchhoff rod (`_rod`; valid at any
-      deflection; see the README for which to use when). Default "small_deflection".
+    - `tail_model`: the tail model (`_tails.AbstractTail`), or its name: `"small_deflection"`
+      (`Beam`), the paper's graph p = [-q, phi_y, phi_z] (Eqs 1-3), or `"rod"` (`Rod`), the
+      inextensible, geometrically exact Kirchhoff rod (`_rod`; valid at any deflection; see
+      the README for which to use when). `SimConfig.tail` is the model. Default
+      "small_deflection".
     - `solver`: the beam's step solve: `"dense"` (a Cholesky of the whole (2n + 6) system),
       `"banded"` (O(n): block cyclic reduction with a Schur complement, equal to rounding) or
       `"auto"`: banded from 20 nodes, where it is the faster in float64, alone and under
@@ -216,7 +218,7 @@ class SimConfig(eqx.Module):
     shapes_per_cycle: int = eqx.field(default=32, static=True)
     timoshenko: bool = eqx.field(default=False, static=True)
     periodic_tol: float | None = eqx.field(default=0.01, static=True)
-    tail_model: str = eqx.field(default="small_deflection", static=True)
+    tail_model: str | AbstractTail = eqx.field(default="small_deflection", static=True)
     solver: str = eqx.field(default="auto", static=True)
     time_order: int = eqx.field(default=3, static=True)
     steady_state: PeriodicOrbit | Transient = eqx.field(default=PeriodicOrbit(), static=True)
@@ -252,6 +254,11 @@ class SimConfig(eqx.Module):
         return Nonlocal() if self.hydrodynamics == "nonlocal" else None
 
     @property
+    def tail(self) -> AbstractTail:
+        """The tail model (`_tails`): `tail_model` itself, or the model it names."""
+        return as_tail(self.tail_model)
+
+    @property
     def orbit(self) -> bool:
         """Whether the periodic state is solved for (`PeriodicOrbit`)."""
         return isinstance(self.steady_state, PeriodicOrbit)
@@ -285,9 +292,7 @@ class SimConfig(eqx.Module):
                              "are a fraction in (0, 1), 'auto' or None")
         if not isinstance(self.timoshenko, bool):
             raise ValueError(f"SimConfig.timoshenko must be a bool, got {self.timoshenko!r}")
-        if self.tail_model not in TAIL_MODELS:
-            raise ValueError(f"SimConfig.tail_model = {self.tail_model!r} is invalid: valid "
-                             f"values are {', '.join(map(repr, TAIL_MODELS))}")
+        as_tail(self.tail_model)  # a ValueError for an unknown name
         if (not isinstance(self.time_order, int) or isinstance(self.time_order, bool)
                 or self.time_order not in TIME_ORDERS):
             raise ValueError(f"SimConfig.time_order = {self.time_order!r} is invalid: valid "
@@ -302,14 +307,7 @@ class SimConfig(eqx.Module):
         if self.solver not in SOLVERS:
             raise ValueError(f"SimConfig.solver = {self.solver!r} is invalid: valid values are "
                              f"{', '.join(map(repr, SOLVERS))}")
-        if self.solver == "banded" and (self.timoshenko or self.tail_model != "small_deflection"
-                                        or self.nonlocal_model is not None):
-            raise ValueError("SimConfig.solver = 'banded' needs the small-deflection beam without "
-                             "Timoshenko terms, under RFT (their elastic operator is dense; the "
-                             "rod's system and the nonlocal drag are dense)")
-        if self.timoshenko and self.tail_model != "small_deflection":
-            raise ValueError("SimConfig.timoshenko = True needs tail_model = 'small_deflection' "
-                             "(Eq 3's Timoshenko-Rayleigh terms belong to the beam model)")
+        self.tail.check(self)
 
     @classmethod
     def paper(cls, frequency: float = 1.0, **kwargs) -> "SimConfig":

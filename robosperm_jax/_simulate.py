@@ -9,12 +9,12 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array
 
-from . import _accuracy, _periodic, _rod
+from . import _accuracy, _periodic
 from ._diagnostics import wave_fit
 from ._fields import SwitchingField
 from ._hydro import head_resistance, rft_coefficients
 from ._integrate import State, deflection_monitor, initial_state, make_step, scan_steps
-from ._model import Grid, elastic_operator, scale
+from ._model import Grid, scale
 from ._nonlocal import head_modes
 from ._params import SimConfig
 from ._periodic import Transient
@@ -109,17 +109,6 @@ def across_heading(heading):
     e1 = jnp.where(horizontal, side / jnp.where(horizontal, side_norm, 1.0),
                    jnp.array([0.0, 1.0, 0.0], heading.dtype))
     return e1, jnp.cross(heading, e1), horizontal
-
-
-def body_shapes(grid, phi, config=None):
-    """(S, N, 3) tail nodes in the body frame (tail lengths) from the saved states' `phi`
-    (S, n, 2): [-q, phi_y, phi_z] from the deflections at nodes 1..N-1 (node 0 clamped at the
-    junction), or, for `config.tail_model == "rod"`, the rod's nodes from its link angles."""
-    if config is not None and config.tail_model == "rod":
-        return _rod.nodes(phi)
-    lateral = jnp.concatenate([jnp.zeros((phi.shape[0], 1, 2), phi.dtype), phi], axis=1)
-    axial = jnp.broadcast_to(-grid.q[None, :, None], lateral.shape[:2] + (1,))
-    return jnp.concatenate([axial, lateral], axis=2)
 
 
 def _lab_points(junction, rot, body_points):
@@ -267,14 +256,13 @@ def tail_setup(robot, fluid, field, config, dtype, hold=False, drive_angle=None)
             s, head_modes=head_modes(robot, dtype, config.nonlocal_model.head_points,
                                      config.nonlocal_model.tail_profile))
     grid = Grid.make(config.n_nodes, dtype)
-    rod = config.tail_model == "rod"
-    # The rod evaluates its elasticity at every step; the beam's operator is built once.
-    elastic = None if rod else elastic_operator(s, grid, timoshenko=config.timoshenko)
+    tail = config.tail
     # A prescribed angle in the integrator's time unit (periods).
     angle = None if drive_angle is None else (lambda t: drive_angle(t * s.period))
-    step = make_step(s, field, grid, elastic, 1.0 / config.steps_per_cycle,
-                     inertia=config.timoshenko, hold=hold, angle=angle, rod=rod,
-                     banded=BANDED[config.solver], order=config.time_order)
+    step = make_step(s, field, grid, tail.operator(s, grid, config.timoshenko),
+                     1.0 / config.steps_per_cycle, inertia=config.timoshenko, hold=hold,
+                     angle=angle, tail=tail, banded=BANDED[config.solver],
+                     order=config.time_order)
     return s, grid, step
 
 
@@ -533,7 +521,7 @@ def _run_program(robot, fluid, field, config, n_transient, full=True, start=None
     axis = saved.rot[:, :, 0]
     wobble = jnp.max(jnp.arccos(jnp.clip(axis @ heading, -1.0, 1.0)))
     q = grid.q
-    shape_body = body_shapes(grid, saved.phi, config)
+    shape_body = config.tail.body_shapes(grid, saved.phi)
     junction = saved.x * length
     tail_lab = _lab_points(junction, saved.rot, shape_body * length)
     # Lateral displacement observed in the lab about the mean swimming line (SPEC 1.9).
@@ -574,15 +562,7 @@ def _status_checks(s, field, grid, config, saved, monitor, times, value, cycle_v
     t_transient = blocks * s.period / k
     phi_max = jnp.max(jnp.abs(saved.phi), axis=(1, 2)) + 0.0 * jnp.sum(saved.x, axis=1)
     runaway = lambda m: ~(m <= RUNAWAY_DEFLECTION)  # noqa: E731  (NaN counts as runaway)
-    rod = config.tail_model == "rod"
-    if rod:  # the graph slope |t_lateral| / (-t_x) of the links (infinite past 90 degrees)
-        t = _rod.tangents(saved.phi)
-        across = jnp.linalg.norm(t[..., 1:], axis=-1)
-        slope = jnp.where(-t[..., 0] > 0, across / jnp.where(-t[..., 0] > 0, -t[..., 0], 1.0),
-                          jnp.inf)
-    else:  # body-frame slope at the nodes, the model's own dphi/dq (Grid.slope; 0 at clamp)
-        slope = jnp.linalg.norm(jnp.einsum("jn,snc->sjc", grid.slope, saved.phi), axis=-1)
-    max_slope = jnp.max(slope, axis=1)
+    max_slope = jnp.max(config.tail.slopes(grid, saved.phi), axis=1)
     # Angle between the head's magnetisation (body x) and the uniform field at each instant.
     b = jax.vmap(field)(times)
     axis = saved.rot[:, :, 0]
@@ -596,8 +576,9 @@ def _status_checks(s, field, grid, config, saved, monitor, times, value, cycle_v
     checks = [
         (Status.diverged, runaway(monitor), t_transient),
         (Status.diverged, runaway(phi_max), times),
-        # The rod is geometrically exact: a large slope is no reason to distrust it.
-        (Status.large_slope, (max_slope > SLOPE_LIMIT) & (not rod), times),
+        # A geometrically exact tail: a large slope is no reason to distrust it.
+        (Status.large_slope, (max_slope > SLOPE_LIMIT) & (not config.tail.exact_at_any_slope),
+         times),
     ]
     if orbit is None:
         checks.append((Status.not_periodic, not_periodic, times[-1]))

@@ -39,7 +39,6 @@ from ._simulate import (
     _raise_or_flag,
     _status_checks,
     across_heading,
-    body_shapes,
     fallback_periods,
     orbit_reports,
     resolve_start,
@@ -195,7 +194,7 @@ def _run_tethered(robot, fluid, drive, config, n_transient, start=None):
     def mean(a):
         return (jnp.sum(a[1:-1], axis=0) + 0.5 * (a[0] + a[-1])) / (a.shape[0] - 1)
 
-    shape_body = body_shapes(grid, saved.phi, config)
+    shape_body = config.tail.body_shapes(grid, saved.phi)
     origin = jnp.zeros((n_save + 1, 3), dtype)
     tail_lab = _lab_points(origin, saved.rot, shape_body * s.length)
     e1, e2, _ = across_heading(heading)

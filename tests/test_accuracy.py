@@ -38,8 +38,8 @@ def test_the_start_carries_a_linear_shape_and_rates_per_period(rod):
     tail = "rod" if rod else "small_deflection"
     a = rsj.SimConfig(n_nodes=13, steps_per_cycle=64, tail_model=tail, accuracy=None)
     b = _accuracy.at_resolution(a, 31, 256)
-    q = _accuracy._link_positions(13, rod)
-    qb = _accuracy._link_positions(31, rod)
+    q = a.tail.unknown_positions(13)
+    qb = a.tail.unknown_positions(31)
     state = initial_state(rsj.PlanarField(), 12, jnp.float64)
     slope = np.array([0.3, -0.1])
     rate = np.array([0.05, 0.02])  # per period
@@ -149,22 +149,39 @@ POINTS = st.fixed_dictionaries({
     "youngs_modulus": st.floats(np.log(1e7), np.log(1e10)).map(np.exp),
     "tail_length": st.floats(np.log(100e-6), np.log(1000e-6)).map(np.exp),
     "mode": st.sampled_from(["planar", "helical"]),
+    # The rod first: valid at any slope, so that a soft draw is judged, not `large_slope`.
+    "tail_model": st.sampled_from(["rod", "small_deflection"]),
 })
 
 
-@settings(max_examples=DRAWS, deadline=None, derandomize=not NIGHTLY)
-@given(POINTS)
-def test_a_controlled_speed_is_within_its_target_of_a_refined_run(p):
-    robot = rsj.Robot(tail_length=float(p["tail_length"]),
-                      youngs_modulus=float(p["youngs_modulus"]))
-    fluid = rsj.Fluid(viscosity=float(p["viscosity"]))
-    kind = rsj.PlanarField if p["mode"] == "planar" else rsj.HelicalField
-    field = kind(frequency=float(p["frequency"]))
-    res = rsj.simulate(robot, fluid, field, PROPERTY_CFG, throw=False)
-    if res.status_name != "ok":
-        print(f"draw {p}: {res.status_name}")
-        return
-    _assert_within_target_of_a_refined_run(res, robot, fluid, field, PROPERTY_CFG, p)
+# Draws that end ok are the ones tested (a failure status has no error bound to check): at
+# least one in CI, half of them nightly, or the test has not tested enough to mean anything.
+MIN_OK = max(1, DRAWS // 2) if NIGHTLY else 1
+
+
+def test_a_controlled_speed_is_within_its_target_of_a_refined_run():
+    tested, statuses = [], []
+
+    @settings(max_examples=DRAWS, deadline=None, derandomize=not NIGHTLY)
+    @given(POINTS)
+    def draw(p):
+        robot = rsj.Robot(tail_length=float(p["tail_length"]),
+                          youngs_modulus=float(p["youngs_modulus"]))
+        fluid = rsj.Fluid(viscosity=float(p["viscosity"]))
+        kind = rsj.PlanarField if p["mode"] == "planar" else rsj.HelicalField
+        field = kind(frequency=float(p["frequency"]))
+        cfg = dataclasses.replace(PROPERTY_CFG, tail_model=p["tail_model"])
+        res = rsj.simulate(robot, fluid, field, cfg, throw=False)
+        statuses.append(res.status_name)
+        if res.status_name != "ok":
+            print(f"draw {p}: {res.status_name}")
+            return
+        _assert_within_target_of_a_refined_run(res, robot, fluid, field, cfg, p)
+        tested.append(p)
+
+    draw()
+    print(f"{len(tested)} of {len(statuses)} draws ok and within their target: {statuses}")
+    assert len(tested) >= MIN_OK, statuses
 
 
 def _assert_within_target_of_a_refined_run(res, robot, fluid, field, config, label):
