@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test test-full docs docs-data bench bench-orbit bench-grad bench-baselines bench-pyelastica convergence calibrate design beyond map reproduce clean
+.PHONY: run test test-full test-portable docs docs-data bench bench-orbit bench-grad bench-baselines bench-pyelastica convergence calibrate design beyond map reproduce clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -31,6 +31,14 @@ test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/python -m pytest -q -n 2 --durations=25 -m "not nightly"
 	NO_MKDOCS_2_WARNING=1 $(BIN)/python -m mkdocs build --strict --quiet
+
+# The suite as other CPUs compute it: no test may pass only on the instruction set or the thread
+# count of the machine it was tuned on. Twice: XLA's CPU code limited to AVX2 (this machine may
+# have AVX-512), then XLA's Eigen kernels single-threaded. Each about as long as `make test`.
+# (conftest.py keeps a flag already in XLA_FLAGS and adds its own.)
+test-portable: $(STAMP)
+	XLA_FLAGS=--xla_cpu_max_isa=AVX2 $(BIN)/python -m pytest -q -n 2 -m "not nightly"
+	XLA_FLAGS=--xla_cpu_multi_thread_eigen=false $(BIN)/python -m pytest -q -n 2 -m "not nightly"
 
 # Everything, the nightly checks included (not timed as a whole: each nightly test takes
 # seconds to minutes on 2 cores, and --durations lists the slowest). For the property tests'
