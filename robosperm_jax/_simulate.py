@@ -1,5 +1,6 @@
 """Public entry points: `simulate`, `mean_speed`, `transient_cycles` (SPEC 1.9, 3)."""
 
+import abc
 import dataclasses
 import functools
 
@@ -705,22 +706,116 @@ def _settle(robot, fluid, field, config, n_transient, status):
 
 
 def _error_control(robot, fluid, field, config, first, full):
-    """`_accuracy.control` on a concrete run `first` (a `Result` if `full`, else an
+    """`_accuracy.control` on a concrete free run `first` (a `Result` if `full`, else an
     `Outcome`): (the accepted run, its config, its `Estimate`, its status), or None where
     there is no control (no target, a transient or traced run, a run that is not ok)."""
-    if (config.accuracy_target is None or not uses_orbit(field, config)
+    return control(FreeSwimmer(full), robot, fluid, field, config, first)
+
+
+def control(problem, robot, fluid, drive, config, first):
+    """`_accuracy.control` of `problem`'s value on its concrete run `first`: (the accepted
+    run's (value, status, orbit_state, run), its config, its `Estimate`, its status), or None
+    where there is no control (no target, a transient or traced run, a run that is not ok)."""
+    if (config.accuracy_target is None or not uses_orbit(drive, config)
             or _concrete_status(first.status) is not Status.ok
-            or not _accuracy.concrete((robot, fluid, field))):
+            or not _accuracy.concrete((robot, fluid, drive))):
         return None
+    full = problem.full_after(first)
 
     def run(cfg, start, run_full):
-        out = _run(robot, fluid, field, cfg, 0, full=run_full and full, start=start)
-        speed = out.mean_speed if isinstance(out, Result) else out.speed
-        return speed, out.status, out.orbit_state, out
+        out = problem.run(robot, fluid, drive, cfg, 0, start, full=run_full and full)
+        return problem.value(out), out.status, out.orbit_state, out
 
-    speed = first.mean_speed if full else first.speed
-    return _accuracy.control(run, robot, fluid, field, config,
-                             (speed, first.status, first.orbit_state, first))
+    return _accuracy.control(run, robot, fluid, drive, config,
+                             (problem.value(first), first.status, first.orbit_state, first),
+                             scale=problem.scale(robot, fluid, drive))
+
+
+class AbstractProblem(eqx.Module):
+    """What the one driver (`run_problem`) runs: the free swimmer (`FreeSwimmer`: `simulate`,
+    `mean_speed`) or the robot held at its junction (`_tethered.HeldRobot`: `tethered`).
+    The driver resolves the start, runs, settles a run the engine did not converge on,
+    controls the error of the problem's `value` and reports; the problem says how each is
+    done for it."""
+
+    @abc.abstractmethod
+    def transient(self, robot, fluid, drive, config) -> int:
+        """Periods of warm-up (engine) or transient (`Transient`) before the averaged ones,
+        for `config.n_transient=None` (concrete values)."""
+
+    @abc.abstractmethod
+    def run(self, robot, fluid, drive, config, n_transient, start, full=None, checked=False):
+        """One run at `config`'s resolution without error control (`full`: all its outputs,
+        else what the value needs; None: as the problem reports)."""
+
+    @abc.abstractmethod
+    def settle(self, robot, fluid, drive, config, n_transient, out):
+        """`out`, or for a concrete run the engine did not converge on, its settled run."""
+
+    @abc.abstractmethod
+    def value(self, out):
+        """The quantity the error control acts on (m/s, or N)."""
+
+    def scale(self, robot, fluid, drive):
+        """`_accuracy.control`'s `scale` (None: the speed's, `_accuracy.speed_scale`)."""
+        return None
+
+    def full_after(self, out) -> bool:
+        """Whether the control's refined runs of `out` are full runs."""
+        return True
+
+    @abc.abstractmethod
+    def with_estimate(self, refined, first, estimate, status):
+        """The accepted run `refined` of `first` with the control's estimate and status."""
+
+    @abc.abstractmethod
+    def report(self, out, throw):
+        """What the caller returns: `out`, its value raising (or flagging, under jit) a
+        failure where `throw`."""
+
+
+class FreeSwimmer(AbstractProblem):
+    """The free swimmer: `simulate` (`full`, a `Result`) and `mean_speed` (its speed; with
+    `throw=False`, (speed, status))."""
+
+    full: bool = eqx.field(static=True)
+
+    def transient(self, robot, fluid, field, config):
+        return _resolve_transient(robot, fluid, field, config)
+
+    def run(self, robot, fluid, field, config, n_transient, start, full=None, checked=False):
+        return _run(robot, fluid, field, config, n_transient,
+                    full=self.full if full is None else full, start=start, checked=checked)
+
+    def settle(self, robot, fluid, field, config, n_transient, out):
+        settled = _settle(robot, fluid, field, config, n_transient, out.status)
+        return out if settled is None else settled
+
+    def value(self, out):
+        return out.mean_speed if isinstance(out, Result) else out.speed
+
+    def full_after(self, out):
+        # A settled run is a `Result`: so are its refined runs.
+        return self.full or isinstance(out, Result)
+
+    def with_estimate(self, refined, first, estimate, status):
+        if self.full:
+            return _with_estimate(refined, first, estimate, status)
+        value = self.value(refined)
+        return Outcome(speed=value, status=jnp.asarray(status, jnp.int32),
+                       failure_time=jnp.asarray(jnp.nan, jnp.result_type(value)),
+                       orbit_state=refined.orbit_state)
+
+    def report(self, out, throw):
+        if self.full:
+            if throw:  # attached to the speed, so that under jit the check is in the output
+                out = eqx.tree_at(lambda r: r.mean_speed, out,
+                                  _raise_or_flag(out.mean_speed, out.status, out.failure_time))
+            return out
+        speed, status = self.value(out), out.status
+        if throw:
+            return _raise_or_flag(speed, status, out.failure_time)
+        return jnp.where(_usable(status), speed, jnp.nan), status
 
 
 def _with_estimate(result, first, estimate, status):
@@ -751,55 +846,38 @@ def choose_resolution(robot, fluid, field, config=None):
     return chosen, result
 
 
-def _simulate(robot, fluid, field, config, throw, start, full, checked=False):
-    """The driver of `simulate` (`full`: a `Result`) and `mean_speed` (the speed, or with
-    `throw=False` (speed, status)): resolve the start, run, settle a run the engine did not
-    converge on, control the error, raise or flag. Returns (that output, the `SimConfig` that
-    reproduces it as a plain run: the accepted resolution, the transient resolved, no error
-    control; the run's `orbit_state`, a start from which that run returns it). `checked`:
-    traced parameters whose values were checked already (`_run`)."""
+def run_problem(problem, robot, fluid, field, config, throw, start, checked=False):
+    """The one driver of `problem` (`AbstractProblem`): resolve the start, run, settle a run
+    the engine did not converge on, control the error, report (raise or flag). Returns (the
+    report, the `SimConfig` that reproduces it as a plain run: the accepted resolution, the
+    transient resolved, no error control; the run's `orbit_state`, a start from which that
+    run returns it). `checked`: traced parameters whose values were checked already
+    (`_run`)."""
     n_tr, start = resolve_start(field, config, start,
-                                lambda: _resolve_transient(robot, fluid, field, config))
-    first = _run(robot, fluid, field, config, n_tr, full=full, start=start, checked=checked)
-    settled = _settle(robot, fluid, field, config, n_tr, first.status)
-    run = first if settled is None else settled
-    # A settled run is a `Result`; so is the control's refined run where `full` or settled.
-    controlled = _error_control(robot, fluid, field, config, run,
-                                full=full or settled is not None)
+                                lambda: problem.transient(robot, fluid, field, config))
+    first = problem.run(robot, fluid, field, config, n_tr, start, checked=checked)
+    out = problem.settle(robot, fluid, field, config, n_tr, first)
     used = dataclasses.replace(config, accuracy=None, n_transient=n_tr)
+    controlled = control(problem, robot, fluid, field, config, out)
     if controlled is not None:
-        out, used, estimate, status = controlled
+        accepted, used, estimate, status = controlled
         used = dataclasses.replace(used, n_transient=n_tr)
-        speed, orbit_state = out[0], out[2]
-        if full:
-            run = _with_estimate(out[3], run, estimate, status)
-        status = jnp.asarray(status, jnp.int32)
-        failure_time = jnp.asarray(jnp.nan, jnp.result_type(speed))
-    else:
-        speed = run.mean_speed if isinstance(run, Result) else run.speed
-        status, failure_time, orbit_state = run.status, run.failure_time, run.orbit_state
-    if full:
-        if throw:  # attached to the speed, so that under jit the check is part of the output
-            run = eqx.tree_at(lambda r: r.mean_speed, run,
-                              _raise_or_flag(run.mean_speed, run.status, run.failure_time))
-        return run, used, orbit_state
-    if throw:
-        return _raise_or_flag(speed, status, failure_time), used, orbit_state
-    return (jnp.where(_usable(status), speed, jnp.nan), status), used, orbit_state
+        out = problem.with_estimate(accepted[3], out, estimate, status)
+    return problem.report(out, throw), used, out.orbit_state
 
 
 @functools.partial(jax.custom_jvp, nondiff_argnums=(0, 1, 2, 3))
-def _differentiable(static, config, throw, full, dynamic):
-    """`_simulate`'s output as a function of the inexact arrays `dynamic` of (robot, fluid,
+def _differentiable(problem, static, config, throw, dynamic):
+    """`run_problem`'s report as a function of the inexact arrays `dynamic` of (robot, fluid,
     field, start) (the rest, `static`, is held): differentiable, so that a derivative is
     the derivative of what the same call returns (`_differentiable_jvp`)."""
     robot, fluid, field, start = eqx.combine(dynamic, static)
-    return _simulate(robot, fluid, field, config, throw, start, full)[0]
+    return run_problem(problem, robot, fluid, field, config, throw, start)[0]
 
 
 @_differentiable.defjvp
-def _differentiable_jvp(static, config, throw, full, primals, tangents):
-    """The derivative of `simulate` / `mean_speed`.
+def _differentiable_jvp(problem, static, config, throw, primals, tangents):
+    """The derivative of `simulate`, `mean_speed` and `tethered`.
 
     Under `jax.grad`, `jax.jacfwd` and kin without `jit` the primal values are concrete: the
     call runs as it would undifferentiated (its transient chosen from the physics, its
@@ -815,28 +893,28 @@ def _differentiable_jvp(static, config, throw, full, primals, tangents):
         def f(d):
             robot, fluid, field, start = eqx.combine(d, static)
             start = start if start_from is None else start_from
-            return _simulate(robot, fluid, field, cfg, throw, start, full, checked)[0]
+            return run_problem(problem, robot, fluid, field, cfg, throw, start, checked)[0]
         return f
 
     if not _accuracy.concrete(dynamic):
         return jax.jvp(plain(config, None, checked=False), (dynamic,), (tangent,))
     robot, fluid, field, start = eqx.combine(dynamic, static)
     # Checked here on the host (`_run`), the plain runs' values need no runtime checks.
-    out, used, orbit_state = _simulate(robot, fluid, field, config, throw, start, full)
+    out, used, orbit_state = run_problem(problem, robot, fluid, field, config, throw, start)
     if not uses_orbit(field, used):  # a transient run: the same run, differentiated
         return jax.jvp(plain(used, None), (dynamic,), (tangent,))
     # The orbit is the accepted run's: started on it, the plain run converges at once.
     _, d_out = jax.jvp(plain(used, orbit_state), (dynamic,), (tangent,))
-    if full:  # the plain run's static record of its (zero) warm-up is the call's
+    if hasattr(out, "n_transient"):  # the plain run's static record of its (zero) warm-up
         d_out = dataclasses.replace(d_out, n_transient=out.n_transient)
     return out, d_out
 
 
-def _entry(robot, fluid, field, config, throw, start, full):
-    """`_differentiable` on the arguments of `simulate` / `mean_speed`."""
+def entry(problem, robot, fluid, field, config, throw, start):
+    """`run_problem`, differentiable (`_differentiable`), on the arguments of an entry point."""
     config = SimConfig() if config is None else config
     dynamic, static = eqx.partition((robot, fluid, field, start), eqx.is_inexact_array)
-    return _differentiable(static, config, throw, full, dynamic)
+    return _differentiable(problem, static, config, throw, dynamic)
 
 
 def simulate(robot, fluid, field, config=None, *, throw=True, start=None) -> Result:
@@ -868,7 +946,7 @@ def simulate(robot, fluid, field, config=None, *, throw=True, start=None) -> Res
     the run is at `config`'s resolution without error control, and `n_transient` must be set;
     `choose_resolution` gives a point's controlled resolution to use there.
     """
-    return _entry(robot, fluid, field, config, throw, start, full=True)
+    return entry(FreeSwimmer(full=True), robot, fluid, field, config, throw, start)
 
 
 def mean_speed(robot, fluid, field, config=None, *, throw=True, start=None):
@@ -887,4 +965,4 @@ def mean_speed(robot, fluid, field, config=None, *, throw=True, start=None):
     and traced calls: as for `simulate` (`jax.grad` of this function is the derivative of
     what it returns; under `jit` / `vmap`, `config`'s resolution).
     """
-    return _entry(robot, fluid, field, config, throw, start, full=False)
+    return entry(FreeSwimmer(full=False), robot, fluid, field, config, throw, start)

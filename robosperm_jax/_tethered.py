@@ -34,14 +34,15 @@ from ._params import SimConfig
 from ._periodic import Transient
 from ._simulate import (
     MIN_WARMUP,
+    AbstractProblem,
     _guarded,
     _lab_points,
     _raise_or_flag,
     _status_checks,
     across_heading,
+    entry,
     fallback_periods,
     orbit_reports,
-    resolve_start,
     steady_run,
     tail_setup,
     transient_cycles,
@@ -247,11 +248,16 @@ def tethered(robot, fluid, drive, config=None, *, throw=True, start=None) -> Tet
     resolution; `thrust_error` (N) and `n_nodes` / `steps_per_cycle` report it, and a run
     that cannot meet it is `Status.inaccurate`.
     """
-    config = SimConfig() if config is None else config
     if not isinstance(drive, (AbstractField, PrescribedAngle)):
         raise ValueError(f"drive must be a field or a PrescribedAngle, got {type(drive).__name__}")
+    return entry(HeldRobot(), robot, fluid, drive, config, throw, start)
 
-    def transient():
+
+class HeldRobot(AbstractProblem):
+    """The robot held at its junction (`tethered`), for the one driver
+    (`_simulate.run_problem`): its value is the mean thrust."""
+
+    def transient(self, robot, fluid, drive, config):
         if config.n_transient is not None:
             return config.n_transient
         if uses_orbit(drive, config):
@@ -259,17 +265,35 @@ def tethered(robot, fluid, drive, config=None, *, throw=True, start=None) -> Tet
                     else max(MIN_WARMUP, tethered_transient(robot, fluid, drive, WARMUP_DECAY)))
         return tethered_transient(robot, fluid, drive)
 
-    n_tr, start = resolve_start(drive, config, start, transient)
-    plain = dataclasses.replace(config, accuracy=None)  # one program for any target
-    res = _settled(robot, fluid, drive, plain, n_tr,
-                   _run_tethered(robot, fluid, drive, plain, n_tr, start))
-    if (config.accuracy_target is not None and uses_orbit(drive, config)
-            and _accuracy.concrete((robot, fluid, drive)) and int(res.status) == Status.ok):
-        res = _controlled(robot, fluid, drive, config, res)
-    if throw:  # attached to the thrust, so that under jit the check is part of the output
-        checked = _raise_or_flag(res.mean_thrust, res.status, res.failure_time)
-        res = eqx.tree_at(lambda r: r.mean_thrust, res, checked)
-    return res
+    def run(self, robot, fluid, drive, config, n_transient, start, full=None, checked=False):
+        # One program for any accuracy target.
+        return _run_tethered(robot, fluid, drive, dataclasses.replace(config, accuracy=None),
+                             n_transient, start)
+
+    def settle(self, robot, fluid, drive, config, n_transient, out):
+        return _settled(robot, fluid, drive, dataclasses.replace(config, accuracy=None),
+                        n_transient, out)
+
+    def value(self, out):
+        return out.mean_thrust
+
+    def scale(self, robot, fluid, drive):
+        _, c_n = rft_coefficients(robot, fluid)
+        # The drag of a slow tail, C_n L^2 (1e-3 f L).
+        floor = 1e-3 * float(c_n) * float(robot.tail_length) ** 2 * float(drive.frequency)
+        return lambda f: max(abs(float(f)), floor)
+
+    def with_estimate(self, refined, first, estimate, status):
+        bound = float("nan") if estimate is None else estimate.bound
+        dtype = refined.mean_thrust.dtype
+        return eqx.tree_at(lambda r: (r.thrust_error, r.status), refined,
+                           (jnp.asarray(bound, dtype), jnp.asarray(int(status), jnp.int32)))
+
+    def report(self, out, throw):
+        if throw:  # attached to the thrust, so that under jit the check is part of the output
+            out = eqx.tree_at(lambda r: r.mean_thrust, out,
+                              _raise_or_flag(out.mean_thrust, out.status, out.failure_time))
+        return out
 
 
 def _settled(robot, fluid, drive, config, n_transient, res):
@@ -300,23 +324,3 @@ def _settled(robot, fluid, drive, config, n_transient, res):
     if Status(int(long.status)) is Status.ok and n_long >= relaxation:
         return long
     return res
-
-
-def _controlled(robot, fluid, drive, config, first):
-    """`_accuracy.control` of a concrete tethered run on its mean thrust."""
-    _, c_n = rft_coefficients(robot, fluid)
-    floor = 1e-3 * float(c_n) * float(robot.tail_length) ** 2 * float(drive.frequency)
-
-    def run(cfg, start, full):
-        out = _run_tethered(robot, fluid, drive, cfg, 0, start)
-        return out.mean_thrust, out.status, out.orbit_state, out
-
-    out, _, estimate, status = _accuracy.control(
-        run, robot, fluid, drive, config, (first.mean_thrust, first.status, first.orbit_state,
-                                           first),
-        scale=lambda f: max(abs(float(f)), floor))
-    res = out[3]
-    bound = float("nan") if estimate is None else estimate.bound
-    dtype = res.mean_thrust.dtype
-    return eqx.tree_at(lambda r: (r.thrust_error, r.status), res,
-                       (jnp.asarray(bound, dtype), jnp.asarray(int(status), jnp.int32)))
