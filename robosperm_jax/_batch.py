@@ -5,7 +5,8 @@ chunks padded to a few batch shapes."""
 
 import bisect
 
-from ._simulate import orbit_warmup, transient_cycles, uses_orbit
+from ._driver import uses_orbit
+from ._simulate import orbit_warmup, transient_cycles
 
 TRANSIENT_BUCKETS = (4, 8, 12, 16, 24, 32, 48, 64, 96, 128, 192, 256, 320, 400)
 

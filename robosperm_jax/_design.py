@@ -28,9 +28,10 @@ import optax
 
 from . import _accuracy
 from ._batch import chunks, transient_for
+from ._driver import uses_orbit
 from ._io import atomic_write
 from ._params import Robot, SimConfig
-from ._simulate import _check_concrete, _run, transient_arguments, uses_orbit
+from ._simulate import _check_concrete, _run, transient_arguments
 from ._status import Status
 
 # The physical box (SI units).

@@ -1,6 +1,5 @@
 """Public entry points: `simulate`, `mean_speed`, `transient_cycles` (SPEC 1.9, 3)."""
 
-import abc
 import dataclasses
 import functools
 
@@ -12,6 +11,15 @@ from jaxtyping import Array
 
 from . import _accuracy, _periodic
 from ._diagnostics import wave_fit
+from ._driver import (
+    AbstractProblem,
+    concrete_status,
+    control,
+    entry,
+    raise_or_flag,
+    usable,
+    uses_orbit,
+)
 from ._fields import SwitchingField
 from ._hydro import head_resistance, rft_coefficients
 from ._integrate import State, deflection_monitor, initial_state, make_step, scan_steps
@@ -23,11 +31,9 @@ from ._status import (
     ASYNC_BLOCKS,
     ASYNC_CYCLES,
     ASYNC_TOL,
-    MESSAGES,
     RUNAWAY_DEFLECTION,
     SLOPE_LIMIT,
     SPEED_FLOOR,
-    SimulationError,
     Status,
     first_failure,
 )
@@ -178,30 +184,6 @@ def _resolve_transient(robot, fluid, field, config):
     return n
 
 
-def resolve_start(field, config, start, transient):
-    """(transient or warm-up periods, start state): no warm-up when the orbit is continued
-    from `start` (checked by `check_start`); otherwise `transient()` periods and no start (a
-    transient run ignores `start`). Shared by `simulate`, `mean_speed` and `tethered`."""
-    if start is not None and uses_orbit(field, config):
-        check_start(start, config)
-        return 0, start
-    return transient(), None
-
-
-def check_start(start, config):
-    """A continuation's `start` (an `orbit_state`) must be at the run's resolution: the tail's
-    unknowns are `config.n_nodes` - 1 nodes (or links) by 2, else a ValueError. An error-
-    controlled run may have been refined: its `orbit_state` is at its `n_nodes` and
-    `steps_per_cycle`, which the continued run's config must then set."""
-    shape, want = tuple(start.phi.shape), (config.n_nodes - 1, 2)
-    if shape != want:
-        raise ValueError(
-            f"start is an orbit_state whose tail unknowns have shape {shape}, the run's are "
-            f"{want} (SimConfig.n_nodes = {config.n_nodes}): continue from one unbatched run "
-            "at the same resolution (a refined run's n_nodes and steps_per_cycle, with "
-            "accuracy=None)")
-
-
 def _check_switch(field, config, n_transient):
     """A switching field must switch within the run (a concrete check, before compiling)."""
     if not isinstance(field, SwitchingField):
@@ -316,12 +298,6 @@ def transient_arguments(field, config, n_transient):
     if uses_orbit(field, config):
         return None, jnp.asarray(n_transient, jnp.int32)
     return n_transient, None
-
-
-def uses_orbit(field, config):
-    """Whether a run reaches its periodic state with the periodic-orbit engine: `config` asks
-    for it and the field's motion repeats (not a `SwitchingField`)."""
-    return config.orbit and not isinstance(field, SwitchingField)
 
 
 def coarse_start(make_coarse, theta, rest, config, coarse, n_transient):
@@ -590,30 +566,6 @@ def _status_checks(s, field, grid, config, saved, monitor, times, value, cycle_v
             "cycle_spread": spread}
 
 
-def _usable(status):
-    """Whether the runs' numbers hold (`Status.usable`), elementwise."""
-    return (status == Status.ok) | (status == Status.asynchronous)
-
-
-def _raise_or_flag(speed, status, failure_time):
-    """Raise on a failure: a `SimulationError` for concrete values, an equinox runtime error
-    naming the status inside jit / vmap / grad."""
-    if not isinstance(status, jax.core.Tracer):
-        codes = np.asarray(status).ravel()
-        if not np.all(_usable(codes)):
-            bad = int(np.flatnonzero(~_usable(codes))[0])
-            raise SimulationError(codes[bad], np.asarray(failure_time).ravel()[bad])
-        return speed
-    return eqx.branched_error_if(speed, ~_usable(status), status, MESSAGES)
-
-
-def _concrete_status(status):
-    """The status as a `Status`, or None when it is traced (under jit / vmap / grad)."""
-    if isinstance(status, jax.core.Tracer) or np.ndim(status):
-        return None
-    return Status(int(status))
-
-
 def fallback_periods(n_transient, config, transient):
     """The fallback's long transient, periods: the warm-up `n_transient` plus the engine's
     budget (`PeriodicOrbit.max_iterations`) or `transient` (the physics' transient),
@@ -695,7 +647,7 @@ def classify_cycles(speeds, floor, periodic_tol):
 
 def _settle(robot, fluid, field, config, n_transient, status):
     """The asynchronous fallback's `Result` for a concrete, unconverged engine run, or None."""
-    if (_concrete_status(status) is not Status.not_converged
+    if (concrete_status(status) is not Status.not_converged
             or not uses_orbit(field, config) or not config.steady_state.fallback):
         return None
     try:
@@ -710,68 +662,6 @@ def _error_control(robot, fluid, field, config, first, full):
     `Outcome`): (the accepted run, its config, its `Estimate`, its status), or None where
     there is no control (no target, a transient or traced run, a run that is not ok)."""
     return control(FreeSwimmer(full), robot, fluid, field, config, first)
-
-
-def control(problem, robot, fluid, drive, config, first):
-    """`_accuracy.control` of `problem`'s value on its concrete run `first`: (the accepted
-    run's (value, status, orbit_state, run), its config, its `Estimate`, its status), or None
-    where there is no control (no target, a transient or traced run, a run that is not ok)."""
-    if (config.accuracy_target is None or not uses_orbit(drive, config)
-            or _concrete_status(first.status) is not Status.ok
-            or not _accuracy.concrete((robot, fluid, drive))):
-        return None
-    full = problem.full_after(first)
-
-    def run(cfg, start, run_full):
-        out = problem.run(robot, fluid, drive, cfg, 0, start, full=run_full and full)
-        return problem.value(out), out.status, out.orbit_state, out
-
-    return _accuracy.control(run, robot, fluid, drive, config,
-                             (problem.value(first), first.status, first.orbit_state, first),
-                             scale=problem.scale(robot, fluid, drive))
-
-
-class AbstractProblem(eqx.Module):
-    """What the one driver (`run_problem`) runs: the free swimmer (`FreeSwimmer`: `simulate`,
-    `mean_speed`) or the robot held at its junction (`_tethered.HeldRobot`: `tethered`).
-    The driver resolves the start, runs, settles a run the engine did not converge on,
-    controls the error of the problem's `value` and reports; the problem says how each is
-    done for it."""
-
-    @abc.abstractmethod
-    def transient(self, robot, fluid, drive, config) -> int:
-        """Periods of warm-up (engine) or transient (`Transient`) before the averaged ones,
-        for `config.n_transient=None` (concrete values)."""
-
-    @abc.abstractmethod
-    def run(self, robot, fluid, drive, config, n_transient, start, full=None, checked=False):
-        """One run at `config`'s resolution without error control (`full`: all its outputs,
-        else what the value needs; None: as the problem reports)."""
-
-    @abc.abstractmethod
-    def settle(self, robot, fluid, drive, config, n_transient, out):
-        """`out`, or for a concrete run the engine did not converge on, its settled run."""
-
-    @abc.abstractmethod
-    def value(self, out):
-        """The quantity the error control acts on (m/s, or N)."""
-
-    def scale(self, robot, fluid, drive):
-        """`_accuracy.control`'s `scale` (None: the speed's, `_accuracy.speed_scale`)."""
-        return None
-
-    def full_after(self, out) -> bool:
-        """Whether the control's refined runs of `out` are full runs."""
-        return True
-
-    @abc.abstractmethod
-    def with_estimate(self, refined, first, estimate, status):
-        """The accepted run `refined` of `first` with the control's estimate and status."""
-
-    @abc.abstractmethod
-    def report(self, out, throw):
-        """What the caller returns: `out`, its value raising (or flagging, under jit) a
-        failure where `throw`."""
 
 
 class FreeSwimmer(AbstractProblem):
@@ -810,12 +700,12 @@ class FreeSwimmer(AbstractProblem):
         if self.full:
             if throw:  # attached to the speed, so that under jit the check is in the output
                 out = eqx.tree_at(lambda r: r.mean_speed, out,
-                                  _raise_or_flag(out.mean_speed, out.status, out.failure_time))
+                                  raise_or_flag(out.mean_speed, out.status, out.failure_time))
             return out
         speed, status = self.value(out), out.status
         if throw:
-            return _raise_or_flag(speed, status, out.failure_time)
-        return jnp.where(_usable(status), speed, jnp.nan), status
+            return raise_or_flag(speed, status, out.failure_time)
+        return jnp.where(usable(status), speed, jnp.nan), status
 
 
 def _with_estimate(result, first, estimate, status):
@@ -844,77 +734,6 @@ def choose_resolution(robot, fluid, field, config=None):
     result = simulate(robot, fluid, field, config, throw=False)
     chosen = _accuracy.at_resolution(config, result.n_nodes, result.steps_per_cycle)
     return chosen, result
-
-
-def run_problem(problem, robot, fluid, field, config, throw, start, checked=False):
-    """The one driver of `problem` (`AbstractProblem`): resolve the start, run, settle a run
-    the engine did not converge on, control the error, report (raise or flag). Returns (the
-    report, the `SimConfig` that reproduces it as a plain run: the accepted resolution, the
-    transient resolved, no error control; the run's `orbit_state`, a start from which that
-    run returns it). `checked`: traced parameters whose values were checked already
-    (`_run`)."""
-    n_tr, start = resolve_start(field, config, start,
-                                lambda: problem.transient(robot, fluid, field, config))
-    first = problem.run(robot, fluid, field, config, n_tr, start, checked=checked)
-    out = problem.settle(robot, fluid, field, config, n_tr, first)
-    used = dataclasses.replace(config, accuracy=None, n_transient=n_tr)
-    controlled = control(problem, robot, fluid, field, config, out)
-    if controlled is not None:
-        accepted, used, estimate, status = controlled
-        used = dataclasses.replace(used, n_transient=n_tr)
-        out = problem.with_estimate(accepted[3], out, estimate, status)
-    return problem.report(out, throw), used, out.orbit_state
-
-
-@functools.partial(jax.custom_jvp, nondiff_argnums=(0, 1, 2, 3))
-def _differentiable(problem, static, config, throw, dynamic):
-    """`run_problem`'s report as a function of the inexact arrays `dynamic` of (robot, fluid,
-    field, start) (the rest, `static`, is held): differentiable, so that a derivative is
-    the derivative of what the same call returns (`_differentiable_jvp`)."""
-    robot, fluid, field, start = eqx.combine(dynamic, static)
-    return run_problem(problem, robot, fluid, field, config, throw, start)[0]
-
-
-@_differentiable.defjvp
-def _differentiable_jvp(problem, static, config, throw, primals, tangents):
-    """The derivative of `simulate`, `mean_speed` and `tethered`.
-
-    Under `jax.grad`, `jax.jacfwd` and kin without `jit` the primal values are concrete: the
-    call runs as it would undifferentiated (its transient chosen from the physics, its
-    resolution refined by the error control, a run the engine did not converge on settled),
-    and the derivative is that of the plain run which returns the same numbers: at the
-    accepted resolution, from the run's own periodic state (one period of the solve,
-    then the implicit gradient, `_periodic`). Under `jit` (traced primal values) nothing can
-    be chosen: the run is at `config`'s resolution and transient (which must be set), without
-    error control, and differentiated as it stands."""
-    (dynamic,), (tangent,) = primals, tangents
-
-    def plain(cfg, start_from, checked=True):
-        def f(d):
-            robot, fluid, field, start = eqx.combine(d, static)
-            start = start if start_from is None else start_from
-            return run_problem(problem, robot, fluid, field, cfg, throw, start, checked)[0]
-        return f
-
-    if not _accuracy.concrete(dynamic):
-        return jax.jvp(plain(config, None, checked=False), (dynamic,), (tangent,))
-    robot, fluid, field, start = eqx.combine(dynamic, static)
-    # Checked here on the host (`_run`), the plain runs' values need no runtime checks.
-    out, used, orbit_state = run_problem(problem, robot, fluid, field, config, throw, start)
-    if not uses_orbit(field, used):  # a transient run: the same run, differentiated
-        return jax.jvp(plain(used, None), (dynamic,), (tangent,))
-    # The orbit is the accepted run's: started on it, the plain run converges at once.
-    _, d_out = jax.jvp(plain(used, orbit_state), (dynamic,), (tangent,))
-    if hasattr(out, "n_transient"):  # the plain run's static record of its (zero) warm-up
-        d_out = dataclasses.replace(d_out, n_transient=out.n_transient)
-    return out, d_out
-
-
-def entry(problem, robot, fluid, field, config, throw, start):
-    """`run_problem`, differentiable (`_differentiable`), on the arguments of an entry point."""
-    config = SimConfig() if config is None else config
-    dynamic, static = eqx.partition((robot, fluid, field, start), eqx.is_inexact_array)
-    return _differentiable(problem, static, config, throw, dynamic)
 
 
 def simulate(robot, fluid, field, config=None, *, throw=True, start=None) -> Result:

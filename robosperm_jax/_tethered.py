@@ -27,6 +27,7 @@ from jaxtyping import Array
 
 from . import _accuracy
 from ._diagnostics import wave_fit
+from ._driver import AbstractProblem, entry, raise_or_flag, uses_orbit
 from ._fields import AbstractField, _arr
 from ._hydro import rft_coefficients
 from ._integrate import initial_state
@@ -34,19 +35,15 @@ from ._params import SimConfig
 from ._periodic import Transient
 from ._simulate import (
     MIN_WARMUP,
-    AbstractProblem,
     _guarded,
     _lab_points,
-    _raise_or_flag,
     _status_checks,
     across_heading,
-    entry,
     fallback_periods,
     orbit_reports,
     steady_run,
     tail_setup,
     transient_cycles,
-    uses_orbit,
 )
 from ._status import Status, first_failure
 from ._validate import check_range
@@ -292,7 +289,7 @@ class HeldRobot(AbstractProblem):
     def report(self, out, throw):
         if throw:  # attached to the thrust, so that under jit the check is part of the output
             out = eqx.tree_at(lambda r: r.mean_thrust, out,
-                              _raise_or_flag(out.mean_thrust, out.status, out.failure_time))
+                              raise_or_flag(out.mean_thrust, out.status, out.failure_time))
         return out
 
 
