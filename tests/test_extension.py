@@ -1,0 +1,90 @@
+"""The library's extension points used from outside the package, as a user would: a tail
+model and a field of one's own, run through `simulate`, `sweep` and `jax.grad` without touching
+the package."""
+
+from typing import ClassVar
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import robosperm_jax as rsj
+
+
+class DoubledBeam(rsj.Beam):
+    """The paper's beam with its bending operator doubled: the beam of a tail twice as stiff."""
+
+    name: ClassVar[str] = "doubled_beam"
+
+    def operator(self, s, grid, timoshenko):
+        return 2.0 * super().operator(s, grid, timoshenko)
+
+
+class TriangleSweep(rsj.AbstractField):
+    """B0 [cos a(t), sin a(t), 0], a(t) a triangle wave of amplitude `sweep` (rad)."""
+
+    frequency: jax.Array = eqx.field(default=1.0, converter=jnp.asarray)
+    strength: jax.Array = eqx.field(default=rsj.DEFAULT_FIELD_STRENGTH, converter=jnp.asarray)
+    sweep: jax.Array = eqx.field(default=jnp.pi / 4, converter=jnp.asarray)
+    gradient: jax.Array = eqx.field(default_factory=lambda: jnp.zeros((3, 3)))
+
+    def __call__(self, t):
+        phase = jnp.mod(self.frequency * t, 1.0)
+        angle = self.sweep * (4.0 * jnp.abs(phase - 0.5) - 1.0)
+        return self.strength * jnp.stack([jnp.cos(angle), jnp.sin(angle), jnp.zeros_like(angle)])
+
+    def heading_vector(self):
+        return jnp.array([1.0, 0.0, 0.0])
+
+
+# Small and fixed: the orbit solved tight, so that what is compared is the model.
+CFG = dict(n_nodes=12, steps_per_cycle=64, shapes_per_cycle=16, n_cycles=1, n_transient=4,
+           steady_state=rsj.PeriodicOrbit(tol=1e-11, max_iterations=120))
+# The two runs differ by a power-of-two scaling (exact) and by how XLA fuses the extra
+# product, so each orbit solve may stop at another iterate under its residual 1e-11: the
+# speeds then differ by up to 2 tol x the orbit's amplification (<= 36) x the speed's
+# sensitivity to it (~6), 4.3e-9 (tests/test_periodic.py's vmap test). Measured 9e-11; a
+# modulus 1e-6 off moves the speed by 3e-7.
+SOLVES = 5e-9
+
+
+def test_a_users_tail_model_runs_through_simulate_and_sweep():
+    """Twice the beam's operator is the beam of twice the Young's modulus (E enters the beam
+    only through E I; the warm-up is fixed): the user's model gives the built-in model's
+    numbers, in `simulate` and in a `sweep` over frequency."""
+    robot, fluid = rsj.Robot(), rsj.Fluid(viscosity=2.0)
+    stiff = rsj.Robot(youngs_modulus=2 * robot.youngs_modulus)
+    field = TriangleSweep(frequency=2.0)
+    mine = rsj.simulate(robot, fluid, field, rsj.SimConfig(**CFG, tail_model=DoubledBeam()))
+    ref = rsj.simulate(stiff, fluid, field, rsj.SimConfig(**CFG))
+    assert mine.status_name == ref.status_name == "ok"
+    assert float(mine.mean_speed) == pytest.approx(float(ref.mean_speed), rel=SOLVES)
+    scale = float(jnp.max(jnp.abs(ref.tail_shape)))
+    np.testing.assert_allclose(mine.tail_shape, ref.tail_shape, rtol=0, atol=SOLVES * scale)
+    grid = {"frequency": [1.0, 2.0]}
+    ds = rsj.sweep(robot, fluid, field, rsj.SimConfig(**CFG, tail_model=DoubledBeam()),
+                   grid=grid)
+    ds_ref = rsj.sweep(stiff, fluid, field, rsj.SimConfig(**CFG), grid=grid)
+    assert np.all(np.asarray(ds["status"]) == 0)
+    np.testing.assert_allclose(ds["mean_speed"].values, ds_ref["mean_speed"].values,
+                               rtol=SOLVES)
+    np.testing.assert_allclose(ds["mean_speed"].values[1], float(ref.mean_speed), rtol=SOLVES)
+
+
+def test_a_users_tail_and_field_differentiate():
+    """jax.grad of the mean speed with respect to the user field's sweep amplitude, with the
+    user's tail model, against central differences (truncation (h/a)^2 = 1e-6, noise: the
+    orbit's residual 1e-11 over h/a = 1e-3)."""
+    robot, fluid = rsj.Robot(), rsj.Fluid(viscosity=2.0)
+    cfg = rsj.SimConfig(**CFG, tail_model=DoubledBeam())
+
+    def speed(a):
+        return rsj.mean_speed(robot, fluid, TriangleSweep(frequency=2.0, sweep=a), cfg)
+
+    a0 = 0.6
+    grad = float(jax.grad(speed)(a0))
+    h = 1e-3 * a0
+    fd = (float(speed(a0 + h)) - float(speed(a0 - h))) / (2 * h)
+    assert grad == pytest.approx(fd, rel=1e-5)
