@@ -25,6 +25,8 @@ from ._fields import PlanarField as PlanarField
 from ._fields import SwitchingField as SwitchingField
 from ._hydro import head_resistance as head_resistance
 from ._hydro import rft_coefficients as rft_coefficients
+from ._hydrodynamics import RFT as RFT
+from ._hydrodynamics import AbstractHydrodynamics as AbstractHydrodynamics
 from ._nonlocal import Nonlocal as Nonlocal
 from ._params import COIL_MAX_FIELD as COIL_MAX_FIELD
 from ._params import DEFAULT_MAGNETIC_MOMENT as DEFAULT_MAGNETIC_MOMENT

@@ -33,7 +33,7 @@ adds to the shape's second-order error a quadrature error of the links that is s
 regular at coarse grids: the paper's robot's speed at 16 / 24 / 36 / 54 nodes (rod, 1 Pa s,
 1 Hz, 256 steps) moves by +2.1e-4, -4.5e-4, -2.1e-4 of itself (planar) and -0.6e-4, -5.5e-4,
 -2.5e-4 (helical): the observed order is 1.9 from 24 nodes on and negative below. The space
-part is therefore divided at first order (r - 1, `NONLOCAL_SPACE_RATE`), which overstates a
+part is therefore divided at first order (r - 1, `Nonlocal.space_rate`), which overstates a
 second-order error r + 1 = 2.5 times and bounds an irregular one up to 1 / (r - 1) = 1.9
 times the companions' difference; the refinement keeps the h^2 law (`next_resolution`),
 which that overstatement makes generous. Measured against runs at twice the links and steps
@@ -69,8 +69,6 @@ MAX_LEVELS = 4  # refinements of one point
 SPACE_RATIO = 1.5  # links of the run / links of its spatial companion (about)
 TIME_RATE = 2  # the order the time part is estimated and extrapolated at (module docstring)
 MIN_STEPS = 64  # steps per cycle from which the time part is trusted (module docstring)
-SPACE_RATE = 2  # the order the space part is estimated at under RFT
-NONLOCAL_SPACE_RATE = 1  # ... and under nonlocal hydrodynamics (module docstring)
 
 
 def regrid(state: State, config_from, config_to) -> State:
@@ -122,9 +120,9 @@ def companions(config):
 
 
 def space_rate(config):
-    """The order at which the space part is estimated: `SPACE_RATE`, or under nonlocal
-    hydrodynamics `NONLOCAL_SPACE_RATE` (module docstring)."""
-    return SPACE_RATE if config.nonlocal_model is None else NONLOCAL_SPACE_RATE
+    """The order at which the space part is estimated: the hydrodynamics model's
+    `space_rate`, 2 under RFT and 1 under nonlocal hydrodynamics (module docstring)."""
+    return config.hydro.space_rate
 
 
 def split_error(config, speed, speed_time, speed_space):

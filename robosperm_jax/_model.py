@@ -64,11 +64,15 @@ class Scaled(eqx.Module):
         return jnp.stack([self.head_a, 0.0 * self.head_a, 0.0 * self.head_a])
 
 
-def scale(robot, fluid, field, timoshenko=False, head_model="exact") -> Scaled:
+def scale(robot, fluid, field, timoshenko=False, head_model="exact", hydro=None) -> Scaled:
+    """The model's coefficients in the scaled units (lengths in L, times in the period): the
+    tail's local drag from `hydro`'s `tail_coefficients` (`_hydrodynamics`; None: the paper's
+    RFT, Eq 5), the head's resistance of `head_model` (Eqs 12-13 or exact)."""
     mu = fluid.viscosity
     length = robot.tail_length
     period = 1.0 / field.frequency
-    c_t, c_n = rft_coefficients(robot, fluid)
+    c_t, c_n = (rft_coefficients(robot, fluid) if hydro is None
+                else hydro.tail_coefficients(robot, fluid))
     (d_x, d_yz), (n_x, n_yz) = head_resistance(robot, fluid, head_model)  # Eqs 12-13 or exact
     a, _ = robot.head_semi_axes
     force = mu * length**2 / period

@@ -67,6 +67,7 @@ scaled back to SI.
 """
 
 import functools
+from typing import ClassVar
 
 import equinox as eqx
 import jax
@@ -75,6 +76,7 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 
 from ._hydro import head_resistance
+from ._hydrodynamics import AbstractHydrodynamics
 from ._rotation import hat
 
 _SQRT_E = float(np.sqrt(np.e))  # eps / r on the tail: Johnson's slender-body theory (above)
@@ -82,7 +84,7 @@ _NEWTON_ITERATIONS = 12  # of the equal-area band positions, from a guess within
 TAIL_PROFILES = ("uniform", "spheroidal")  # Nonlocal.tail_profile
 
 
-class Nonlocal(eqx.Module):
+class Nonlocal(AbstractHydrodynamics):
     """Nonlocal hydrodynamics: regularized Stokeslets on the head's surface and along the
     tail's centreline, with the head-tail interaction both ways: `stroke_speed`'s
     `hydrodynamics`, and the time step's (`SimConfig(hydrodynamics=...)`, either tail; there
@@ -119,6 +121,15 @@ class Nonlocal(eqx.Module):
     tail_points: int = eqx.field(default=256, static=True)
     head_tail_interaction: bool = eqx.field(default=True, static=True)
     tail_profile: str = eqx.field(default="spheroidal", static=True)
+
+    # A dense dissipation couples every node; its space part converges at first order below
+    # 24 nodes (`_accuracy`), and its error control is asked for (`SimConfig.hydrodynamics`).
+    local: ClassVar[bool] = False
+    space_rate: ClassVar[int] = 1
+
+    def prepare(self, robot, dtype):
+        """The head's rigid flow modes (`head_modes`), once per run."""
+        return head_modes(robot, dtype, self.head_points, self.tail_profile)
 
     def __check_init__(self):
         if self.tail_profile not in TAIL_PROFILES:

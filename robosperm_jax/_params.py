@@ -8,6 +8,7 @@ import jax.numpy as jnp
 from jaxtyping import Array
 
 from ._hydro import HEAD_MODELS
+from ._hydrodynamics import RFT, AbstractHydrodynamics
 from ._nonlocal import Nonlocal
 from ._periodic import PeriodicOrbit, Transient
 from ._tails import AbstractTail, as_tail
@@ -138,6 +139,17 @@ DEFAULT_NODES, DEFAULT_STEPS = 24, 128
 DEFAULT_ACCURACY = 0.005  # SPEC 2: within 0.5 % of a refined reference
 
 
+def as_hydrodynamics(hydrodynamics) -> AbstractHydrodynamics:
+    """The model named or given by `SimConfig.hydrodynamics`."""
+    if isinstance(hydrodynamics, AbstractHydrodynamics):
+        return hydrodynamics
+    named = {"rft": RFT, "nonlocal": Nonlocal}
+    if isinstance(hydrodynamics, str) and hydrodynamics in named:
+        return named[hydrodynamics]()
+    raise ValueError(f"SimConfig.hydrodynamics = {hydrodynamics!r} is invalid: valid values are "
+                     "'rft', 'nonlocal' or an AbstractHydrodynamics (RFT, Nonlocal)")
+
+
 class SimConfig(eqx.Module):
     """Numerical configuration. All fields are static (they fix array shapes and loop lengths).
 
@@ -174,7 +186,9 @@ class SimConfig(eqx.Module):
     - `head_model`: the head's resistance (`head_resistance`): `"exact"`, the exact
       prolate-spheroid resistance, or `"paper"`, the slender-body Eqs 12-13 (13 % too much
       axial drag and 12 % too little axial torque for the paper's head). Default "exact".
-    - `hydrodynamics`: `"rft"`, the paper's resistive-force theory on the tail (Eqs 4-5)
+    - `hydrodynamics`: the hydrodynamics model (`_hydrodynamics.AbstractHydrodynamics`;
+      `SimConfig.hydro` is the model), or its name: `"rft"` (`RFT`), the paper's
+      resistive-force theory on the tail (Eqs 4-5)
       beside the head's resistance (`head_model`); `"nonlocal"`, the Stokes flow of the whole
       robot with the head-tail interaction both ways (`_nonlocal`: exact regularized-Stokeslet
       segments on the tail's links, the rod's or the chords between the beam's nodes, the
@@ -223,7 +237,7 @@ class SimConfig(eqx.Module):
     time_order: int = eqx.field(default=3, static=True)
     steady_state: PeriodicOrbit | Transient = eqx.field(default=PeriodicOrbit(), static=True)
     head_model: str = eqx.field(default="exact", static=True)
-    hydrodynamics: str | Nonlocal = eqx.field(default="rft", static=True)
+    hydrodynamics: str | AbstractHydrodynamics = eqx.field(default="rft", static=True)
     accuracy: float | str | None = eqx.field(default="auto", static=True)
 
     @property
@@ -236,7 +250,7 @@ class SimConfig(eqx.Module):
         if self.accuracy == "auto":
             default = (self.n_nodes, self.steps_per_cycle) == (DEFAULT_NODES, DEFAULT_STEPS)
             # Nonlocal hydrodynamics is error-controlled where asked for (`hydrodynamics`).
-            return DEFAULT_ACCURACY if default and self.nonlocal_model is None else None
+            return DEFAULT_ACCURACY if default and self.hydro.local else None
         return self.accuracy
 
     def averaged_cycles(self, orbit: bool) -> int:
@@ -247,11 +261,10 @@ class SimConfig(eqx.Module):
         return 1 if orbit else 5
 
     @property
-    def nonlocal_model(self) -> Nonlocal | None:
-        """The `Nonlocal` resolution of nonlocal hydrodynamics, or None for RFT."""
-        if isinstance(self.hydrodynamics, Nonlocal):
-            return self.hydrodynamics
-        return Nonlocal() if self.hydrodynamics == "nonlocal" else None
+    def hydro(self) -> AbstractHydrodynamics:
+        """The hydrodynamics model (`_hydrodynamics`): `hydrodynamics` itself, or the model it
+        names."""
+        return as_hydrodynamics(self.hydrodynamics)
 
     @property
     def tail(self) -> AbstractTail:
@@ -300,10 +313,7 @@ class SimConfig(eqx.Module):
         if self.head_model not in HEAD_MODELS:
             raise ValueError(f"SimConfig.head_model = {self.head_model!r} is invalid: valid "
                              f"values are {', '.join(map(repr, HEAD_MODELS))}")
-        if not isinstance(self.hydrodynamics, Nonlocal) and self.hydrodynamics not in (
-                "rft", "nonlocal"):
-            raise ValueError(f"SimConfig.hydrodynamics = {self.hydrodynamics!r} is invalid: "
-                             "valid values are 'rft', 'nonlocal' or a Nonlocal")
+        as_hydrodynamics(self.hydrodynamics)  # a ValueError for an unknown name
         if self.solver not in SOLVERS:
             raise ValueError(f"SimConfig.solver = {self.solver!r} is invalid: valid values are "
                              f"{', '.join(map(repr, SOLVERS))}")

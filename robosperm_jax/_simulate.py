@@ -24,7 +24,6 @@ from ._fields import SwitchingField
 from ._hydro import head_resistance, rft_coefficients
 from ._integrate import State, deflection_monitor, initial_state, make_step, scan_steps
 from ._model import Grid, scale
-from ._nonlocal import head_modes
 from ._params import SimConfig
 from ._periodic import Transient
 from ._status import (
@@ -233,11 +232,10 @@ def tail_setup(robot, fluid, field, config, dtype, hold=False, drive_angle=None)
     """The scaled coefficients, the tail grid and the time step of one run, as `config` asks
     (tail model, solver, Timoshenko terms). Tethered runs: `hold` pins the junction and
     `drive_angle(t)` (t in s) prescribes the head's angle (see `make_step`)."""
-    s = scale(robot, fluid, field, timoshenko=config.timoshenko, head_model=config.head_model)
-    if config.nonlocal_model is not None:  # the head's rigid modes, once per run (_nonlocal)
-        s = dataclasses.replace(
-            s, head_modes=head_modes(robot, dtype, config.nonlocal_model.head_points,
-                                     config.nonlocal_model.tail_profile))
+    s = scale(robot, fluid, field, timoshenko=config.timoshenko, head_model=config.head_model,
+              hydro=config.hydro)
+    # What the hydrodynamics makes once per run (a nonlocal model's head modes; None for RFT).
+    s = dataclasses.replace(s, head_modes=config.hydro.prepare(robot, dtype))
     grid = Grid.make(config.n_nodes, dtype)
     tail = config.tail
     # A prescribed angle in the integrator's time unit (periods).

@@ -107,7 +107,7 @@ class Beam(AbstractTail):
         return _interpolate(qa, self.unknown_positions(n_to))[:, 1:]
 
     def check(self, config):
-        if config.solver == "banded" and (config.timoshenko or config.nonlocal_model is not None):
+        if config.solver == "banded" and (config.timoshenko or not config.hydro.local):
             raise ValueError("SimConfig.solver = 'banded' needs the small-deflection beam without "
                              "Timoshenko terms, under RFT (their elastic operator is dense; the "
                              "nonlocal drag is dense)")

@@ -1,6 +1,6 @@
 """The library's extension points used from outside the package, as a user would: a tail
-model and a field of one's own, run through `simulate`, `sweep` and `jax.grad` without touching
-the package."""
+model, a field and a hydrodynamics of one's own, run through `simulate`, `sweep` and
+`jax.grad` without touching the package."""
 
 from typing import ClassVar
 
@@ -87,4 +87,41 @@ def test_a_users_tail_and_field_differentiate():
     grad = float(jax.grad(speed)(a0))
     h = 1e-3 * a0
     fd = (float(speed(a0 + h)) - float(speed(a0 - h))) / (2 * h)
+    assert grad == pytest.approx(fd, rel=1e-5)
+
+
+class ConstantDrag(rsj.RFT):
+    """Resistive-force theory with drag coefficients of one's own, Pa s."""
+
+    c_t: float = eqx.field(static=True)
+    c_n: float = eqx.field(static=True)
+
+    def tail_coefficients(self, robot, fluid):
+        return jnp.asarray(self.c_t), jnp.asarray(self.c_n)
+
+
+def test_a_users_hydrodynamics_runs_through_simulate_sweep_and_grad():
+    """RFT with constant coefficients: at the paper's values for this robot and fluid it is
+    the built-in RFT (to the two solves' tolerance, as above); with a larger normal drag the
+    speed changes; `sweep` over frequency returns `simulate`'s numbers; and jax.grad with
+    respect to the frequency matches central differences."""
+    robot, fluid, field = rsj.Robot(), rsj.Fluid(viscosity=2.0), rsj.PlanarField(frequency=2.0)
+    c_t, c_n = (float(c) for c in rsj.rft_coefficients(robot, fluid))
+    paper = rsj.SimConfig(**CFG, hydrodynamics=ConstantDrag(c_t=c_t, c_n=c_n))
+    ref = rsj.simulate(robot, fluid, field, rsj.SimConfig(**CFG))
+    mine = rsj.simulate(robot, fluid, field, paper)
+    assert mine.status_name == "ok"
+    assert float(mine.mean_speed) == pytest.approx(float(ref.mean_speed), rel=SOLVES)
+    draggy = rsj.SimConfig(**CFG, hydrodynamics=ConstantDrag(c_t=c_t, c_n=1.5 * c_n))
+    other = rsj.simulate(robot, fluid, field, draggy)
+    assert abs(float(other.mean_speed) / float(ref.mean_speed) - 1) > 1e-3
+    ds = rsj.sweep(robot, fluid, field, draggy, grid={"frequency": [1.0, 2.0]})
+    np.testing.assert_allclose(ds["mean_speed"].values[1], float(other.mean_speed), rtol=SOLVES)
+
+    def speed(f):
+        return rsj.mean_speed(robot, fluid, rsj.PlanarField(frequency=f), draggy)
+
+    grad = float(jax.grad(speed)(2.0))
+    h = 2e-3
+    fd = (float(speed(2.0 + h)) - float(speed(2.0 - h))) / (2 * h)
     assert grad == pytest.approx(fd, rel=1e-5)

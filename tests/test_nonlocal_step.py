@@ -190,7 +190,7 @@ def test_a_nonlocal_config_is_checked():
         rsj.SimConfig(tail_model="rod", hydrodynamics="stokes")
     config = rsj.SimConfig(tail_model="rod", hydrodynamics="nonlocal")
     # Its error control is asked for: "auto" is none, a number turns it on (`hydrodynamics`).
-    assert config.accuracy_target is None and config.nonlocal_model == rsj.Nonlocal()
+    assert config.accuracy_target is None and config.hydro == rsj.Nonlocal()
     assert rsj.SimConfig(tail_model="rod", hydrodynamics="nonlocal",
                          accuracy=0.01).accuracy_target == 0.01
 
