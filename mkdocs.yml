@@ -89,6 +89,7 @@ nav:
       - Design and calibration: guide-design.md
       - Command line: guide-cli.md
   - Model and numerics: model.md
+  - Architecture: architecture.md
   - Validation: validation.md
   - Performance: performance.md
   - Findings: findings.md

@@ -13,6 +13,7 @@ import pytest
 import robosperm_jax as rsj
 
 
+# --8<-- [start:tail]
 class DoubledBeam(rsj.Beam):
     """The paper's beam with its bending operator doubled: the beam of a tail twice as stiff."""
 
@@ -20,8 +21,10 @@ class DoubledBeam(rsj.Beam):
 
     def operator(self, s, grid, timoshenko):
         return 2.0 * super().operator(s, grid, timoshenko)
+# --8<-- [end:tail]
 
 
+# --8<-- [start:field]
 class TriangleSweep(rsj.AbstractField):
     """B0 [cos a(t), sin a(t), 0], a(t) a triangle wave of amplitude `sweep` (rad)."""
 
@@ -37,6 +40,7 @@ class TriangleSweep(rsj.AbstractField):
 
     def heading_vector(self):
         return jnp.array([1.0, 0.0, 0.0])
+# --8<-- [end:field]
 
 
 # Small and fixed: the orbit solved tight, so that what is compared is the model.
@@ -90,6 +94,7 @@ def test_a_users_tail_and_field_differentiate():
     assert grad == pytest.approx(fd, rel=1e-5)
 
 
+# --8<-- [start:hydrodynamics]
 class ConstantDrag(rsj.RFT):
     """Resistive-force theory with drag coefficients of one's own, Pa s."""
 
@@ -98,6 +103,7 @@ class ConstantDrag(rsj.RFT):
 
     def tail_coefficients(self, robot, fluid):
         return jnp.asarray(self.c_t), jnp.asarray(self.c_n)
+# --8<-- [end:hydrodynamics]
 
 
 def test_a_users_hydrodynamics_runs_through_simulate_sweep_and_grad():
