@@ -34,8 +34,6 @@ from ._params import MAGNETIC_MOMENT_BOUND as MAGNETIC_MOMENT_BOUND
 from ._params import Fluid as Fluid
 from ._params import Robot as Robot
 from ._params import SimConfig as SimConfig
-from ._periodic import PeriodicOrbit as PeriodicOrbit
-from ._periodic import Transient as Transient
 from ._simulate import Result as Result
 from ._simulate import choose_resolution as choose_resolution
 from ._simulate import mean_speed as mean_speed
@@ -43,6 +41,9 @@ from ._simulate import simulate as simulate
 from ._simulate import transient_cycles as transient_cycles
 from ._status import SimulationError as SimulationError
 from ._status import Status as Status
+from ._steady import AbstractSteadyState as AbstractSteadyState
+from ._steady import PeriodicOrbit as PeriodicOrbit
+from ._steady import Transient as Transient
 from ._stroke import StrokeResult as StrokeResult
 from ._stroke import stroke_speed as stroke_speed
 from ._sweep import DIAGNOSTICS as DIAGNOSTICS

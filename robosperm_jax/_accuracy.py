@@ -59,7 +59,6 @@ import numpy as np
 
 from ._integrate import State
 from ._memory import relieve
-from ._periodic import PeriodicOrbit
 from ._status import SPEED_FLOOR, Status
 
 NODE_LADDER = (16, 24, 32, 48, 64, 96, 128, 192, 256)  # n_nodes a refinement may take
@@ -111,10 +110,7 @@ def companions(config):
     would otherwise send the point up the resolution ladder, which cannot lower a bound that
     the alignment, not the grid, sets."""
     links = max(7, round((config.n_nodes - 1) / SPACE_RATIO))
-    steady = config.steady_state
-    if isinstance(steady, PeriodicOrbit) and steady.error_check:
-        config = dataclasses.replace(
-            config, steady_state=dataclasses.replace(steady, error_check=False))
+    config = dataclasses.replace(config, steady_state=config.steady_state.for_companion())
     return (at_resolution(config, config.n_nodes, config.steps_per_cycle // 2),
             at_resolution(config, links + 1, config.steps_per_cycle))
 

@@ -10,7 +10,7 @@ from jaxtyping import Array
 from ._hydro import HEAD_MODELS
 from ._hydrodynamics import RFT, AbstractHydrodynamics
 from ._nonlocal import Nonlocal
-from ._periodic import PeriodicOrbit, Transient
+from ._steady import PeriodicOrbit, Transient
 from ._tails import AbstractTail, as_tail
 from ._validate import check_int, check_range
 

@@ -68,120 +68,6 @@ import jax.numpy as jnp
 from ._integrate import State, scan_steps
 from ._rotation import expm_so3
 
-
-class PeriodicOrbit(eqx.Module):
-    """Reach the periodic state by solving for it (the default; see `_periodic`).
-
-    **Arguments:**
-    - `warmup`: periods integrated from rest before the solve, to let the nonlinear start-up
-      (the BDF start, the head's swing into the field, the tail's first bending) die out,
-      since Anderson's extrapolation is only reliable near the orbit. None (default): from
-      the physics, `warmup_decay` times the slowest relaxation time (`transient_cycles`
-      with decay = `warmup_decay`), at least 4 periods, rounded up to a bucket of
-      `_batch.TRANSIENT_BUCKETS` so that batches share their scan lengths.
-    - `warmup_decay`: relaxation times of warm-up, -. Default 0.5: measured at the hardest
-      points of the 512-point benchmark grid (10 Pa s, 6 and 8 Hz, both modes), warm-up +
-      solve periods are 42-54 at 0.5 and 62-84 at 1; at 0.25 the planar solves are shorter
-      (34-43) but the helical ones fail within 60 iterations (and at 5 Pa s, 8 Hz).
-      A tethered run (`tethered`) warms up for one relaxation time instead
-      (`_tethered.WARMUP_DECAY`, measured there).
-    - `tol`: the fixed point's residual max |Phi(z) - z| in scaled units (tail lengths,
-      radians; the BDF increments count unscaled, since they are slaved to the shape) at
-      which it counts as converged. Default 1e-8 in float64; float32 uses max(tol, 3e-4),
-      its rounding floor (the step's solve leaves ~1e-4 of noise in the shape), for the
-      solve, and max(tol, 1e-3) for the reported period's own residual (`acceptance`).
-      Where the alignment is slow a residual that large can leave the state far from the
-      orbit: at the SPEC box's stiff, long tail in 20 Pa s at 100 Hz float32 reports ok where
-      float64 does not converge. Use float64 there, or `error_check` (which flags it, and
-      passes float32's slowly aligning points, within 1 % of float64).
-    - `max_iterations`: periods of Anderson iteration before the status says `not_converged`.
-      Default 60.
-    - `coarse`: the warm-up and a first solve run at 1 / `coarse` of the steps per cycle
-      (`_simulate.coarse_start`), and the solve at the configured resolution starts from
-      that coarser scheme's orbit: the warm-up and most of the alignment then cost a quarter (at the
-      default 4). Only from rest, where the coarser scheme keeps at least
-      `MIN_COARSE_STEPS` steps per cycle and the factor divides the steps; 1 turns it off.
-      The coarse warm-up is plain iterations inside the coarse solve's loop (one compiled
-      copy of the coarse period, so that the program compiles no slower than without the
-      stage). Where the coarse stage ends non-finite, the solve at the configured steps
-      starts from rest with the whole warm-up as plain iterations inside it. The reported
-      orbit is the configured scheme's either way: the coarse stage only chooses its start.
-      A run that diverges there is `diverged` as before, but the warm-up has no deflection
-      monitor of its own: its failure time falls after the warm-up's periods (a failure at a
-      moment of time is a `Transient` run's to locate). Measured over twelve points
-      (`_simulate.coarse_start`).
-    - `coarse_tol`: the coarse solve's residual (scaled units), at least `tolerance`.
-      Default 1e-5: the coarse orbit is only a start, and is itself O(dt^2) from the fine one.
-    - `memory`: Anderson's history length. Default 6.
-    - `gmres_tol`, `gmres_restart`, `gmres_maxiter`: the implicit gradient's Krylov solve
-      (relative tolerance, Krylov size, restarts). Defaults 1e-8, 20, 3.
-    - `store_period`: how the implicit gradient applies the period's linearisation at each
-      Krylov step. True (default): linearised once, each step's matrix products and solve
-      factorisation stored (`_integrate.STORED_STEP_POLICY`; memory ~ steps x those, several
-      times the forward pass's at the default resolution, `benchmarks/bench_gradient.py`; a
-      vmapped gradient multiplies it by the batch). False: rematerialised (`jax.checkpoint`, as the
-      transient's gradient), memory ~2 sqrt(steps) states, at the cost of recomputing the
-      period at every Krylov step. The two give the same gradient (`tests/test_periodic.py`).
-    - `fallback`: settle a concrete run that does not converge by a long transient and a
-      second solve from its end (`_simulate.asynchronous_fallback`: ok, or
-      `Status.asynchronous` for a motion that is not period-T; a tethered run's,
-      `_tethered._settled`, has no asynchronous verdict). Default True; False leaves
-      such a run `not_converged` at the cost of the engine alone.
-    - `error_check`: bound the orbit's error by its residual times the period map's
-      amplification (module docstring; `Result.orbit_error`, in the residual's scaled units),
-      at the cost of a linearised period and `ARNOLDI_STEPS` (24) tangent passes. Default False
-      (`orbit_error` is then NaN).
-    - `max_error`: with `error_check`, the largest bound at which the orbit counts as found
-      (scaled units); above it the run is `Status.inaccurate`. Default None: 2e-2 in
-      float64, 1.0 in float32 (`FLOAT32_MAX_ERROR`: it passes float32's slowly aligning
-      points, within 1 % of float64, and flags the stiff-fast corner, where float32 is
-      not near the periodic state); `inf` reports the bound without judging it.
-    """
-
-    warmup: int | None = eqx.field(default=None, static=True)
-    warmup_decay: float = eqx.field(default=0.5, static=True)
-    tol: float = eqx.field(default=1e-8, static=True)
-    max_iterations: int = eqx.field(default=60, static=True)
-    coarse: int = eqx.field(default=4, static=True)
-    coarse_tol: float = eqx.field(default=1e-5, static=True)
-    memory: int = eqx.field(default=6, static=True)
-    gmres_tol: float = eqx.field(default=1e-8, static=True)
-    gmres_restart: int = eqx.field(default=20, static=True)
-    gmres_maxiter: int = eqx.field(default=3, static=True)
-    store_period: bool = eqx.field(default=True, static=True)
-    fallback: bool = eqx.field(default=True, static=True)
-    error_check: bool = eqx.field(default=False, static=True)
-    max_error: float | None = eqx.field(default=None, static=True)
-
-    def tolerance(self, dtype):
-        """The residual at which the solve stops (`tol`, at least the float32 floor)."""
-        return max(self.tol, FLOAT32_FLOOR) if jnp.dtype(dtype) == jnp.float32 else self.tol
-
-    def coarse_steps(self, steps):
-        """Steps per cycle of the coarse stage at `steps` (`coarse`), or None where it has
-        none: `coarse` <= 1, not a divisor of `steps`, or fewer than `MIN_COARSE_STEPS`
-        steps left."""
-        if self.coarse <= 1 or steps % self.coarse or steps // self.coarse < MIN_COARSE_STEPS:
-            return None
-        return steps // self.coarse
-
-    def error_limit(self, dtype):
-        """The largest orbit error bound that counts as found (`max_error`; its default
-        `MAX_ERROR`, in float32 `FLOAT32_MAX_ERROR`)."""
-        if self.max_error is not None:
-            return self.max_error
-        return FLOAT32_MAX_ERROR if jnp.dtype(dtype) == jnp.float32 else MAX_ERROR
-
-    def acceptance(self, dtype):
-        """The residual at which the reported period counts as converged: `tolerance`, and
-        in float32 at least `FLOAT32_ACCEPT`. That period is integrated again from the solved
-        state by another part of the compiled program, and in float32 its rounding differs
-        from the solve's by as much as the floor itself."""
-        if jnp.dtype(dtype) == jnp.float32:
-            return max(self.tol, FLOAT32_ACCEPT)
-        return self.tol
-
-
 # float32's rounding floor of the residual: the period map's tail shape is reproducible to
 # ~1e-4 (tail lengths) there, measured at the default robot and resolution. Measured at 12
 # nodes, 64 steps per period (planar and helical; 0.1, 1, 5 Pa s; 1-8 Hz), the residual of
@@ -208,12 +94,6 @@ MIN_COARSE_STEPS = 32
 # several moderately slow multipliers (0.95, 0.9, 0.8 beside the slow one) was estimated 5-100
 # times too low; 24 recovered it (tests/test_periodic.py).
 ARNOLDI_STEPS = 24
-
-
-class Transient(eqx.Module):
-    """Reach the periodic state by integrating a transient from rest (the reference, and the
-    only way for a field that is not periodic, such as `SwitchingField`): `n_transient`
-    periods (`SimConfig`, None: `transient_cycles`), then `n_cycles` averaged."""
 
 
 # ---------------------------------------------------------------------------------------------
@@ -551,7 +431,7 @@ def _anderson_orbit(g, z0, n, steps, tol, orbit, plain=0, aux_like=None):
                     aux_like=aux_like, plain=plain)
 
 
-def solve_orbit(make_step, theta, warm_state, steps, shapes, orbit: PeriodicOrbit, plain=0):
+def solve_orbit(make_step, theta, warm_state, steps, shapes, orbit, plain=0):
     """The periodic state from `warm_state` (the end of the warm-up, at the field's phase 0).
 
     `make_step(theta)` builds the BDF step from the parameters `theta` (a pytree). Anderson

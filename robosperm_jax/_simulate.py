@@ -9,7 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array
 
-from . import _accuracy, _periodic
+from . import _accuracy
 from ._diagnostics import wave_fit
 from ._driver import (
     AbstractProblem,
@@ -22,10 +22,9 @@ from ._driver import (
 )
 from ._fields import SwitchingField
 from ._hydro import head_resistance, rft_coefficients
-from ._integrate import State, deflection_monitor, initial_state, make_step, scan_steps
+from ._integrate import State, initial_state, make_step
 from ._model import Grid, scale
 from ._params import SimConfig
-from ._periodic import Transient
 from ._status import (
     ASYNC_BLOCKS,
     ASYNC_CYCLES,
@@ -36,6 +35,7 @@ from ._status import (
     Status,
     first_failure,
 )
+from ._steady import PeriodicOrbit, Transient
 
 
 class Outcome(eqx.Module):
@@ -247,48 +247,6 @@ def tail_setup(robot, fluid, field, config, dtype, hold=False, drive_angle=None)
     return s, grid, step
 
 
-def scan_run(step, state, config, n_transient):
-    """The transient (not saved: a per-block deflection monitor instead), then the averaged
-    cycles, saved `shapes_per_cycle` times per period together with their starting state."""
-    inner = config.steps_per_cycle // config.shapes_per_cycle
-    monitor = _no_monitor(state)
-    if n_transient > 0:
-        state, values = scan_steps(step, state, 0, n_transient * config.shapes_per_cycle,
-                                   inner, save=False)
-        monitor = (values, jnp.arange(1, values.shape[0] + 1))
-    _, saved = scan_steps(step, state, n_transient * config.steps_per_cycle,
-                          config.averaged_cycles(False) * config.shapes_per_cycle, inner,
-                          save=True)
-    saved = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[None], b]), state, saved)
-    return monitor, saved
-
-
-def _no_monitor(state):
-    """The deflection monitor of no transient: (values (0,), block numbers (0,))."""
-    return jnp.zeros(0, state.x.dtype), jnp.zeros(0, jnp.int32)
-
-
-def warm_up(step, state, n_periods, shapes, inner):
-    """`n_periods` periods from `state` in blocks of `inner` steps, `shapes` blocks a period:
-    the engine's warm-up. `n_periods` may be traced, so that one compiled program serves every
-    warm-up length (a loop, not a scan: `step` must carry no derivatives, the warm-up is not
-    differentiated). Returns the end state and the deflection monitor's verdict, (values (1,),
-    block numbers (1,)): the first block whose `deflection_monitor` ran away (value inf), or
-    0 at block 1 if none did (the checks of `_status_checks`)."""
-
-    def block(i, carry):
-        st, first = carry
-        st, _ = jax.lax.scan(lambda c, k: (step(c, k), None), st, i * inner + jnp.arange(inner))
-        bad = ~(deflection_monitor(st) <= RUNAWAY_DEFLECTION)  # NaN counts as runaway
-        return st, jnp.where((first < 0) & bad, i, first)
-
-    n_blocks = jnp.asarray(n_periods, jnp.int32) * shapes
-    state, first = jax.lax.fori_loop(0, n_blocks, block, (state, jnp.asarray(-1, jnp.int32)))
-    ran_away = first >= 0
-    values = jnp.where(ran_away, jnp.inf, 0.0).astype(state.x.dtype)[None]
-    return state, (values, jnp.where(ran_away, first + 1, 1)[None])
-
-
 def transient_arguments(field, config, n_transient):
     """`n_transient` as a compiled program takes it: (None, the warm-up length as an array, a
     traced argument: one program for every length) where the engine runs, (the Python int,
@@ -298,100 +256,13 @@ def transient_arguments(field, config, n_transient):
     return n_transient, None
 
 
-def coarse_start(make_coarse, theta, rest, config, coarse, n_transient):
-    """The engine's start from rest with `PeriodicOrbit.coarse`: the warm-up and a first
-    solve at `coarse` steps per cycle (`_periodic.coarse_orbit`), carried to `config`'s steps
-    (`_accuracy.regrid`). Returns (that start, the periods of plain iteration the solve at
-    `config`'s steps is to begin with: 0, or where the coarse stage ended non-finite
-    `n_transient` from `rest`, the warm-up it would have had without it, inside its solve).
-
-    Measured at twelve points (planar and helical; 1 Pa s 1 Hz, 5 Pa s 4 and 8 Hz, 10 Pa s 6
-    and 8 Hz, 1 Pa s 8 Hz, 0.1 Pa s 8 Hz; the default robot and resolution): the solves at 128
-    steps took 91 periods in all after a coarse stage at 32 steps (1e-5), against 176 after
-    the warm-up at 128; at 64 steps 79, at 16 steps the coarse solve itself took up to 38
-    periods (`MIN_COARSE_STEPS`). A coarse tolerance of 1e-3 left 103."""
-    ccfg = _accuracy.at_resolution(config, config.n_nodes, coarse)
-    shapes = ccfg.shapes_per_cycle
-    cstate, finite = _periodic.coarse_orbit(make_coarse(theta, ccfg),
-                                            _accuracy.regrid(rest, config, ccfg), coarse,
-                                            shapes, config.steady_state, n_transient)
-
-    def pick(a, b):
-        return jnp.where(finite, a, b)
-
-    state = jax.tree_util.tree_map(pick, _accuracy.regrid(cstate, ccfg, config), rest)
-    return state, jnp.where(finite, 0, jnp.asarray(n_transient, jnp.int32))
-
-
 def steady_run(step, state, config, n_transient, field, make_step=None, theta=None,
                start=None):
-    """The warm-up or transient, then the averaged cycles: `scan_run`, or with the engine
-    (`uses_orbit`) the warm-up, the periodic orbit's solve and its cycles.
-
-    Returns (monitor of the warm-up or transient: (values, block numbers), saved states
-    (S, ...), orbit) with orbit None for a transient run, else a dict of the solve's
-    `residual`, `iterations`, `converged`, the error bound `error` (NaN where not estimated,
-    `PeriodicOrbit.error_check`) and whether it is within `max_error` (`precise`), and the
-    `roll` angle per period (rad).
-    `make_step(theta, config=config)`: builds `step` from the parameters `theta`
-    (`_periodic.solve_orbit`), and at another resolution's `config` the coarse stage's step
-    of a start from rest (`coarse_start`).
-    With the engine, `n_transient` (the warm-up) may be traced (`warm_up`)."""
-    if not uses_orbit(field, config):
-        monitor, saved = scan_run(step, state, config, n_transient)
-        return monitor, saved, None
-    orbit = config.steady_state
-    inner = config.steps_per_cycle // config.shapes_per_cycle
-    steps, shapes = config.steps_per_cycle, config.shapes_per_cycle
-    monitor = _no_monitor(state)
-    plain = 0
-    if start is not None:
-        state = jax.tree_util.tree_map(lambda a, b: jnp.asarray(a, b.dtype), start, state)
-    elif not (isinstance(n_transient, int) and n_transient == 0):
-        # The warm-up only starts the solve (its end is not differentiated): its step is built
-        # from the parameters without their derivatives.
-        fixed = jax.tree_util.tree_map(jax.lax.stop_gradient, theta)
-        coarse = orbit.coarse_steps(steps)
-        if coarse is None:
-            state, monitor = warm_up(make_step(fixed), state, n_transient, shapes, inner)
-        else:
-            # No warm-up monitor: a coarse stage that runs away is not the run's failure;
-            # the reported period's own checks judge the run (`_status_checks`).
-            state, plain = coarse_start(make_step, fixed, state, config, coarse,
-                                        n_transient)
-    # The first reported period comes with the solve, from the linearisation its implicit
-    # gradient makes anyway (`_periodic.solve_orbit`); any further ones are integrated on.
-    start, saved, sol, rot_ref = _periodic.solve_orbit(make_step, theta, state, steps, shapes,
-                                                       orbit, plain)
-    more = config.averaged_cycles(True) - 1
-    if more > 0:
-        # Step indices from a period on: every step is full order, the field's phase from 0.
-        end = jax.tree_util.tree_map(lambda a: a[-1], saved)
-        _, later = scan_steps(step, end, 2 * steps, more * shapes, inner, save=True)
-        saved = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b]), saved, later)
-    saved = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[None], b]), start, saved)
-    stop = jax.lax.stop_gradient
-    end = jax.tree_util.tree_map(lambda a: stop(a[shapes]), saved)
-    canon, roll = _periodic.canonical(end, stop(rot_ref))
-    z0 = _periodic.pack(stop(start), stop(rot_ref), steps)
-    weights = _periodic.residual_weights(start.phi.size, steps, z0.dtype)
-    f = weights * (_periodic.pack(canon, stop(rot_ref), steps) - z0)
-    residual = jnp.max(jnp.abs(f))
-    tol = orbit.acceptance(state.x.dtype)
-    # A field gradient makes the forces depend on the position: the motion does not repeat.
-    gradient_free = jnp.all(jnp.asarray(getattr(field, "gradient", 0.0)) == 0)
-    # Judged on the residual of the start of the cycles actually reported.
-    converged = (residual <= tol) & gradient_free
-    # The orbit's error bound (`_periodic`): the amplification times the residual's 2-norm,
-    # at least the tolerance (in float32 its floor); NaN and not judged unless `error_check`.
-    if orbit.error_check:
-        error = jnp.maximum(jnp.linalg.norm(f), orbit.tolerance(z0.dtype)) * sol.amplification
-        precise = error <= orbit.error_limit(z0.dtype)
-    else:
-        error, precise = jnp.asarray(jnp.nan, z0.dtype), jnp.asarray(True)
-    return monitor, saved, {"residual": residual, "iterations": sol.iterations,
-                            "converged": converged, "error": error, "precise": precise,
-                            "roll": roll}
+    """The run's steady state, reached by `config.steady_state` (`_steady`): by a
+    `Transient` for a field whose motion does not repeat (`uses_orbit`). Arguments and
+    returns: `AbstractSteadyState.reach`."""
+    steady = config.steady_state if uses_orbit(field, config) else Transient()
+    return steady.reach(step, state, config, n_transient, field, make_step, theta, start)
 
 
 def orbit_reports(orbit, dtype):
@@ -425,7 +296,7 @@ def _run(robot, fluid, field, config, n_transient, full=True, start=None, checke
                             guard=guard)
     # How the warm-up's length was chosen is not part of the program either.
     config = dataclasses.replace(config, n_transient=None, steady_state=dataclasses.replace(
-        config.steady_state, warmup=None, warmup_decay=_periodic.PeriodicOrbit.warmup_decay))
+        config.steady_state, warmup=None, warmup_decay=PeriodicOrbit.warmup_decay))
     out = _run_program(robot, fluid, field, config, None, full=full, start=start,
                        guard=guard, warmup=warmup)
     if full and isinstance(n_transient, (int, np.integer)):

@@ -32,7 +32,6 @@ from ._fields import AbstractField, _arr
 from ._hydro import rft_coefficients
 from ._integrate import initial_state
 from ._params import SimConfig
-from ._periodic import Transient
 from ._simulate import (
     MIN_WARMUP,
     _guarded,
@@ -46,6 +45,7 @@ from ._simulate import (
     transient_cycles,
 )
 from ._status import Status, first_failure
+from ._steady import Transient
 from ._validate import check_range
 
 
