@@ -1,5 +1,6 @@
 """Tethered mode: the junction held, thrust on the holder, the clamped filament."""
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -203,3 +204,22 @@ def test_tethered_inputs_and_status():
     assert int(res.status) == rsj.Status.large_slope
     with pytest.raises(rsj.SimulationError):
         rsj.tethered(soft, NO_GRAVITY, rsj.PrescribedAngle(amplitude=1.0), cfg)
+
+
+def test_a_held_robots_thrust_differentiates_as_its_concrete_call():
+    """jax.grad of the mean thrust (the same differentiable driver as the free swimmer's)
+    against central differences of the concrete call: truncation (h/m)^2 = 1e-6, noise the
+    orbit's residual 1e-11 over h/m = 1e-3 (measured 9e-7 at the default tolerance)."""
+    fluid, field = rsj.Fluid(viscosity=1.0), rsj.PlanarField(frequency=2.0)
+    cfg = rsj.SimConfig(n_nodes=12, steps_per_cycle=64, shapes_per_cycle=16, n_transient=4,
+                        steady_state=rsj.PeriodicOrbit(tol=1e-11, max_iterations=120))
+
+    def thrust(m):
+        return rsj.tethered(rsj.Robot(magnetic_moment=m), fluid, field, cfg).mean_thrust
+
+    m0 = rsj.DEFAULT_MAGNETIC_MOMENT
+    value, grad = jax.value_and_grad(thrust)(m0)
+    assert float(value) == pytest.approx(float(thrust(m0)), rel=1e-13)  # the same run
+    h = 1e-3 * m0
+    fd = (float(thrust(m0 + h)) - float(thrust(m0 - h))) / (2 * h)
+    assert float(grad) == pytest.approx(fd, rel=1e-5)
