@@ -187,10 +187,15 @@ def _differentiable_jvp(problem, static, config, throw, primals, tangents):
     if not _accuracy.concrete(dynamic):
         return jax.jvp(plain(config, None, checked=False), (dynamic,), (tangent,))
     robot, fluid, field, start = eqx.combine(dynamic, static)
+    if not uses_orbit(field, config):
+        # A transient run is neither settled nor controlled: the same run at its resolved
+        # transient, differentiated (its primal is the call's), run once.
+        n_tr = (config.n_transient if config.n_transient is not None
+                else problem.transient(robot, fluid, field, config))
+        used = dataclasses.replace(config, accuracy=None, n_transient=n_tr)
+        return jax.jvp(plain(used, None), (dynamic,), (tangent,))
     # Checked here on the host (`_run`), the plain runs' values need no runtime checks.
     out, used, orbit_state = run_problem(problem, robot, fluid, field, config, throw, start)
-    if not uses_orbit(field, used):  # a transient run: the same run, differentiated
-        return jax.jvp(plain(used, None), (dynamic,), (tangent,))
     # The orbit is the accepted run's: started on it, the plain run converges at once.
     _, d_out = jax.jvp(plain(used, orbit_state), (dynamic,), (tangent,))
     if hasattr(out, "n_transient"):  # the plain run's static record of its (zero) warm-up

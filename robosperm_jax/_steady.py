@@ -163,7 +163,6 @@ class PeriodicOrbit(AbstractSteadyState):
               start=None):
         """The warm-up from rest (or the continued `start`), the coarse stage, the orbit's
         solve and its averaged cycles (`AbstractSteadyState.reach`)."""
-        orbit = self
         inner = config.steps_per_cycle // config.shapes_per_cycle
         steps, shapes = config.steps_per_cycle, config.shapes_per_cycle
         monitor = _no_monitor(state)
@@ -174,7 +173,7 @@ class PeriodicOrbit(AbstractSteadyState):
             # The warm-up only starts the solve (its end is not differentiated): its step is built
             # from the parameters without their derivatives.
             fixed = jax.tree_util.tree_map(jax.lax.stop_gradient, theta)
-            coarse = orbit.coarse_steps(steps)
+            coarse = self.coarse_steps(steps)
             if coarse is None:
                 state, monitor = warm_up(make_step(fixed), state, n_transient, shapes, inner)
             else:
@@ -185,7 +184,7 @@ class PeriodicOrbit(AbstractSteadyState):
         # The first reported period comes with the solve, from the linearisation its implicit
         # gradient makes anyway (`_periodic.solve_orbit`); any further ones are integrated on.
         start, saved, sol, rot_ref = _periodic.solve_orbit(make_step, theta, state, steps, shapes,
-                                                           orbit, plain)
+                                                           self, plain)
         more = config.averaged_cycles(True) - 1
         if more > 0:
             # Step indices from a period on: every step is full order, the field's phase from 0.
@@ -200,16 +199,16 @@ class PeriodicOrbit(AbstractSteadyState):
         weights = _periodic.residual_weights(start.phi.size, steps, z0.dtype)
         f = weights * (_periodic.pack(canon, stop(rot_ref), steps) - z0)
         residual = jnp.max(jnp.abs(f))
-        tol = orbit.acceptance(state.x.dtype)
+        tol = self.acceptance(state.x.dtype)
         # A field gradient makes the forces depend on the position: the motion does not repeat.
         gradient_free = jnp.all(jnp.asarray(getattr(field, "gradient", 0.0)) == 0)
         # Judged on the residual of the start of the cycles actually reported.
         converged = (residual <= tol) & gradient_free
         # The orbit's error bound (`_periodic`): the amplification times the residual's 2-norm,
         # at least the tolerance (in float32 its floor); NaN and not judged unless `error_check`.
-        if orbit.error_check:
-            error = jnp.maximum(jnp.linalg.norm(f), orbit.tolerance(z0.dtype)) * sol.amplification
-            precise = error <= orbit.error_limit(z0.dtype)
+        if self.error_check:
+            error = jnp.maximum(jnp.linalg.norm(f), self.tolerance(z0.dtype)) * sol.amplification
+            precise = error <= self.error_limit(z0.dtype)
         else:
             error, precise = jnp.asarray(jnp.nan, z0.dtype), jnp.asarray(True)
         return monitor, saved, {"residual": residual, "iterations": sol.iterations,

@@ -2,6 +2,8 @@
 roll symmetry it quotients by is exact, its implicit gradients match finite differences, and
 it batches, fails honestly and works in float32."""
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -465,8 +467,7 @@ def test_float32_orbit_matches_float64():
     robot, fluid, field = _case("helical", 1.0, 1.0)
     cfg = rsj.SimConfig(**BASE, n_transient=4)
     u64 = float(rsj.mean_speed(robot, fluid, field, cfg))
-    to32 = lambda m: jax.tree_util.tree_map(  # noqa: E731
-        lambda x: jnp.asarray(x, jnp.float32) if jnp.issubdtype(x.dtype, jnp.floating) else x, m)
+    to32 = functools.partial(as_dtype, dtype=jnp.float32)
     u32 = rsj.mean_speed(to32(robot), to32(fluid), to32(field), cfg)
     assert u32.dtype == jnp.float32
     # float32 stops at its floor 3e-4 (FLOAT32_FLOOR), within A (<= 1.5 here) of it, the
@@ -500,8 +501,7 @@ def test_float32_error_check_flags_the_stiff_fast_corner_and_passes_a_slow_point
     amplified by the slow mode (its bound ~3e-2 against the floor 3e-4), differs between
     compiled programs (measured 0.27 % in experiments/float32_box.py, 0.79 % here)."""
     cfg = rsj.SimConfig(accuracy=None, steady_state=rsj.PeriodicOrbit(error_check=True))
-    to32 = lambda m: jax.tree_util.tree_map(  # noqa: E731
-        lambda x: jnp.asarray(x, jnp.float32) if jnp.issubdtype(x.dtype, jnp.floating) else x, m)
+    to32 = functools.partial(as_dtype, dtype=jnp.float32)
     corner = (rsj.Robot(youngs_modulus=1e10, tail_length=1000e-6), rsj.Fluid(viscosity=20.0),
               rsj.HelicalField(frequency=100.0))
     r = rsj.simulate(*map(to32, corner), cfg, throw=False)
