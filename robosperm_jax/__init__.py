@@ -34,11 +34,11 @@ from ._params import MAGNETIC_MOMENT_BOUND as MAGNETIC_MOMENT_BOUND
 from ._params import Fluid as Fluid
 from ._params import Robot as Robot
 from ._params import SimConfig as SimConfig
-from ._simulate import Result as Result
+from ._relaxation import transient_cycles as transient_cycles
+from ._results import Result as Result
 from ._simulate import choose_resolution as choose_resolution
 from ._simulate import mean_speed as mean_speed
 from ._simulate import simulate as simulate
-from ._simulate import transient_cycles as transient_cycles
 from ._status import SimulationError as SimulationError
 from ._status import Status as Status
 from ._steady import AbstractSteadyState as AbstractSteadyState

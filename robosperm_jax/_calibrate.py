@@ -26,12 +26,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import _accuracy
-from ._batch import transient_for
 from ._design import _fingerprint, apply_design
 from ._driver import uses_orbit
 from ._fields import HelicalField, PlanarField
 from ._io import atomic_write
 from ._params import COIL_MAX_FIELD, MAGNETIC_MOMENT_BOUND, Fluid, Robot, SimConfig
+from ._relaxation import transient_for
 from ._simulate import _error_control, _run
 from ._status import Status
 

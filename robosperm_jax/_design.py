@@ -27,10 +27,11 @@ import numpy as np
 import optax
 
 from . import _accuracy
-from ._batch import chunks, transient_for
+from ._batch import chunks
 from ._driver import uses_orbit
 from ._io import atomic_write
 from ._params import Robot, SimConfig
+from ._relaxation import transient_for
 from ._simulate import _check_concrete, _run, transient_arguments
 from ._status import Status
 

@@ -7,7 +7,6 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array
 
 from . import _accuracy
 from ._diagnostics import wave_fit
@@ -21,10 +20,11 @@ from ._driver import (
     uses_orbit,
 )
 from ._fields import SwitchingField
-from ._hydro import head_resistance, rft_coefficients
-from ._integrate import State, initial_state, make_step
+from ._integrate import initial_state, make_step
 from ._model import Grid, scale
 from ._params import SimConfig
+from ._relaxation import orbit_warmup, transient_cycles
+from ._results import Outcome, Result, across_heading, lab_points
 from ._status import (
     ASYNC_BLOCKS,
     ASYNC_CYCLES,
@@ -36,140 +36,6 @@ from ._status import (
     first_failure,
 )
 from ._steady import PeriodicOrbit, Transient
-
-
-class Outcome(eqx.Module):
-    """What `_run(..., full=False)` returns: the speed, the failure status, and the state the
-    averaged cycles start from (for continuation)."""
-
-    speed: Array  # m/s
-    status: Array  # int32 Status code
-    failure_time: Array  # s (NaN when ok)
-    orbit_state: State  # integrator state at the start of the averaged cycles
-
-
-class Result(eqx.Module):
-    """Output of `simulate`. Positions in m, times in s, lab frame unless said otherwise.
-
-    Saved samples cover the averaged cycles: S = n_cycles * shapes_per_cycle + 1 instants.
-    """
-
-    time: Array  # (S,) s
-    head_position: Array  # (S, 3) head centre, m (the trajectory)
-    junction_position: Array  # (S, 3) head-tail junction, m
-    orientation: Array  # (S, 3, 3) lab <- body rotation
-    tail_shape: Array  # (S, N, 3) tail nodes in the body frame, m ([-q, phi_y, phi_z] for the
-    #   small-deflection beam; the link chain's nodes for the rod)
-    mean_speed: Array  # m/s, along the heading (positive: head first)
-    mean_velocity: Array  # (3,) m/s, head centre, lab
-    cycle_speeds: Array  # (n_cycles,) m/s, speed of each averaged cycle
-    lateral_drift: Array  # m/s, horizontal velocity perpendicular to the heading
-    sinking_velocity: Array  # m/s, downward (-z) velocity
-    head_wobble: Array  # rad, largest angle between the head axis and the heading
-    wave_amplitude: Array  # m, lab-observed tail wave at the tip (first harmonic)
-    wavelength: Array  # m, of the lab-observed tail wave
-    heading: Array  # (3,) unit swimming direction
-    transient_time: Array  # s, simulated before averaging (n_transient periods)
-    status: Array  # int32 `Status` code (0 = ok); see `robosperm_jax.Status`
-    failure_time: Array  # s, first instant a check failed (NaN when ok)
-    max_slope: Array  # largest body-frame tail slope |dphi/dq| in the averaged cycles, - (the
-    #   rod: |t_lateral| / (-t_x) of its links)
-    max_field_angle: Array  # rad, largest angle between the head axis and the field: how far
-    #   the head lags it (beyond 90 degrees the field's torque no longer pulls it forward)
-    cycle_spread: Array  # max |cycle speed - mean| / max(|U|, 1e-3 L f), -
-    orbit_residual: Array  # max |Phi(z) - z| of the periodic state (scaled units; NaN for a
-    #   transient run), `_periodic`
-    orbit_error: Array  # bound on the periodic state's distance from the orbit, scaled units
-    #   as orbit_residual: max(|Phi(z) - z|_2, tol) |(I - dPhi/dz)^-1| (NaN unless
-    #   `PeriodicOrbit(error_check=True)`; above `PeriodicOrbit.max_error`: inaccurate)
-    orbit_iterations: Array  # int32, periods of the periodic-orbit solve (0 for a transient)
-    roll_rate: Array  # rad/s, the body's turn about its head axis per unit time in the
-    #   periodic state (a symmetry: the lab geometry repeats; NaN for a transient run)
-    orbit_state: State  # integrator state (scaled units) at the start of the averaged cycles:
-    #   pass it as `start=` to a run at nearby parameters to continue from this orbit
-    speed_error: Array  # m/s, the bound |time part| + |space part| on mean_speed's
-    #   discretisation error (`_accuracy`; NaN where not estimated: SimConfig.accuracy None,
-    #   a transient run, or a traced one)
-    speed_error_time: Array  # m/s, signed estimate of the time-step part of U - U*
-    speed_error_space: Array  # m/s, signed estimate of the node-spacing part of U - U*
-    n_transient: int = eqx.field(static=True)  # cycles simulated before averaging
-    n_nodes: int = eqx.field(static=True)  # the resolution this result was computed at
-    steps_per_cycle: int = eqx.field(static=True)
-
-    @property
-    def status_name(self) -> str:
-        """'ok', or the failure (a single, unbatched result)."""
-        return Status(int(self.status)).name
-
-    def tail_lab(self):
-        """(S, N, 3) tail node positions in the lab, m."""
-        return _lab_points(self.junction_position, self.orientation, self.tail_shape)
-
-
-def across_heading(heading):
-    """(e1, e2, horizontal): unit vectors across `heading`, e1 horizontal (y for heading x) and
-    e2 = heading x e1; for a vertical heading (horizontal False) e1 is the lab y axis."""
-    side = jnp.cross(jnp.array([0.0, 0.0, 1.0], heading.dtype), heading)
-    side_norm = jnp.linalg.norm(side)
-    horizontal = side_norm > 1e-12
-    e1 = jnp.where(horizontal, side / jnp.where(horizontal, side_norm, 1.0),
-                   jnp.array([0.0, 1.0, 0.0], heading.dtype))
-    return e1, jnp.cross(heading, e1), horizontal
-
-
-def _lab_points(junction, rot, body_points):
-    """Body-frame points (S, N, 3) of a robot at `junction` (S, 3) turned by `rot` (S, 3, 3)."""
-    return junction[:, None, :] + jnp.einsum("sab,snb->sna", rot, body_points)
-
-
-def transient_cycles(robot, fluid, field, decay=10.0, max_cycles=400):
-    """Periods to simulate before averaging, from the slowest relaxation times (SPEC 1.9).
-
-    - Magnetic alignment: tau_m = R_rot / (m |B|), R_rot the rotational drag of the robot held
-      straight about its junction (head N_yz + D_yz a^2 plus tail C_n L^3 / 3): an upper bound,
-      since a soft tail adds less.
-    - Elastic relaxation of the first clamped-free mode: tau_e = C_n L^4 / (1.875^4 E I).
-    Returns ceil(decay * max(tau_m, tau_e) * f) clipped to [2, max_cycles]. The first cycle's
-    speed can be ~10x the periodic one, so decay = 10 brings the transient below ~5e-4 of it
-    (measured: the default robot at 1 Pa s relaxes by a factor ~4 per cycle, tau ~ tau_e).
-    Needs concrete (not traced) parameters.
-
-    **Arguments:** `robot`, `fluid`, `field` (SI units); `decay`: relaxation times to
-    simulate, -; `max_cycles`: the cap, periods. **Returns:** an int, periods of the field.
-    """
-    try:
-        vals = jax.tree_util.tree_map(lambda x: float(np.asarray(x)), (
-            robot.tail_length, robot.magnetic_moment, robot.bending_stiffness, field.frequency,
-            field.reference_strength()))
-    except (jax.errors.ConcretizationTypeError, jax.errors.TracerArrayConversionError,
-            TypeError) as err:
-        raise ValueError(
-            "SimConfig.n_transient=None chooses the transient from concrete parameter values; "
-            "inside jit/vmap pass SimConfig(n_transient=...) (e.g. the maximum of "
-            "rsj.transient_cycles over your grid)") from err
-    length, moment, ei, freq, b_ref = vals
-    c_t, c_n = (float(np.asarray(c)) for c in rft_coefficients(robot, fluid))
-    (_, d_yz), (_, n_yz) = head_resistance(robot, fluid)
-    a = float(np.asarray(robot.head_semi_axes[0]))
-    rot_drag = float(np.asarray(n_yz)) + float(np.asarray(d_yz)) * a**2 + c_n * length**3 / 3
-    tau_m = rot_drag / max(moment * b_ref, 1e-300)
-    tau_e = c_n * length**4 / (1.875**4 * ei)
-    n = int(np.ceil(decay * max(tau_m, tau_e) * freq))
-    return int(min(max(n, 2), max_cycles))
-
-
-MIN_WARMUP = 4  # periods: the BDF start and the head's first swing into the field
-
-
-def orbit_warmup(robot, fluid, field, orbit):
-    """Warm-up periods of the periodic-orbit engine: `orbit.warmup`, or `orbit.warmup_decay`
-    relaxation times (`transient_cycles`) rounded up to a transient bucket (concrete values)."""
-    from ._batch import bucket_transient
-
-    if orbit.warmup is not None:
-        return orbit.warmup
-    n = transient_cycles(robot, fluid, field, decay=orbit.warmup_decay)
-    return bucket_transient(max(n, MIN_WARMUP))
 
 
 def _resolve_transient(robot, fluid, field, config):
@@ -369,7 +235,7 @@ def _run_program(robot, fluid, field, config, n_transient, full=True, start=None
     q = grid.q
     shape_body = config.tail.body_shapes(grid, saved.phi)
     junction = saved.x * length
-    tail_lab = _lab_points(junction, saved.rot, shape_body * length)
+    tail_lab = lab_points(junction, saved.rot, shape_body * length)
     # Lateral displacement observed in the lab about the mean swimming line (SPEC 1.9).
     line = head[0] + (times - times[0])[:, None] * mean_vel
     rel = tail_lab - line[:, None, :]

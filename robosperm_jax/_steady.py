@@ -56,7 +56,7 @@ class PeriodicOrbit(AbstractSteadyState):
       since Anderson's extrapolation is only reliable near the orbit. None (default): from
       the physics, `warmup_decay` times the slowest relaxation time (`transient_cycles`
       with decay = `warmup_decay`), at least 4 periods, rounded up to a bucket of
-      `_batch.TRANSIENT_BUCKETS` so that batches share their scan lengths.
+      `_relaxation.TRANSIENT_BUCKETS` so that batches share their scan lengths.
     - `warmup_decay`: relaxation times of warm-up, -. Default 0.5: measured at the hardest
       points of the 512-point benchmark grid (10 Pa s, 6 and 8 Hz, both modes), warm-up +
       solve periods are 42-54 at 0.5 and 62-84 at 1; at 0.25 the planar solves are shorter

@@ -24,13 +24,14 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import _accuracy
-from ._batch import chunks, transient_for
+from ._batch import chunks
 from ._diagnostics import sperm_number
 from ._driver import uses_orbit
 from ._fields import AbstractField, HelicalField
 from ._integrate import initial_state
 from ._io import atomic_write
 from ._params import Fluid, Robot, SimConfig
+from ._relaxation import transient_for
 from ._simulate import _check_concrete, _run, _settle, transient_arguments
 from ._status import Status
 

@@ -32,17 +32,15 @@ from ._fields import AbstractField, _arr
 from ._hydro import rft_coefficients
 from ._integrate import initial_state
 from ._params import SimConfig
+from ._relaxation import MIN_WARMUP, transient_cycles
+from ._results import across_heading, lab_points
 from ._simulate import (
-    MIN_WARMUP,
     _guarded,
-    _lab_points,
     _status_checks,
-    across_heading,
     fallback_periods,
     orbit_reports,
     steady_run,
     tail_setup,
-    transient_cycles,
 )
 from ._status import Status, first_failure
 from ._steady import Transient
@@ -194,7 +192,7 @@ def _run_tethered(robot, fluid, drive, config, n_transient, start=None):
 
     shape_body = config.tail.body_shapes(grid, saved.phi)
     origin = jnp.zeros((n_save + 1, 3), dtype)
-    tail_lab = _lab_points(origin, saved.rot, shape_body * s.length)
+    tail_lab = lab_points(origin, saved.rot, shape_body * s.length)
     e1, e2, _ = across_heading(heading)
     across = jnp.stack([tail_lab @ e1, tail_lab @ e2], axis=-1)[:-1]
     amp, _ = wave_fit(across, grid.q * s.length, k)

@@ -8,8 +8,8 @@ import pytest
 
 import robosperm_jax as rsj
 from robosperm_jax import _design
-from robosperm_jax._batch import bucket_transient
 from robosperm_jax._design import _value_and_grad, from_unconstrained, to_unconstrained
+from robosperm_jax._relaxation import bucket_transient
 from robosperm_jax._simulate import _run
 
 TINY = rsj.SimConfig(n_nodes=12, steps_per_cycle=64, shapes_per_cycle=16, n_cycles=1,

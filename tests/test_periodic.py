@@ -13,7 +13,8 @@ from helpers import as_dtype, rounding_tolerance
 import robosperm_jax as rsj
 from robosperm_jax import _periodic
 from robosperm_jax._integrate import initial_state, scan_steps
-from robosperm_jax._simulate import _run, _run_program, orbit_warmup, tail_setup
+from robosperm_jax._relaxation import orbit_warmup
+from robosperm_jax._simulate import _run, _run_program, tail_setup
 from robosperm_jax._steady import coarse_start, warm_up
 
 # Coarse, so that the long reference transients stay cheap; the engine is tight.
