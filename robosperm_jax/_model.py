@@ -454,6 +454,52 @@ def _banded_solve(band, k_ll, beta, rhs_l, r_xp, r_xx, rhs_r, g, hold, omega):
     return jnp.concatenate([phi.T.reshape(-1), z_r])
 
 
+def _local_system(s, grid, geom, beta, hist_phi, hist_c, rhs_l, loads):
+    """The step's rows under RFT's node-local drag K_j (Eqs 4-5, SPEC 1.3): the lateral rows'
+    drag blocks W K_ll / beta (n, 2, 2) and right side `rhs_l` with the history's drag added,
+    the rigid rows' resistance `r_xx` (tail and head) and the tail's share `r_tail` (6, 6),
+    their coupling `r_xp` (6, 2n) to the deformation rate, and their right side `rhs_r`."""
+    dtype = hist_phi.dtype
+    n = hist_phi.shape[0]
+    tt, p = geom.tangent, geom.p
+    eye3 = jnp.eye(3, dtype=dtype)
+    # RFT drag per unit length, C_t t t^T + C_n (I - t t^T) (Eqs 4-5, SPEC 1.3).
+    k = s.c_n * eye3 + (s.c_t - s.c_n) * tt[:, :, None] * tt[:, None, :]  # (N, 3, 3)
+    weight = grid.w * geom.stretch  # dl = |dp/dq| dq (SPEC 1.3)
+    # K_j P_j = [K_j, -K_j [p_j]x]; row a of K [p]x is k_a x p.
+    kp = jnp.concatenate([k, -jnp.cross(k, p[:, None, :])], axis=2)  # (N, 3, 6)
+    # P_j^T K_j P_j = [K P; [p]x K P].
+    pkp = jnp.concatenate(
+        [kp, jnp.cross(p[:, None, :], kp.transpose(0, 2, 1)).transpose(0, 2, 1)],
+        axis=1)  # (N, 6, 6)
+    wb = weight[1:] / beta
+    # Lateral rows (nodes 1..N-1), component-major: elastic diag(E, E) + W K_ll / beta.
+    k_ll = k[1:, 1:, 1:] * wb[:, None, None]  # (n, 2, 2): the drag's four diagonals
+    rhs_l = rhs_l + jnp.einsum("jab,jb->aj", k_ll, hist_phi).reshape(-1)  # hist's drag
+    # Rigid rows: sum_j W_j P_j^T K_j P_j + head, and the coupling to the deformation rate.
+    r_tail = jnp.einsum("j,jab->ab", weight, pkp)
+    r_xx = r_tail + head_resistance_matrix(s)
+    # Columns 1, 2 (y, z) of P^T K P are P^T K_{., l}: the drag of the deformation rate.
+    r_xp = (wb[:, None, None] * pkp[1:, :, 1:3]).transpose(1, 2, 0).reshape(6, 2 * n)
+    rhs_r = r_xp @ hist_c + loads
+    return k_ll, rhs_l, r_xp, r_xx, r_tail, rhs_r
+
+
+def _dense_local_solve(elastic2, k_ll, beta, rhs_l, r_xp, r_xx, rhs_r, g, hold, omega):
+    """`_local_system`'s step solved densely (Cholesky and the magnetic stiffness's Woodbury
+    update), with the dense (2n, 2n) `elastic2`: the interface of `_banded_solve`."""
+    drag = jnp.concatenate([
+        jnp.concatenate([jnp.diag(k_ll[:, 0, 0]), jnp.diag(k_ll[:, 0, 1])], axis=1),
+        jnp.concatenate([jnp.diag(k_ll[:, 1, 0]), jnp.diag(k_ll[:, 1, 1])], axis=1)],
+        axis=0)
+    l_pp = elastic2 + drag
+    sym = jnp.concatenate([jnp.concatenate([l_pp / beta, r_xp.T], axis=1),
+                           jnp.concatenate([r_xp, r_xx], axis=1)], axis=0)
+    rhs = jnp.concatenate([rhs_l / beta, rhs_r])
+    sym, rhs = constrain(sym, rhs, hold, omega)
+    return _woodbury_solve(sym, rhs, g)
+
+
 def implicit_solve(s: Scaled, field, grid: Grid, elastic2, beta, t, rot_n, hist_phi, hist_theta,
                    theta_ex, x_ex, phi_ex, phi_acc=None, hold=False, omega=None):
     """The linearised BDF system of one step (see `_integrate`).
@@ -508,40 +554,10 @@ def implicit_solve(s: Scaled, field, grid: Grid, elastic2, beta, t, rot_n, hist_
         sym, rhs = constrain(sym, rhs, hold, omega)
         z = _woodbury_solve(sym, rhs, g)
     else:
-        tt, p = geom.tangent, geom.p
-        eye3 = jnp.eye(3, dtype=dtype)
-        # RFT drag per unit length, C_t t t^T + C_n (I - t t^T) (Eqs 4-5, SPEC 1.3).
-        k = s.c_n * eye3 + (s.c_t - s.c_n) * tt[:, :, None] * tt[:, None, :]  # (N, 3, 3)
-        weight = grid.w * geom.stretch  # dl = |dp/dq| dq (SPEC 1.3)
-        # K_j P_j = [K_j, -K_j [p_j]x]; row a of K [p]x is k_a x p.
-        kp = jnp.concatenate([k, -jnp.cross(k, p[:, None, :])], axis=2)  # (N, 3, 6)
-        # P_j^T K_j P_j = [K P; [p]x K P].
-        pkp = jnp.concatenate(
-            [kp, jnp.cross(p[:, None, :], kp.transpose(0, 2, 1)).transpose(0, 2, 1)],
-            axis=1)  # (N, 6, 6)
-        wb = weight[1:] / beta
-        # Lateral rows (nodes 1..N-1), component-major: elastic diag(E, E) + W K_ll / beta.
-        k_ll = k[1:, 1:, 1:] * wb[:, None, None]  # (n, 2, 2): the drag's four diagonals
-        rhs_l = rhs_l + jnp.einsum("jab,jb->aj", k_ll, hist_phi).reshape(-1)  # hist's drag
-        # Rigid rows: sum_j W_j P_j^T K_j P_j + head, and the coupling to the deformation rate.
-        r_tail = jnp.einsum("j,jab->ab", weight, pkp)
-        r_xx = r_tail + head_resistance_matrix(s)
-        # Columns 1, 2 (y, z) of P^T K P are P^T K_{., l}: the drag of the deformation rate.
-        r_xp = (wb[:, None, None] * pkp[1:, :, 1:3]).transpose(1, 2, 0).reshape(6, 2 * n)
-        rhs_r = r_xp @ hist_c + loads
-        if isinstance(elastic2, BandedElastic):
-            z = _banded_solve(elastic2, k_ll, beta, rhs_l, r_xp, r_xx, rhs_r, g, hold, omega)
-        else:
-            drag = jnp.concatenate([
-                jnp.concatenate([jnp.diag(k_ll[:, 0, 0]), jnp.diag(k_ll[:, 0, 1])], axis=1),
-                jnp.concatenate([jnp.diag(k_ll[:, 1, 0]), jnp.diag(k_ll[:, 1, 1])], axis=1)],
-                axis=0)
-            l_pp = elastic2 + drag
-            sym = jnp.concatenate([jnp.concatenate([l_pp / beta, r_xp.T], axis=1),
-                                   jnp.concatenate([r_xp, r_xx], axis=1)], axis=0)
-            rhs = jnp.concatenate([rhs_l / beta, rhs_r])
-            sym, rhs = constrain(sym, rhs, hold, omega)
-            z = _woodbury_solve(sym, rhs, g)
+        k_ll, rhs_l, r_xp, r_xx, r_tail, rhs_r = _local_system(s, grid, geom, beta, hist_phi,
+                                                             hist_c, rhs_l, loads)
+        solve = _banded_solve if isinstance(elastic2, BandedElastic) else _dense_local_solve
+        z = solve(elastic2, k_ll, beta, rhs_l, r_xp, r_xx, rhs_r, g, hold, omega)
     phi = z[:2 * n].reshape(2, n).T
     v, om = z[2 * n:2 * n + 3], z[2 * n + 3:]
     theta = hist_theta + beta * dexp @ om
