@@ -115,7 +115,7 @@ def single_points(repeats):
                 r = rsj.simulate(rsj.Robot(), fluid, FIELDS[mode](frequency=f),
                                  dataclasses.replace(cfg, accuracy=None), throw=False)
                 # the solve's last period is the first reported one: any further ones follow
-                more = cfg.averaged_cycles(True) - 1
+                more = cfg.averaged_cycles() - 1
                 out[name]["periods"] = (f"{n_tr} + {int(r.orbit_iterations)}"
                                         + (f" + {more}" if more else ""))
                 out[name]["status"] = r.status_name

@@ -48,7 +48,7 @@ def main():
     # The transient reference at the default resolution: a known number of steps.
     n_tr = rsj.transient_cycles(robot, fluid, field)
     cfg = rsj.SimConfig(n_transient=n_tr, steady_state=rsj.Transient())
-    steps = (n_tr + cfg.averaged_cycles(orbit=False)) * cfg.steps_per_cycle
+    steps = (n_tr + cfg.averaged_cycles()) * cfg.steps_per_cycle
     run = jax.jit(lambda r: rsj.mean_speed(r, fluid, field, cfg))
     t_sim = best_of(run, robot) / steps
 

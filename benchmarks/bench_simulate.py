@@ -34,7 +34,7 @@ def peak_mib():
 
 def describe(cfg, n_tr):
     return (f"N={cfg.n_nodes}, {cfg.steps_per_cycle} steps/cycle, "
-            f"{n_tr}+{cfg.averaged_cycles(cfg.orbit)} cycles")
+            f"{n_tr}+{cfg.averaged_cycles()} cycles")
 
 
 def timed(fn):
@@ -93,7 +93,7 @@ def main():
         # what is measured).
         timed(lambda: rsj.mean_speed(robot, fluid, field, scfg, throw=False))
         t_s, _ = timed(lambda: rsj.mean_speed(robot, fluid, field, scfg, throw=False))
-        total = pcfg.steps_per_cycle * (n_tr + pcfg.averaged_cycles(pcfg.orbit))
+        total = pcfg.steps_per_cycle * (n_tr + pcfg.averaged_cycles())
         rows.append(("run, SimConfig.paper(1.0): ESTIMATE", describe(pcfg, n_tr),
                      t_s / steps * total, TARGETS["paper"], peak_mib(),
                      f"--skip-paper: {t_s / steps * 1e3:.2f} ms/step at N={pcfg.n_nodes} "

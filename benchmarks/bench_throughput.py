@@ -63,7 +63,7 @@ def run(args, config):
     mu, f = (a.ravel() for a in np.meshgrid(VISCOSITIES, FREQUENCIES, indexing="ij"))
     mu, f = jnp.asarray(mu), jnp.asarray(f)
     dev = jax.devices()[0]
-    cycles = config.averaged_cycles(orbit=False)
+    cycles = config.averaged_cycles()
     steps = (args.transient + cycles) * config.steps_per_cycle
     print(f"robosperm_jax {rsj.__version__}, jax {jax.__version__}, {dev.platform} "
           f"({dev.device_kind}), {jax.device_count()} device(s), python "

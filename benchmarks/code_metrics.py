@@ -9,12 +9,20 @@ import pathlib
 import re
 import sys
 
-PATTERNS = {  # a branch on the strategy, as it was spelled before the strategies were objects
-    "tail model": r'tail_model\s*[!=]=|\brod\s*=\s*config|if rod\b|not rod\b',
-    "hydrodynamics": r"head_modes is (not )?None|nonlocal_model is (not )?None"
-                     r"|isinstance\([^)]*Nonlocal\)",
-    "steady state (uses_orbit)": r"uses_orbit\(",
+# A branch on which strategy a run has, as it was spelled before the strategies were objects
+# or as a type test: (pattern, the strategy family's own modules, where it is no branch).
+PATTERNS = {
+    "tail model": (r'tail_model\s*[!=]=|\brod\s*=\s*config|if rod\b|not rod\b'
+                   r'|isinstance\([^)]*\b(Beam|Rod)\)', {"_tails.py", "_rod.py"}),
+    "hydrodynamics": (r"head_modes is (not )?None|nonlocal_model is (not )?None"
+                      r"|isinstance\([^)]*\b(Nonlocal|RFT)\)",
+                      {"_hydrodynamics.py", "_nonlocal.py"}),
+    "steady state": (r"uses_orbit\(|isinstance\([^)]*\b(PeriodicOrbit|Transient)\)"
+                     r"|config\.orbit\b", {"_steady.py"}),
+    "field": (r"isinstance\([^)]*\bSwitchingField\)", {"_fields.py"}),
 }
+# What a module may ask a strategy instead: its declared capabilities (not counted as branches).
+CAPABILITIES = r"\.(continuable|fallback|repeats|local|exact_at_any_slope)\b"
 
 
 def main(root):
@@ -30,9 +38,13 @@ def main(root):
                 if lines > 80:
                     long.append((f"{name}:{node.name}", lines))
     print("functions over 80 lines:", sorted(long, key=lambda x: -x[1]))
-    for label, pattern in PATTERNS.items():
-        counts = {k: len(re.findall(pattern, v)) for k, v in texts.items()}
-        print(f"{label}:", {k: c for k, c in counts.items() if c}, "total", sum(counts.values()))
+    for label, (pattern, own) in PATTERNS.items():
+        counts = {k: len(re.findall(pattern, v)) for k, v in texts.items() if k not in own}
+        print(f"branches on the {label} outside its modules:",
+              {k: c for k, c in counts.items() if c}, "total", sum(counts.values()))
+    counts = {k: len(re.findall(CAPABILITIES, v)) for k, v in texts.items()}
+    print("capability queries (not branches on a type):",
+          {k: c for k, c in counts.items() if c}, "total", sum(counts.values()))
 
 
 if __name__ == "__main__":

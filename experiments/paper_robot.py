@@ -68,7 +68,7 @@ def main():
           f"{float(robot.magnetic_moment) * rsj.DEFAULT_FIELD_STRENGTH:.3g} N m, at its physical "
           "bound (optimize/calibrate.py)")
     print(f"  numerics: {config.n_nodes} nodes, {config.steps_per_cycle} steps per cycle, "
-          f"{config.averaged_cycles(True)} averaged cycle(s) of the solved periodic orbit")
+          f"{config.averaged_cycles()} averaged cycle(s) of the solved periodic orbit")
     measured = measured_speeds()
     rows = []
     cases = [(mode, mu) for mu in (1.0, 5.0) for mode in ("planar", "helical")]

@@ -27,7 +27,6 @@ import numpy as np
 
 from . import _accuracy
 from ._design import _fingerprint, apply_design
-from ._driver import uses_orbit
 from ._fields import HelicalField, PlanarField
 from ._io import atomic_write
 from ._params import COIL_MAX_FIELD, MAGNETIC_MOMENT_BOUND, Fluid, Robot, SimConfig
@@ -277,8 +276,8 @@ def calibrate(
     plain = dataclasses.replace(config, accuracy=None)
     # With the periodic-orbit engine every evaluation after the first starts from the orbits
     # of the fit's current iterate (continuation); the transient reference starts from rest.
-    orbits = all(uses_orbit(f, config) for f in (planar, helical))
-    controlled = config.accuracy_target is not None and orbits
+    orbits = all(config.steady_for(f).continuable for f in (planar, helical))
+    controlled = all(config.error_controlled(f) for f in (planar, helical))
     fit = _Fit(u=u, n_tr=None, lam=1e-2, steps=0, history=[], finished=False,
                resolution=(config.n_nodes, config.steps_per_cycle))
     key = _fingerprint(robot, planar, helical, config, meas, free, priors, bounds, max_steps,

@@ -28,7 +28,6 @@ import optax
 
 from . import _accuracy
 from ._batch import chunks
-from ._driver import uses_orbit
 from ._io import atomic_write
 from ._params import Robot, SimConfig
 from ._relaxation import transient_for
@@ -230,8 +229,8 @@ def optimize_design(
 
     u = to_unconstrained({n: jnp.asarray(v) for n, v in start.items()}, free_bounds)
     opt = optimizer or optax.adam(optax.cosine_decay_schedule(learning_rate, steps, alpha=0.05))
-    continued = uses_orbit(field, config)
-    controlled = continued and config.accuracy_target is not None
+    continued = config.steady_for(field).continuable
+    controlled = config.error_controlled(field)
     plain = dataclasses.replace(config, accuracy=None)  # the same program as "auto"'s
     run = _Run(k=0, u=u, opt_state=opt.init(u), history=[], last_ok=None, backtracks=0,
                stopped="", orbit=None, resolution=(config.n_nodes, config.steps_per_cycle))
@@ -467,7 +466,7 @@ def evaluate_designs(
     for r, f in built:  # checked here: the batched program carries no runtime check (`_run`)
         _check_concrete(r, fluid, f)
     n_tr = np.array([transient_for(r, fluid, f, config) for r, f in built], dtype=int)
-    controlled = config.accuracy_target is not None and uses_orbit(field, config)
+    controlled = config.error_controlled(field)
     pow2 = lambda k: min(chunk, 1 << (k - 1).bit_length())  # noqa: E731
 
     def run_batch(cfg, idx, starts, n):

@@ -13,7 +13,6 @@ import jax
 import numpy as np
 
 from . import _accuracy
-from ._fields import SwitchingField
 from ._params import SimConfig
 from ._status import MESSAGES, SimulationError, Status
 
@@ -22,7 +21,7 @@ def resolve_start(field, config, start, transient):
     """(transient or warm-up periods, start state): no warm-up when the orbit is continued
     from `start` (checked by `check_start`); otherwise `transient()` periods and no start (a
     transient run ignores `start`). Shared by `simulate`, `mean_speed` and `tethered`."""
-    if start is not None and uses_orbit(field, config):
+    if start is not None and config.steady_for(field).continuable:
         check_start(start, config)
         return 0, start
     return transient(), None
@@ -40,12 +39,6 @@ def check_start(start, config):
             f"{want} (SimConfig.n_nodes = {config.n_nodes}): continue from one unbatched run "
             "at the same resolution (a refined run's n_nodes and steps_per_cycle, with "
             "accuracy=None)")
-
-
-def uses_orbit(field, config):
-    """Whether a run reaches its periodic state with the periodic-orbit engine: `config` asks
-    for it and the field's motion repeats (not a `SwitchingField`)."""
-    return config.orbit and not isinstance(field, SwitchingField)
 
 
 def usable(status):
@@ -76,7 +69,7 @@ def control(problem, robot, fluid, drive, config, first):
     """`_accuracy.control` of `problem`'s value on its concrete run `first`: (the accepted
     run's (value, status, orbit_state, run), its config, its `Estimate`, its status), or None
     where there is no control (no target, a transient or traced run, a run that is not ok)."""
-    if (config.accuracy_target is None or not uses_orbit(drive, config)
+    if (not config.error_controlled(drive)
             or concrete_status(first.status) is not Status.ok
             or not _accuracy.concrete((robot, fluid, drive))):
         return None
@@ -187,7 +180,7 @@ def _differentiable_jvp(problem, static, config, throw, primals, tangents):
     if not _accuracy.concrete(dynamic):
         return jax.jvp(plain(config, None, checked=False), (dynamic,), (tangent,))
     robot, fluid, field, start = eqx.combine(dynamic, static)
-    if not uses_orbit(field, config):
+    if not config.steady_for(field).continuable:
         # A transient run is neither settled nor controlled: the same run at its resolved
         # transient, differentiated (its primal is the call's), run once.
         n_tr = (config.n_transient if config.n_transient is not None

@@ -13,6 +13,7 @@ Subclass `AbstractField` for any other field.
 """
 
 import abc
+from typing import ClassVar
 
 import equinox as eqx
 import jax.numpy as jnp
@@ -39,9 +40,17 @@ class AbstractField(eqx.Module):
     zero), and `heading_vector()`, the unit swimming direction (default: the direction of
     the field's mean over a period)."""
 
+    # Whether the field's motion repeats every period, so that a periodic state exists
+    # (`PeriodicOrbit.for_field`).
+    repeats: ClassVar[bool] = True
+
     @abc.abstractmethod
     def __call__(self, t):
         raise NotImplementedError
+
+    def check_duration(self, n_periods):
+        """Raise a ValueError if a run of `n_periods` periods cannot resolve the field
+        (concrete values; nothing to check for a field that repeats)."""
 
     def heading_vector(self):
         """Unit swimming direction: the direction of the field's mean over one period.
@@ -213,6 +222,16 @@ class SwitchingField(AbstractField):
     first: AbstractField
     second: AbstractField
     switch_time: Array = eqx.field(converter=_arr)
+
+    repeats: ClassVar[bool] = False  # and its periodic checks do not apply
+
+    def check_duration(self, n_periods):
+        """The field must switch within the run (a concrete check, before compiling)."""
+        t_s, f = float(jnp.asarray(self.switch_time)), float(jnp.asarray(self.frequency))
+        end = n_periods / f
+        if not 0.0 < t_s < end:
+            raise ValueError(f"SwitchingField.switch_time = {t_s:g} s is invalid: valid range "
+                             f"is (0, {end:g}) s, the run's {n_periods} periods")
 
     def __check_init__(self):
         check_range("SwitchingField", "switch_time", self.switch_time, "s", 0.0, lo_open=False)

@@ -10,7 +10,7 @@ from jaxtyping import Array
 from ._hydro import HEAD_MODELS
 from ._hydrodynamics import RFT, AbstractHydrodynamics
 from ._nonlocal import Nonlocal
-from ._steady import PeriodicOrbit, Transient
+from ._steady import AbstractSteadyState, PeriodicOrbit
 from ._tails import AbstractTail, as_tail
 from ._validate import check_int, check_range
 
@@ -235,7 +235,7 @@ class SimConfig(eqx.Module):
     tail_model: str | AbstractTail = eqx.field(default="small_deflection", static=True)
     solver: str = eqx.field(default="auto", static=True)
     time_order: int = eqx.field(default=3, static=True)
-    steady_state: PeriodicOrbit | Transient = eqx.field(default=PeriodicOrbit(), static=True)
+    steady_state: AbstractSteadyState = eqx.field(default=PeriodicOrbit(), static=True)
     head_model: str = eqx.field(default="exact", static=True)
     hydrodynamics: str | AbstractHydrodynamics = eqx.field(default="rft", static=True)
     accuracy: float | str | None = eqx.field(default="auto", static=True)
@@ -245,7 +245,7 @@ class SimConfig(eqx.Module):
         """The accuracy target in force (fraction, -), or None for none (`accuracy`): "auto"
         is 0.005 at the default resolution, None at a resolution set by hand; a `Transient`
         run (the reference) has none."""
-        if not self.orbit:
+        if not self.steady_state.continuable:  # a transient run is the reference
             return None
         if self.accuracy == "auto":
             default = (self.n_nodes, self.steps_per_cycle) == (DEFAULT_NODES, DEFAULT_STEPS)
@@ -253,12 +253,25 @@ class SimConfig(eqx.Module):
             return DEFAULT_ACCURACY if default and self.hydro.local else None
         return self.accuracy
 
-    def averaged_cycles(self, orbit: bool) -> int:
-        """The periods averaged: `n_cycles`, or its default, 1 for a run that solves for the
-        periodic orbit (`orbit`) and 5 for a transient run."""
+    def averaged_cycles(self, field=None) -> int:
+        """The periods averaged in a run for `field` (None: any field whose motion repeats):
+        `n_cycles`, or the steady state's default (`AbstractSteadyState.default_cycles`: 1
+        for a solved periodic orbit, 5 for a transient run)."""
         if self.n_cycles is not None:
             return self.n_cycles
-        return 1 if orbit else 5
+        steady = self.steady_state if field is None else self.steady_for(field)
+        return steady.default_cycles
+
+    def error_controlled(self, field) -> bool:
+        """Whether concrete runs for `field` are error-controlled: an accuracy target in
+        force and a steady state whose runs continue (`AbstractSteadyState.continuable`:
+        the control's refined runs start on the first run's orbit)."""
+        return self.accuracy_target is not None and self.steady_for(field).continuable
+
+    def steady_for(self, field) -> AbstractSteadyState:
+        """The steady-state strategy a run for `field` uses: `steady_state`, or what it hands
+        a field whose motion does not repeat to (`AbstractSteadyState.for_field`)."""
+        return self.steady_state.for_field(field)
 
     @property
     def hydro(self) -> AbstractHydrodynamics:
@@ -271,19 +284,15 @@ class SimConfig(eqx.Module):
         """The tail model (`_tails`): `tail_model` itself, or the model it names."""
         return as_tail(self.tail_model)
 
-    @property
-    def orbit(self) -> bool:
-        """Whether the periodic state is solved for (`PeriodicOrbit`)."""
-        return isinstance(self.steady_state, PeriodicOrbit)
-
     def __check_init__(self):
         c = "SimConfig"
         check_int(c, "n_nodes", self.n_nodes, 8, 4096)
         check_int(c, "steps_per_cycle", self.steps_per_cycle, 8)
         if self.n_cycles is not None:
             check_int(c, "n_cycles", self.n_cycles, 1)
-        if not isinstance(self.steady_state, (PeriodicOrbit, Transient)):
-            raise ValueError("SimConfig.steady_state must be PeriodicOrbit() or Transient(), got "
+        if not isinstance(self.steady_state, AbstractSteadyState):
+            raise ValueError("SimConfig.steady_state must be an AbstractSteadyState (e.g. "
+                             "PeriodicOrbit() or Transient()), got "
                              f"{self.steady_state!r}")
         if self.n_transient is not None:
             check_int(c, "n_transient", self.n_transient, 0)

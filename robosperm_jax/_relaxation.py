@@ -8,7 +8,6 @@ import bisect
 import jax
 import numpy as np
 
-from ._driver import uses_orbit
 from ._hydro import head_resistance, rft_coefficients
 
 TRANSIENT_BUCKETS = (4, 8, 12, 16, 24, 32, 48, 64, 96, 128, 192, 256, 320, 400)
@@ -26,9 +25,7 @@ def transient_for(robot, fluid, field, config):
     """`config.n_transient`, or the physics' transient (concrete values) rounded to a bucket."""
     if config.n_transient is not None:
         return config.n_transient
-    if uses_orbit(field, config):
-        return orbit_warmup(robot, fluid, field, config.steady_state)
-    return bucket_transient(transient_cycles(robot, fluid, field))
+    return config.steady_for(field).periods_before(robot, fluid, field, bucketed=True)
 
 
 def transient_cycles(robot, fluid, field, decay=10.0, max_cycles=400):

@@ -17,13 +17,11 @@ from ._driver import (
     entry,
     raise_or_flag,
     usable,
-    uses_orbit,
 )
-from ._fields import SwitchingField
 from ._integrate import initial_state, make_step
 from ._model import Grid, scale
 from ._params import SimConfig
-from ._relaxation import orbit_warmup, transient_cycles
+from ._relaxation import transient_cycles
 from ._results import Outcome, Result, across_heading, lab_points
 from ._status import (
     ASYNC_BLOCKS,
@@ -35,34 +33,19 @@ from ._status import (
     Status,
     first_failure,
 )
-from ._steady import PeriodicOrbit, Transient
+from ._steady import Transient
 
 
 def _resolve_transient(robot, fluid, field, config):
-    if config.n_transient is not None:
-        n = config.n_transient
-    elif uses_orbit(field, config):
-        n = orbit_warmup(robot, fluid, field, config.steady_state)
-    else:
-        n = transient_cycles(robot, fluid, field)
-    _check_switch(field, config, n)
-    return n
-
-
-def _check_switch(field, config, n_transient):
-    """A switching field must switch within the run (a concrete check, before compiling)."""
-    if not isinstance(field, SwitchingField):
-        return
-    try:
-        t_s, f = float(np.asarray(field.switch_time)), float(np.asarray(field.frequency))
+    n = config.n_transient
+    if n is None:
+        n = config.steady_for(field).periods_before(robot, fluid, field)
+    try:  # concrete values are checked before compiling
+        field.check_duration(n + config.averaged_cycles(field))
     except (jax.errors.ConcretizationTypeError, jax.errors.TracerArrayConversionError,
             TypeError):
-        return
-    n_cycles = config.averaged_cycles(False)  # a switching field is always a transient run
-    end = (n_transient + n_cycles) / f
-    if not 0.0 < t_s < end:
-        raise ValueError(f"SwitchingField.switch_time = {t_s:g} s is invalid: valid range is "
-                         f"(0, {end:g}) s, the run's {n_transient} + {n_cycles} periods")
+        pass
+    return n
 
 
 # Checked again inside jit (traced values, e.g. under vmap or grad): (owner, field, unit, lo).
@@ -114,21 +97,17 @@ def tail_setup(robot, fluid, field, config, dtype, hold=False, drive_angle=None)
 
 
 def transient_arguments(field, config, n_transient):
-    """`n_transient` as a compiled program takes it: (None, the warm-up length as an array, a
-    traced argument: one program for every length) where the engine runs, (the Python int,
-    a static scan length; None) for a `Transient` run."""
-    if uses_orbit(field, config):
-        return None, jnp.asarray(n_transient, jnp.int32)
-    return n_transient, None
+    """`n_transient` as the compiled program of a run for `field` takes it
+    (`AbstractSteadyState.compiled_transient`)."""
+    return config.steady_for(field).compiled_transient(n_transient)
 
 
 def steady_run(step, state, config, n_transient, field, make_step=None, theta=None,
                start=None):
-    """The run's steady state, reached by `config.steady_state` (`_steady`): by a
-    `Transient` for a field whose motion does not repeat (`uses_orbit`). Arguments and
-    returns: `AbstractSteadyState.reach`."""
-    steady = config.steady_state if uses_orbit(field, config) else Transient()
-    return steady.reach(step, state, config, n_transient, field, make_step, theta, start)
+    """The run's steady state, reached by the strategy for `field` (`SimConfig.steady_for`).
+    Arguments and returns: `AbstractSteadyState.reach`."""
+    return config.steady_for(field).reach(step, state, config, n_transient, field, make_step,
+                                          theta, start)
 
 
 def orbit_reports(orbit, dtype):
@@ -161,8 +140,8 @@ def _run(robot, fluid, field, config, n_transient, full=True, start=None, checke
         return _run_program(robot, fluid, field, config, static, full=full, start=start,
                             guard=guard)
     # How the warm-up's length was chosen is not part of the program either.
-    config = dataclasses.replace(config, n_transient=None, steady_state=dataclasses.replace(
-        config.steady_state, warmup=None, warmup_decay=PeriodicOrbit.warmup_decay))
+    config = dataclasses.replace(config, n_transient=None,
+                                 steady_state=config.steady_state.for_program())
     out = _run_program(robot, fluid, field, config, None, full=full, start=start,
                        guard=guard, warmup=warmup)
     if full and isinstance(n_transient, (int, np.integer)):
@@ -206,7 +185,7 @@ def _run_program(robot, fluid, field, config, n_transient, full=True, start=None
         step, initial_state(field, n, dtype), config, n_transient, field, make_step,
         (robot, fluid, field), start)
     orbit_state = jax.tree_util.tree_map(lambda a: jax.lax.stop_gradient(a[0]), saved)
-    n_cycles = config.averaged_cycles(orbit is not None)
+    n_cycles = config.averaged_cycles(field)
     n_save = n_cycles * config.shapes_per_cycle
     heading = jnp.asarray(field.heading_vector(), dtype)
     length = s.length
@@ -283,7 +262,7 @@ def _status_checks(s, field, grid, config, saved, monitor, times, value, cycle_v
     cos = jnp.sum(axis * b, axis=-1) / jnp.where(has_b, b_norm, 1.0)
     angle = jnp.where(has_b, jnp.arccos(jnp.clip(cos, -1.0, 1.0)), 0.0)
     spread = jnp.max(jnp.abs(cycle_values - value)) / jnp.maximum(jnp.abs(value), floor)
-    periodic = config.periodic_tol is None or isinstance(field, SwitchingField)
+    periodic = config.periodic_tol is None or not field.repeats
     not_periodic = jnp.asarray(False) if periodic else ~(spread <= config.periodic_tol)
     checks = [
         (Status.diverged, runaway(monitor), t_transient),
@@ -383,7 +362,7 @@ def classify_cycles(speeds, floor, periodic_tol):
 def _settle(robot, fluid, field, config, n_transient, status):
     """The asynchronous fallback's `Result` for a concrete, unconverged engine run, or None."""
     if (concrete_status(status) is not Status.not_converged
-            or not uses_orbit(field, config) or not config.steady_state.fallback):
+            or not config.steady_for(field).fallback):
         return None
     try:
         return asynchronous_fallback(robot, fluid, field, config, n_transient)

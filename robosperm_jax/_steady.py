@@ -7,6 +7,7 @@ orbit's tolerance (tests/test_periodic.py).
 
 import abc
 import dataclasses
+from typing import ClassVar
 
 import equinox as eqx
 import jax
@@ -21,11 +22,45 @@ from ._periodic import (
     MAX_ERROR,
     MIN_COARSE_STEPS,
 )
+from ._relaxation import bucket_transient, orbit_warmup, transient_cycles
 from ._status import RUNAWAY_DEFLECTION
 
 
 class AbstractSteadyState(eqx.Module):
-    """How the steady state is reached. Subclasses implement `reach`."""
+    """How the steady state is reached. Subclasses implement `reach` and `periods_before`,
+    and say whether their runs end on a state another run continues from (`continuable`)."""
+
+    # Whether a run ends on its periodic state, from which a run at the same resolution
+    # continues (`start=`): continuation in sweeps and designs, the error control's refined
+    # runs (which start there) and the implicit gradient need it.
+    continuable: ClassVar[bool] = False
+    # Whether a concrete run the strategy did not converge on is settled by a long transient
+    # (`_simulate.asynchronous_fallback`).
+    fallback: ClassVar[bool] = False
+    # Periods averaged where `SimConfig.n_cycles` is None.
+    default_cycles: ClassVar[int] = 5
+
+    def for_field(self, field) -> "AbstractSteadyState":
+        """The strategy that runs for `field` (this one; `PeriodicOrbit` hands a field whose
+        motion does not repeat to `Transient`)."""
+        return self
+
+    @abc.abstractmethod
+    def periods_before(self, robot, fluid, field, bucketed=False) -> int:
+        """Periods run before the averaged ones (the warm-up, or the transient) where
+        `SimConfig.n_transient` is None, from the physics (concrete values); `bucketed`:
+        rounded up to a `_relaxation.TRANSIENT_BUCKETS` length, so that batches share
+        their programs."""
+
+    def compiled_transient(self, n_transient):
+        """`n_transient` as a compiled program takes it: (a static scan length, None), or
+        (None, a traced warm-up length: one program for every length)."""
+        return n_transient, None
+
+    def for_program(self):
+        """This strategy without what does not enter the compiled program (the choice of a
+        traced warm-up's length), so that runs differing only there share a program."""
+        return self
 
     @abc.abstractmethod
     def reach(self, step, state, config, n_transient, field, make_step=None, theta=None,
@@ -131,6 +166,24 @@ class PeriodicOrbit(AbstractSteadyState):
     error_check: bool = eqx.field(default=False, static=True)
     max_error: float | None = eqx.field(default=None, static=True)
 
+    continuable: ClassVar[bool] = True
+    default_cycles: ClassVar[int] = 1
+
+    def for_field(self, field):
+        # A field whose motion does not repeat (`AbstractField.repeats`) has no orbit.
+        return self if field.repeats else Transient()
+
+    def periods_before(self, robot, fluid, field, bucketed=False):
+        return orbit_warmup(robot, fluid, field, self)  # always a bucket
+
+    def compiled_transient(self, n_transient):
+        return None, jnp.asarray(n_transient, jnp.int32)
+
+    def for_program(self):
+        default = PeriodicOrbit.__dataclass_fields__
+        return dataclasses.replace(self, warmup=None,
+                                   warmup_decay=default["warmup_decay"].default)
+
     def tolerance(self, dtype):
         """The residual at which the solve stops (`tol`, at least the float32 floor)."""
         return max(self.tol, FLOAT32_FLOOR) if jnp.dtype(dtype) == jnp.float32 else self.tol
@@ -185,7 +238,7 @@ class PeriodicOrbit(AbstractSteadyState):
         # gradient makes anyway (`_periodic.solve_orbit`); any further ones are integrated on.
         start, saved, sol, rot_ref = _periodic.solve_orbit(make_step, theta, state, steps, shapes,
                                                            self, plain)
-        more = config.averaged_cycles(True) - 1
+        more = config.averaged_cycles(field) - 1
         if more > 0:
             # Step indices from a period on: every step is full order, the field's phase from 0.
             end = jax.tree_util.tree_map(lambda a: a[-1], saved)
@@ -227,16 +280,22 @@ class Transient(AbstractSteadyState):
     only way for a field that is not periodic, such as `SwitchingField`): `n_transient`
     periods (`SimConfig`, None: `transient_cycles`), then `n_cycles` averaged."""
 
+    def periods_before(self, robot, fluid, field, bucketed=False):
+        n = transient_cycles(robot, fluid, field)
+        return bucket_transient(n) if bucketed else n
+
     def reach(self, step, state, config, n_transient, field, make_step=None, theta=None,
               start=None):
         """`n_transient` periods from rest, then the averaged cycles (`scan_run`); no orbit."""
-        monitor, saved = scan_run(step, state, config, n_transient)
+        n_cycles = self.default_cycles if config.n_cycles is None else config.n_cycles
+        monitor, saved = scan_run(step, state, config, n_transient, n_cycles)
         return monitor, saved, None
 
 
-def scan_run(step, state, config, n_transient):
-    """The transient (not saved: a per-block deflection monitor instead), then the averaged
-    cycles, saved `shapes_per_cycle` times per period together with their starting state."""
+def scan_run(step, state, config, n_transient, n_cycles):
+    """The transient (not saved: a per-block deflection monitor instead), then `n_cycles`
+    averaged cycles, saved `shapes_per_cycle` times per period together with their starting
+    state."""
     inner = config.steps_per_cycle // config.shapes_per_cycle
     monitor = _no_monitor(state)
     if n_transient > 0:
@@ -244,7 +303,7 @@ def scan_run(step, state, config, n_transient):
                                    inner, save=False)
         monitor = (values, jnp.arange(1, values.shape[0] + 1))
     _, saved = scan_steps(step, state, n_transient * config.steps_per_cycle,
-                          config.averaged_cycles(False) * config.shapes_per_cycle, inner,
+                          n_cycles * config.shapes_per_cycle, inner,
                           save=True)
     saved = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[None], b]), state, saved)
     return monitor, saved

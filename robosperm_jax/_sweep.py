@@ -26,7 +26,6 @@ import numpy as np
 from . import _accuracy
 from ._batch import chunks
 from ._diagnostics import sperm_number
-from ._driver import uses_orbit
 from ._fields import AbstractField, HelicalField
 from ._integrate import initial_state
 from ._io import atomic_write
@@ -158,8 +157,7 @@ def sweep(
         if d not in DIAGNOSTICS:
             raise ValueError(f"unknown diagnostic {d!r}; choose from {tuple(DIAGNOSTICS)} "
                              "or 'sperm_number'")
-    controlled = config.accuracy_target is not None and all(
-        uses_orbit(f, config) for f in fields.values())
+    controlled = all(config.error_controlled(f) for f in fields.values())
     if controlled:  # the error control needs the speed and stores its estimate
         want = list(dict.fromkeys(["mean_speed", *want, *CONTROL]))
     else:
@@ -437,7 +435,7 @@ def _state_codec(robot, fluid, field, config):
 def _continuation_axis(axes, config, fields, nproc):
     """The grid axis continued along (the longest, the last of equals), or None: a transient
     run, a field that does not repeat, several processes, or no axis longer than 1."""
-    if nproc > 1 or not all(uses_orbit(f, config) for f in fields.values()):
+    if nproc > 1 or not all(config.steady_for(f).continuable for f in fields.values()):
         return None
     lengths = [len(a) for a in axes.values()]
     if not lengths or max(lengths) < 2:

@@ -27,7 +27,7 @@ from jaxtyping import Array
 
 from . import _accuracy
 from ._diagnostics import wave_fit
-from ._driver import AbstractProblem, entry, raise_or_flag, uses_orbit
+from ._driver import AbstractProblem, entry, raise_or_flag
 from ._fields import AbstractField, _arr
 from ._hydro import rft_coefficients
 from ._integrate import initial_state
@@ -170,7 +170,7 @@ def _run_tethered(robot, fluid, drive, config, n_transient, start=None):
     monitor, saved, orbit = steady_run(step, initial_state(field, config.n_nodes - 1, dtype),
                                        config, n_transient, field, make_step,
                                        (robot, fluid, field, drive), start)
-    n_cycles = config.averaged_cycles(orbit is not None)
+    n_cycles = config.averaged_cycles(field)
     n_save = n_cycles * config.shapes_per_cycle
     k = config.shapes_per_cycle
     times = n_transient * s.period + jnp.arange(n_save + 1) * s.period / k
@@ -255,7 +255,7 @@ class HeldRobot(AbstractProblem):
     def transient(self, robot, fluid, drive, config):
         if config.n_transient is not None:
             return config.n_transient
-        if uses_orbit(drive, config):
+        if config.steady_for(drive).continuable:
             return (config.steady_state.warmup if config.steady_state.warmup is not None
                     else max(MIN_WARMUP, tethered_transient(robot, fluid, drive, WARMUP_DECAY)))
         return tethered_transient(robot, fluid, drive)
@@ -301,7 +301,7 @@ def _settled(robot, fluid, drive, config, n_transient, res):
     (diverged, large slope), or where its cycles repeat within `SimConfig.periodic_tol` and
     it lasted at least one relaxation time; else `res` (`not_converged`). Without
     `PeriodicOrbit.fallback`, or for a run that converged, `res` as it is."""
-    if (not uses_orbit(drive, config) or not config.steady_state.fallback
+    if (not config.steady_for(drive).fallback
             or not _accuracy.concrete((robot, fluid, drive))
             or Status(int(res.status)) is not Status.not_converged):
         return res
