@@ -31,7 +31,7 @@ from ._fields import HelicalField, PlanarField
 from ._io import atomic_write
 from ._params import COIL_MAX_FIELD, MAGNETIC_MOMENT_BOUND, Fluid, Robot, SimConfig
 from ._relaxation import transient_for
-from ._simulate import _error_control, _run
+from ._simulate import _error_control, plain_run
 from ._status import Status
 
 # Parameter -> (where it lives, unconstrained coordinate).
@@ -119,7 +119,7 @@ def _speed_at(robot, planar, helical, mode, viscosity, frequency, config, n_tran
         field = apply_design(robot, helical, {"frequency": frequency})[1]
     else:
         raise ValueError(f"measurement mode must be 'planar' or 'helical', got {mode!r}")
-    return _run(robot, fluid, field, config, n_transient, full=False, start=start)
+    return plain_run(robot, fluid, field, config, n_transient, full=False, start=start)
 
 
 def _split(values):
@@ -246,146 +246,190 @@ def calibrate(
     if bounds is None:
         b0 = float(jnp.maximum(planar.strength, helical.strength))
         bounds = {"magnetic_moment": (1e-14, MAGNETIC_MOMENT_BOUND * COIL_MAX_FIELD / b0)}
-    coord_keys = tuple((CALIBRATION_PARAMETERS[n][1],
-                        None if bounds.get(n) is None else tuple(float(b) for b in bounds[n]))
-                       for n in free)
-    coords = [_coordinate(*c) for c in coord_keys]
-    owners = {"robot": robot, "planar": planar, "helical": helical}
-    x0 = [float(getattr(owners[CALIBRATION_PARAMETERS[n][0]], n)) for n in free]
-    u = np.array([c[1](x) for c, x in zip(coords, x0, strict=True)])
-    meas = list(measurements)
-    target = jnp.array([m.speed for m in meas])
-    sigma = jnp.array([m.uncertainty for m in meas])
-    problem = _Problem(
-        free=free, coords=coord_keys,
-        conditions=tuple((m.mode, m.viscosity, m.frequency) for m in meas),
-        types=tuple((type(m.viscosity), type(m.frequency)) for m in meas),
-        priors=tuple((n, float(mu), float(sd)) for n, (mu, sd) in priors.items() if n in free),
-        config=config)
-    data = (robot, planar, helical, target, sigma)
+    task = _Calibration(list(measurements), robot, planar, helical, config, free, priors,
+                        bounds)
+    key = _fingerprint(robot, planar, helical, config, task.meas, free, priors, bounds,
+                       max_steps, tol)
+    task.resume(checkpoint, key)
+    task.start()
+    task.fit_rounds(max_steps, tol, callback, lambda f: _save(checkpoint, key, f))
+    return task.result()
 
-    def build(uv):
-        return _build(uv, robot, planar, helical, problem)
 
-    def transients(uv):
-        _, r, p, h = build(jnp.asarray(uv))
-        return tuple(transient_for(r, Fluid(viscosity=m.viscosity), apply_design(
-            r, p if m.mode == "planar" else h, {"frequency": m.frequency})[1], config)
-            for m in meas)
+class _Calibration:
+    """One fit: the problem (`_Problem`), its state (`_Fit`, checkpointed), the residual and
+    its Jacobian at the fit's resolution and orbits, the rounds of Levenberg-Marquardt and
+    error control (`fit_rounds`), and the result with its covariance (`result`)."""
 
-    plain = dataclasses.replace(config, accuracy=None)
-    # With the periodic-orbit engine every evaluation after the first starts from the orbits
-    # of the fit's current iterate (continuation); the transient reference starts from rest.
-    orbits = all(config.steady_for(f).continuable for f in (planar, helical))
-    controlled = all(config.error_controlled(f) for f in (planar, helical))
-    fit = _Fit(u=u, n_tr=None, lam=1e-2, steps=0, history=[], finished=False,
-               resolution=(config.n_nodes, config.steps_per_cycle))
-    key = _fingerprint(robot, planar, helical, config, meas, free, priors, bounds, max_steps,
-                       tol)
-    if checkpoint is not None and os.path.exists(checkpoint):
+    def __init__(self, meas, robot, planar, helical, config, free, priors, bounds):
+        self.meas, self.config, self.free, self.priors, self.bounds = (
+            meas, config, free, priors, bounds)
+        self.owners = (robot, planar, helical)
+        coord_keys = tuple((CALIBRATION_PARAMETERS[n][1],
+                            None if bounds.get(n) is None else tuple(float(b) for b in bounds[n]))
+                           for n in free)
+        self.coords = [_coordinate(*c) for c in coord_keys]
+        owners = {"robot": robot, "planar": planar, "helical": helical}
+        x0 = [float(getattr(owners[CALIBRATION_PARAMETERS[n][0]], n)) for n in free]
+        u = np.array([c[1](x) for c, x in zip(self.coords, x0, strict=True)])
+        self.target = jnp.array([m.speed for m in meas])
+        self.sigma = jnp.array([m.uncertainty for m in meas])
+        self.problem = _Problem(
+            free=free, coords=coord_keys,
+            conditions=tuple((m.mode, m.viscosity, m.frequency) for m in meas),
+            types=tuple((type(m.viscosity), type(m.frequency)) for m in meas),
+            priors=tuple((n, float(mu), float(sd)) for n, (mu, sd) in priors.items()
+                         if n in free),
+            config=config)
+        self.data = (robot, planar, helical, self.target, self.sigma)
+        self.plain = dataclasses.replace(config, accuracy=None)
+        # With the periodic-orbit engine every evaluation after the first starts from the
+        # orbits of the fit's current iterate (continuation); the transient reference starts
+        # from rest.
+        self.orbits = all(config.steady_for(f).continuable for f in (planar, helical))
+        self.controlled = all(config.error_controlled(f) for f in (planar, helical))
+        self.fit = _Fit(u=u, n_tr=None, lam=1e-2, steps=0, history=[], finished=False,
+                        resolution=(config.n_nodes, config.steps_per_cycle))
+
+    def resume(self, checkpoint, key):
+        """The fit saved in `checkpoint` by the same fit (fingerprint `key`), if any."""
+        if checkpoint is None or not os.path.exists(checkpoint):
+            return
         with open(checkpoint, "rb") as fh:
             saved = pickle.load(fh)
         if saved["fingerprint"] == key:
-            fit = saved["fit"]
-            fit.resolution = getattr(fit, "resolution", None) or (config.n_nodes,
-                                                                  config.steps_per_cycle)
+            fit = self.fit = saved["fit"]
+            fit.resolution = getattr(fit, "resolution", None) or (self.config.n_nodes,
+                                                                  self.config.steps_per_cycle)
 
-    def at():  # the problem at the fit's current resolution
-        return dataclasses.replace(problem, config=_accuracy.at_resolution(
-            plain, *fit.resolution))
+    def build(self, uv):
+        return _build(uv, *self.owners, self.problem)
 
-    def n_tr_now():  # the transients the residual program runs: none from the fit's orbits
-        return (0,) * len(meas) if fit.starts is not None else fit.n_tr
+    def transients(self, uv):
+        _, r, p, h = self.build(jnp.asarray(uv))
+        return tuple(transient_for(r, Fluid(viscosity=m.viscosity), apply_design(
+            r, p if m.mode == "planar" else h, {"frequency": m.frequency})[1], self.config)
+            for m in self.meas)
 
-    def fun(uv):  # (residuals, statuses, orbit states or None)
-        res, codes, states = _residual_and_status(jnp.asarray(uv), *data, fit.starts, at(),
-                                                  n_tr_now())
-        return res, codes, (_host(states) if orbits else None)
+    def at(self):
+        """The problem at the fit's current resolution."""
+        return dataclasses.replace(self.problem, config=_accuracy.at_resolution(
+            self.plain, *self.fit.resolution))
 
-    def jac(uv):
-        return _residual_jacobian(jnp.asarray(uv), *data, fit.starts, at(), n_tr_now())
+    def n_tr_now(self):
+        """The transients the residual program runs: none from the fit's orbits."""
+        fit = self.fit
+        return (0,) * len(self.meas) if fit.starts is not None else fit.n_tr
 
-    history = fit.history
-    if fit.n_tr is None:
-        fit.n_tr = transients(u)
-        if orbits:
-            start, fit.starts = _warm_starts(build(jnp.asarray(u)), meas, at().config, fit.n_tr)
-        else:
-            start = np.asarray(fun(u)[1])
-        if np.any(start != Status.ok):
-            bad = {f"{m.mode} {m.viscosity:g} Pa s {m.frequency:g} Hz": Status(int(c)).name
-                   for m, c in zip(meas, start, strict=True) if c != Status.ok}
-            raise ValueError(f"calibration cannot start: the starting values are not "
-                             f"simulated ok at {bad}")
-    elif orbits and fit.starts is None:  # a checkpoint written before continuation
-        _, fit.starts = _warm_starts(build(jnp.asarray(fit.u)), meas, at().config, fit.n_tr)
+    def fun(self, uv):
+        """(residuals, statuses, orbit states or None) at `uv`."""
+        res, codes, states = _residual_and_status(jnp.asarray(uv), *self.data, self.fit.starts,
+                                                  self.at(), self.n_tr_now())
+        return res, codes, (_host(states) if self.orbits else None)
 
-    def save(f):
-        if checkpoint is None:
-            return
-        payload = pickle.dumps({"fingerprint": key, "fit": f})
+    def jac(self, uv):
+        return _residual_jacobian(jnp.asarray(uv), *self.data, self.fit.starts, self.at(),
+                                  self.n_tr_now())
 
-        def write(tmp):
-            with open(tmp, "wb") as fh:
-                fh.write(payload)
+    def start(self):
+        """The first transients and orbits (or a resumed fit's orbits): a ValueError where
+        the starting values are not simulated ok."""
+        fit, meas = self.fit, self.meas
+        if fit.n_tr is None:
+            fit.n_tr = self.transients(fit.u)
+            if self.orbits:
+                start, fit.starts = _warm_starts(self.build(jnp.asarray(fit.u)), meas,
+                                                 self.at().config, fit.n_tr)
+            else:
+                start = np.asarray(self.fun(fit.u)[1])
+            if np.any(start != Status.ok):
+                bad = {f"{m.mode} {m.viscosity:g} Pa s {m.frequency:g} Hz": Status(int(c)).name
+                       for m, c in zip(meas, start, strict=True) if c != Status.ok}
+                raise ValueError(f"calibration cannot start: the starting values are not "
+                                 f"simulated ok at {bad}")
+        elif self.orbits and fit.starts is None:  # a checkpoint written before continuation
+            _, fit.starts = _warm_starts(self.build(jnp.asarray(fit.u)), meas,
+                                         self.at().config, fit.n_tr)
 
-        atomic_write(checkpoint, write)
+    def fit_rounds(self, max_steps, tol, callback, save):
+        """Levenberg-Marquardt rounds until the fit is finished: a `Transient` fit again at
+        longer transients while they grow, an error-controlled one again at the finest
+        resolution a prediction needs while that changes. Leaves `self.errors`."""
+        fit, errors = self.fit, None
+        while not fit.finished or errors is None:
+            if not fit.finished:
+                _levenberg_marquardt(self.fun, self.jac, fit, max_steps, tol, self.build,
+                                     callback, save)
+                if not self.orbits:  # the transient reference: its value depends on it
+                    longer = tuple(max(a, b) for a, b in zip(fit.n_tr, self.transients(fit.u),
+                                                             strict=True))
+                    if longer != fit.n_tr:  # a new round at the longer transients
+                        fit.n_tr, fit.lam, fit.steps, fit.residuals = longer, 1e-2, 0, None
+                        save(fit)
+                        continue
+            if not self.controlled:
+                fit.finished, errors = True, (np.full(len(self.meas), np.nan), None)
+                break
+            errors = _prediction_errors(self.build(jnp.asarray(fit.u)), self.meas,
+                                        self.config, fit)
+            finest = errors[2]
+            fit.finished = finest == fit.resolution
+            if not fit.finished:  # a new round at the resolution every prediction needs
+                coarse = self.at().config
+                fit.resolution, fit.lam, fit.steps, fit.residuals = finest, 1e-2, 0, None
+                fit.starts = tuple(_host(_accuracy.regrid(st, coarse, self.at().config))
+                                   for st in fit.starts)
+                errors = None
+            save(fit)
+        self.errors = errors
 
-    errors = None
-    while not fit.finished or errors is None:
-        if not fit.finished:
-            _levenberg_marquardt(fun, jac, fit, max_steps, tol, build, callback, save)
-            if not orbits:  # the transient reference: its value depends on the transient
-                longer = tuple(max(a, b) for a, b in zip(fit.n_tr, transients(fit.u),
-                                                         strict=True))
-                if longer != fit.n_tr:  # a new round at the longer transients
-                    fit.n_tr, fit.lam, fit.steps, fit.residuals = longer, 1e-2, 0, None
-                    save(fit)
-                    continue
-        if not controlled:
-            fit.finished, errors = True, (np.full(len(meas), np.nan), None)
-            break
-        errors = _prediction_errors(build(jnp.asarray(fit.u)), meas, config, fit)
-        finest = errors[2]
-        fit.finished = finest == fit.resolution
-        if not fit.finished:  # a new round at the resolution every prediction needs
-            coarse = at().config
-            fit.resolution, fit.lam, fit.steps, fit.residuals = finest, 1e-2, 0, None
-            fit.starts = tuple(_host(_accuracy.regrid(st, coarse, at().config))
-                               for st in fit.starts)
-            errors = None
-        save(fit)
-    u, n_tr = fit.u, fit.n_tr
-    u_j = jnp.asarray(u)
-    res, final_status, _ = fun(u_j)
-    res = np.asarray(res)
-    # Gauss-Newton covariance in u, (J_u^T J_u)^-1, mapped to x by the diagonal dx/du;
-    # parameters pinned at a bound are held fixed.
-    dx_du = np.array([float(jax.grad(lambda ui, c=c: c[0](ui))(u_j[i]))
-                      for i, c in enumerate(coords)])
-    j_u = np.asarray(jac(u_j))
-    values = {n: float(v) for n, v in build(u_j)[0].items()}
-    bounded = [CALIBRATION_PARAMETERS[n][1] == "angle" or n in bounds for n in free]
-    at_bound = tuple(n for i, n in enumerate(free) if bounded[i] and abs(u[i]) > AT_BOUND)
-    inner = [i for i, n in enumerate(free) if n not in at_bound]
-    cov = np.full((len(free), len(free)), np.nan)
-    if inner:
-        sub = j_u[:, inner]
-        d = dx_du[inner]
-        cov[np.ix_(inner, inner)] = d[:, None] * np.linalg.pinv(sub.T @ sub) * d[None, :]
-    n_m = len(meas)
-    return CalibrationResult(
-        values=values, std={n: float(np.sqrt(cov[i, i])) for i, n in enumerate(free)},
-        covariance=cov, names=free, at_bound=at_bound,
-        predictions=np.asarray(target) + res[:n_m] * np.asarray(sigma),
-        residuals=res[:n_m],
-        prior_residuals={n: float(r) for n, r in zip([p for p in priors if p in values],
-                                                      res[n_m:], strict=True)},
-        chi2=float(np.sum(res**2)), n_transient=n_tr, history=history,
-        status=tuple(Status(int(c)).name if e is None or Status(int(c)) is not Status.ok
-                     else e.name for c, e in zip(np.asarray(final_status),
-                                                 errors[1] or [None] * n_m, strict=True)),
-        speed_error=errors[0], resolution=fit.resolution)
+    def result(self):
+        """The `CalibrationResult` at the fit's values: Gauss-Newton covariance in u,
+        (J_u^T J_u)^-1, mapped to x by the diagonal dx/du; parameters pinned at a bound are
+        held fixed."""
+        fit, free, meas, errors = self.fit, self.free, self.meas, self.errors
+        u, n_tr = fit.u, fit.n_tr
+        u_j = jnp.asarray(u)
+        res, final_status, _ = self.fun(u_j)
+        res = np.asarray(res)
+        dx_du = np.array([float(jax.grad(lambda ui, c=c: c[0](ui))(u_j[i]))
+                          for i, c in enumerate(self.coords)])
+        j_u = np.asarray(self.jac(u_j))
+        values = {n: float(v) for n, v in self.build(u_j)[0].items()}
+        bounded = [CALIBRATION_PARAMETERS[n][1] == "angle" or n in self.bounds for n in free]
+        at_bound = tuple(n for i, n in enumerate(free) if bounded[i] and abs(u[i]) > AT_BOUND)
+        inner = [i for i, n in enumerate(free) if n not in at_bound]
+        cov = np.full((len(free), len(free)), np.nan)
+        if inner:
+            sub = j_u[:, inner]
+            d = dx_du[inner]
+            cov[np.ix_(inner, inner)] = d[:, None] * np.linalg.pinv(sub.T @ sub) * d[None, :]
+        n_m = len(meas)
+        return CalibrationResult(
+            values=values, std={n: float(np.sqrt(cov[i, i])) for i, n in enumerate(free)},
+            covariance=cov, names=free, at_bound=at_bound,
+            predictions=np.asarray(self.target) + res[:n_m] * np.asarray(self.sigma),
+            residuals=res[:n_m],
+            prior_residuals={n: float(r) for n, r in zip(
+                [p for p in self.priors if p in values], res[n_m:], strict=True)},
+            chi2=float(np.sum(res**2)), n_transient=n_tr, history=fit.history,
+            status=tuple(Status(int(c)).name if e is None or Status(int(c)) is not Status.ok
+                         else e.name for c, e in zip(np.asarray(final_status),
+                                                     errors[1] or [None] * n_m, strict=True)),
+            speed_error=errors[0], resolution=fit.resolution)
+
+
+def _save(checkpoint, key, fit):
+    """The fit's state to `checkpoint` (atomically), if one is kept."""
+    if checkpoint is None:
+        return
+    payload = pickle.dumps({"fingerprint": key, "fit": fit})
+
+    def write(tmp):
+        with open(tmp, "wb") as fh:
+            fh.write(payload)
+
+    atomic_write(checkpoint, write)
 
 
 def _prediction_errors(built, meas, config, fit):
@@ -399,7 +443,7 @@ def _prediction_errors(built, meas, config, fit):
     for m, start in zip(meas, fit.starts, strict=True):
         fluid = Fluid(viscosity=m.viscosity)
         field = apply_design(r, p if m.mode == "planar" else h, {"frequency": m.frequency})[1]
-        first = _run(r, fluid, field, level, 0, full=False, start=start)
+        first = plain_run(r, fluid, field, level, 0, full=False, start=start)
         decided = _error_control(r, fluid, field, target, first, full=False)
         if decided is None:  # the prediction is not ok: its status says so already
             bounds.append(float("nan"))

@@ -31,7 +31,7 @@ from ._batch import chunks
 from ._io import atomic_write
 from ._params import Robot, SimConfig
 from ._relaxation import transient_for
-from ._simulate import _check_concrete, _run, transient_arguments
+from ._simulate import check_concrete, plain_run, transient_arguments
 from ._status import Status
 
 # The issue's physical box (SI units).
@@ -78,7 +78,7 @@ def _objective(robot, fluid, field, config, n_transient, objective, start=None):
     neighbouring design's `orbit_state`, continuation) when given."""
     if objective not in OBJECTIVES:
         raise ValueError(f"objective must be one of {OBJECTIVES}, got {objective!r}")
-    out = _run(robot, fluid, field, config, n_transient, full=False, start=start)
+    out = plain_run(robot, fluid, field, config, n_transient, full=False, start=start)
     u = jnp.where(out.status == Status.ok, out.speed, jnp.nan)
     return u * _objective_factor(robot, field, objective), (out.status, out.orbit_state)
 
@@ -258,7 +258,7 @@ def optimize_design(
             # The warm-up from rest runs forward only; the gradient program, shared by every
             # iterate, starts from its orbit (one gradient compile per run, not two).
             r, f = apply_design(robot, field, design)
-            warm = _run(r, fluid, f, level, n_tr, full=False)
+            warm = plain_run(r, fluid, f, level, n_tr, full=False)
             orbit = warm.orbit_state if Status(int(warm.status)) is Status.ok else None
         if continued and orbit is None:  # the warm-up failed: its status is the iterate's
             val, status, orbit_state = jnp.nan, warm.status, None
@@ -318,7 +318,7 @@ def _controlled_iterate(robot, fluid, field, config, design, objective, value_an
 
     def run(cfg, start, full):
         if not full:  # a companion: its speed only
-            out = _run(r, fluid, f, cfg, 0, full=False, start=start)
+            out = plain_run(r, fluid, f, cfg, 0, full=False, start=start)
             return out.speed, out.status, out.orbit_state, None
         (val, (status, state)), grad = value_and_grad(u, 0, start, cfg)
         return float(val) / factor, status, state, grad
@@ -463,8 +463,8 @@ def evaluate_designs(
     m = len(next(iter(cols.values())))
 
     built = [apply_design(robot, field, {n: cols[n][i] for n in names}) for i in range(m)]
-    for r, f in built:  # checked here: the batched program carries no runtime check (`_run`)
-        _check_concrete(r, fluid, f)
+    for r, f in built:  # checked here: the batched program carries no runtime check (`plain_run`)
+        check_concrete(r, fluid, f)
     n_tr = np.array([transient_for(r, fluid, f, config) for r, f in built], dtype=int)
     controlled = config.error_controlled(field)
     pow2 = lambda k: min(chunk, 1 << (k - 1).bit_length())  # noqa: E731
@@ -526,7 +526,7 @@ def _batched_runs(vals, starts, robot, fluid, field, n_transient, config, warmup
 
     def one(v, start):
         r, f = apply_design(robot, field, v)
-        out = _run(r, fluid, f, config, n_transient, full=False, start=start, checked=True)
+        out = plain_run(r, fluid, f, config, n_transient, full=False, start=start, checked=True)
         return {"mean_speed": out.speed, "status": out.status, "orbit_state": out.orbit_state}
 
     if starts is None:

@@ -133,7 +133,7 @@ def run_problem(problem, robot, fluid, field, config, throw, start, checked=Fals
     report, the `SimConfig` that reproduces it as a plain run: the accepted resolution, the
     transient resolved, no error control; the run's `orbit_state`, a start from which that
     run returns it). `checked`: traced parameters whose values were checked already
-    (`_run`)."""
+    (`plain_run`)."""
     n_tr, start = resolve_start(field, config, start,
                                 lambda: problem.transient(robot, fluid, field, config))
     first = problem.run(robot, fluid, field, config, n_tr, start, checked=checked)
@@ -187,7 +187,7 @@ def _differentiable_jvp(problem, static, config, throw, primals, tangents):
                 else problem.transient(robot, fluid, field, config))
         used = dataclasses.replace(config, accuracy=None, n_transient=n_tr)
         return jax.jvp(plain(used, None), (dynamic,), (tangent,))
-    # Checked here on the host (`_run`), the plain runs' values need no runtime checks.
+    # Checked here on the host (`plain_run`), the plain runs' values need no runtime checks.
     out, used, orbit_state = run_problem(problem, robot, fluid, field, config, throw, start)
     # The orbit is the accepted run's: started on it, the plain run converges at once.
     _, d_out = jax.jvp(plain(used, orbit_state), (dynamic,), (tangent,))

@@ -10,7 +10,7 @@ from ._status import Status
 
 
 class Outcome(eqx.Module):
-    """What `_run(..., full=False)` returns: the speed, the failure status, and the state the
+    """What `plain_run(..., full=False)` returns: the speed, the failure status, and the state the
     averaged cycles start from (for continuation)."""
 
     speed: Array  # m/s

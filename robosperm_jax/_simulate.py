@@ -121,7 +121,7 @@ def orbit_reports(orbit, dtype):
                 orbit_iterations=orbit["iterations"])
 
 
-def _run(robot, fluid, field, config, n_transient, full=True, start=None, checked=False):
+def plain_run(robot, fluid, field, config, n_transient, full=True, start=None, checked=False):
     """One run at `config`'s resolution (no error control): a `Result` (`full`) or an
     `Outcome`. Compiled once per resolution and options: the accuracy target, which does not
     enter the run, is dropped from the compile key, and so is the engine's warm-up length,
@@ -129,10 +129,10 @@ def _run(robot, fluid, field, config, n_transient, full=True, start=None, checke
     Concrete parameters are checked here, so that the program carries no runtime check (nor
     its host callback, which would keep it out of JAX's persistent compilation cache); traced
     ones inside it (`_guarded`), unless the caller has `checked` their values on the host
-    (`_check_concrete`: a sweep checks each point's before batching them)."""
+    (`check_concrete`: a sweep checks each point's before batching them)."""
     concrete = _accuracy.concrete((robot, fluid, field))
     if concrete:
-        _check_concrete(robot, fluid, field)
+        check_concrete(robot, fluid, field)
     guard = not (concrete or checked)
     config = dataclasses.replace(config, accuracy=None)
     static, warmup = transient_arguments(field, config, n_transient)
@@ -149,7 +149,7 @@ def _run(robot, fluid, field, config, n_transient, full=True, start=None, checke
     return out
 
 
-def _check_concrete(robot, fluid, field):
+def check_concrete(robot, fluid, field):
     """`_guarded`'s checks on concrete values: a ValueError naming the field."""
     mods = {"Robot": robot, "Fluid": fluid, "field": field}
     for owner, name, unit, lo in _TRACED_CHECKS:
@@ -167,8 +167,8 @@ def _check_concrete(robot, fluid, field):
 @functools.partial(jax.jit, static_argnames=("config", "n_transient", "full", "guard"))
 def _run_program(robot, fluid, field, config, n_transient, full=True, start=None, guard=True,
                  warmup=None):
-    """`_run`'s program: `n_transient` (static) for a transient run; for the engine None, with
-    the warm-up's length `warmup` (traced; `Result.n_transient` is then -1, which `_run`
+    """`plain_run`'s program: `n_transient` (static) for a transient run; for the engine None, with
+    the warm-up's length `warmup` (traced; `Result.n_transient` is then -1, which `plain_run`
     replaces by the concrete value)."""
     recorded = -1 if warmup is not None else n_transient
     n_transient = warmup if warmup is not None else n_transient
@@ -319,10 +319,10 @@ def asynchronous_fallback(robot, fluid, field, config, n_transient):
         np.int32).max)
     # A transient still drifting after the first long run gets one four times as long.
     for n_long in (first, 4 * first):
-        long = _run(robot, fluid, field, long_config, n_long, full=True)
+        long = plain_run(robot, fluid, field, long_config, n_long, full=True)
         if Status(int(long.status)) is not Status.ok:
             return long
-        again = _run(robot, fluid, field, config, 0, full=True, start=long.orbit_state)
+        again = plain_run(robot, fluid, field, config, 0, full=True, start=long.orbit_state)
         if Status(int(again.status)) in (Status.ok, Status.inaccurate):
             # Found; an inaccurate orbit (its error bound too large, `PeriodicOrbit.max_error`)
             # is not made better by the transient, which is no nearer to it.
@@ -359,7 +359,7 @@ def classify_cycles(speeds, floor, periodic_tol):
     return None
 
 
-def _settle(robot, fluid, field, config, n_transient, status):
+def settle_unconverged(robot, fluid, field, config, n_transient, status):
     """The asynchronous fallback's `Result` for a concrete, unconverged engine run, or None."""
     if (concrete_status(status) is not Status.not_converged
             or not config.steady_for(field).fallback):
@@ -388,11 +388,11 @@ class FreeSwimmer(AbstractProblem):
         return _resolve_transient(robot, fluid, field, config)
 
     def run(self, robot, fluid, field, config, n_transient, start, full=None, checked=False):
-        return _run(robot, fluid, field, config, n_transient,
+        return plain_run(robot, fluid, field, config, n_transient,
                     full=self.full if full is None else full, start=start, checked=checked)
 
     def settle(self, robot, fluid, field, config, n_transient, out):
-        settled = _settle(robot, fluid, field, config, n_transient, out.status)
+        settled = settle_unconverged(robot, fluid, field, config, n_transient, out.status)
         return out if settled is None else settled
 
     def value(self, out):

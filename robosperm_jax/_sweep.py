@@ -10,10 +10,7 @@ over all JAX devices when there are several. With `path`, the Dataset is written
 from the points already saved.
 """
 
-import dataclasses
-import hashlib
 import itertools
-import json
 import os
 from collections.abc import Callable, Mapping, Sequence
 
@@ -25,83 +22,26 @@ import numpy as np
 
 from . import _accuracy
 from ._batch import chunks
-from ._diagnostics import sperm_number
-from ._fields import AbstractField, HelicalField
+from ._fields import AbstractField
 from ._integrate import initial_state
-from ._io import atomic_write
 from ._params import Fluid, Robot, SimConfig
 from ._relaxation import transient_for
-from ._simulate import _check_concrete, _run, _settle, transient_arguments
+from ._simulate import check_concrete, plain_run, settle_unconverged, transient_arguments
 from ._status import Status
+from ._sweep_data import (
+    CONTROL,
+    DIAGNOSTICS,
+    build,
+    check_names,
+    dataset,
+    fingerprint,
+    gather,
+    resume,
+    sperm_numbers,
+    write,
+)
 
 CONTROL_BLOCKS = 4  # chunks of ok points per batched error control (`sweep`)
-
-# Diagnostics of `Result` a sweep can store: name -> (unit, description).
-DIAGNOSTICS = {
-    "mean_speed": ("m/s", "mean swimming speed along the heading"),
-    "wave_amplitude": ("m", "lab-observed tail wave amplitude at the tip (first harmonic)"),
-    "wavelength": ("m", "lab-observed tail wavelength"),
-    "head_wobble": ("rad", "largest angle between the head axis and the heading"),
-    "lateral_drift": ("m/s", "horizontal velocity across the heading"),
-    "sinking_velocity": ("m/s", "downward velocity"),
-    "max_field_angle": ("rad", "largest angle between the head axis and the field (its lag)"),
-    # With error control (SimConfig.accuracy), stored for every point:
-    "speed_error": ("m/s", "bound on mean_speed's estimated discretisation error"),
-    "n_nodes": ("-", "tail nodes the point was computed at"),
-    "steps_per_cycle": ("-", "time steps per period the point was computed at"),
-}
-CONTROL = ("speed_error", "n_nodes", "steps_per_cycle")  # filled by the error control
-UNITS = {
-    "viscosity": "Pa s", "density": "kg/m^3", "gravity": "m/s^2", "frequency": "Hz",
-    "strength": "T", "sweep": "rad", "cone_angle": "rad", "heading": "rad",
-    "tail_length": "m", "tail_radius": "m", "youngs_modulus": "Pa", "poisson_ratio": "-",
-    "head_length": "m", "head_width": "m", "magnetic_moment": "A m^2",
-    "head_density": "kg/m^3", "tail_density": "kg/m^3",
-}
-_ROBOT = {f.name for f in dataclasses.fields(Robot)}
-_FLUID = {f.name for f in dataclasses.fields(Fluid)}
-
-
-def _set(module, name, value):
-    return eqx.tree_at(lambda m: getattr(m, name), module, jnp.asarray(value))
-
-
-def _build(robot, fluid, field, point):
-    """robot, fluid, field with the swept parameters of `point` set. A parameter a field does
-    not have (the sweep angle of a helical field) is skipped: it is not that mode's."""
-    for name, value in point.items():
-        if name in _ROBOT:
-            robot = _set(robot, name, value)
-        elif name in _FLUID:
-            fluid = _set(fluid, name, value)
-        elif name in {f.name for f in dataclasses.fields(field)}:
-            field = _set(field, name, value)
-    return robot, fluid, field
-
-
-def _check_names(names, fields):
-    field_names = set().union(*({f.name for f in dataclasses.fields(v)} for v in fields.values()))
-    for n in names:
-        if n not in _ROBOT | _FLUID | field_names:
-            raise ValueError(f"cannot sweep {n!r}: not a field of Robot, Fluid or the fields")
-
-
-def _fingerprint(robot, fluid, fields, config, grid, diagnostics):
-    """A hash of everything that defines the sweep: a saved file resumes only if it matches."""
-    leaves = jax.tree_util.tree_leaves((robot, fluid, list(fields.values())))
-    h = hashlib.sha256()
-    for leaf in leaves:
-        h.update(np.asarray(leaf, dtype=float).tobytes())
-    h.update(repr((sorted(fields), [type(f).__name__ for f in fields.values()], config,
-                   {k: np.asarray(v).tolist() for k, v in grid.items()},
-                   tuple(diagnostics))).encode())
-    return h.hexdigest()
-
-
-def _describe(module):
-    return {f.name: np.asarray(getattr(module, f.name)).tolist()
-            for f in dataclasses.fields(module) if isinstance(getattr(module, f.name), jax.Array)}
-
 
 def sweep(
     robot: Robot,
@@ -145,232 +85,281 @@ def sweep(
     `failure_time`, `n_transient`, and the configuration in its attributes.
     """
 
-    config = SimConfig() if config is None else config
-    if isinstance(fields, AbstractField):
-        fields, has_mode = {type(fields).__name__: fields}, False
-    else:
-        fields, has_mode = dict(fields), True
-    names = list(grid)
-    _check_names(names, fields)
-    want = [d for d in diagnostics if d != "sperm_number"]
-    for d in want:
-        if d not in DIAGNOSTICS:
-            raise ValueError(f"unknown diagnostic {d!r}; choose from {tuple(DIAGNOSTICS)} "
-                             "or 'sperm_number'")
-    controlled = all(config.error_controlled(f) for f in fields.values())
-    if controlled:  # the error control needs the speed and stores its estimate
-        want = list(dict.fromkeys(["mean_speed", *want, *CONTROL]))
-    else:
-        want = [d for d in want if d not in CONTROL]
-    computed = [d for d in want if d not in CONTROL]
-    axes = {n: np.asarray(grid[n], dtype=float).reshape(-1) for n in names}
-    shape = (len(fields),) + tuple(len(a) for a in axes.values())
-    total = int(np.prod(shape))
-    key_hash = _fingerprint(robot, fluid, fields, config, axes,
-                            (tuple(diagnostics), mask_failures))
-    values = {d: np.full(shape, np.nan) for d in want}
-    n_tr = np.zeros(shape, dtype=np.int64)
-    status = np.zeros(shape, dtype=np.int8)
-    fail_t = np.full(shape, np.nan)
-    done = np.zeros(shape, dtype=bool)
-    # Several processes (`jax.distributed`): chunks are dealt round-robin, each process
-    # saves its own part file and the results are gathered to all at the end.
-    nproc, pid = jax.process_count(), jax.process_index()
-    own = None if path is None else (os.fspath(path) if nproc == 1
-                                     else f"{os.fspath(path)}.part{pid}")
-    orbit_state = np.full(shape + (_state_codec(robot, fluid, next(iter(fields.values())),
-                                                config).size,), np.nan)
-    arrays = {**{d: values[d] for d in want}, "n_transient": n_tr, "status": status,
-              "failure_time": fail_t, "done": done, "orbit_state": orbit_state}
-    for saved_path in {p for p in (path, own) if p is not None}:
-        _resume(arrays, saved_path, key_hash, shape)
-    values = {d: arrays[d] for d in want}
-    n_tr, status, fail_t, done, orbit_state = (arrays[k] for k in (
-        "n_transient", "status", "failure_time", "done", "orbit_state"))
-    points = list(itertools.product(*[range(s) for s in shape]))
-    ndev = jax.local_device_count()
-    chunk = -(-chunk // ndev) * ndev
-    mode_names = list(fields)
+    task = _Sweep(robot, fluid, fields, SimConfig() if config is None else config, grid,
+                  diagnostics, chunk, path, callback, mask_failures)
+    task.report()
+    task.run_points()
+    if task.controlled:
+        task.control_points()
+    return task.finish()
 
-    def point_values(p):
-        return {n: axes[n][p[i + 1]] for i, n in enumerate(names)}
 
-    # Every point's values checked here (a ValueError naming the field), so that the batched
-    # programs carry no runtime check, whose host callback would keep them out of JAX's
-    # persistent compilation cache. Transient per point (concrete values), then groups of one
-    # (mode, transient), cut into chunks from the whole grid: a resumed sweep evaluates
-    # exactly the batches an uninterrupted one would, so its numbers are the same bit for bit.
-    keys = []
-    for p in points:
-        r, f, fl = _build(robot, fluid, fields[mode_names[p[0]]], point_values(p))
-        _check_concrete(r, f, fl)
-        keys.append((p[0], int(transient_for(r, f, fl, config)), False))
-    full = any(d != "mean_speed" for d in computed)
-    mine = np.zeros(shape, dtype=bool)  # the points this process runs (all, in one process)
+class _Sweep:
+    """One sweep: its grid, the arrays its points fill (resumed from `path`), and the steps
+    that fill them: the runs chunk by chunk (`run_points`), each unconverged point's fallback
+    (`settle`), the batched error control after all runs (`control_points`), the Dataset
+    (`finish`)."""
 
-    def to_control():
+    def __init__(self, robot, fluid, fields, config, grid, diagnostics, chunk, path, callback,
+                 mask_failures):
+        if isinstance(fields, AbstractField):
+            fields, self.has_mode = {type(fields).__name__: fields}, False
+        else:
+            fields, self.has_mode = dict(fields), True
+        self.robot, self.fluid, self.fields, self.config = robot, fluid, fields, config
+        self.diagnostics, self.callback, self.mask = diagnostics, callback, mask_failures
+        self.names = list(grid)
+        check_names(self.names, fields)
+        want = [d for d in diagnostics if d != "sperm_number"]
+        for d in want:
+            if d not in DIAGNOSTICS:
+                raise ValueError(f"unknown diagnostic {d!r}; choose from {tuple(DIAGNOSTICS)} "
+                                 "or 'sperm_number'")
+        self.controlled = all(config.error_controlled(f) for f in fields.values())
+        if self.controlled:  # the error control needs the speed and stores its estimate
+            want = list(dict.fromkeys(["mean_speed", *want, *CONTROL]))
+        else:
+            want = [d for d in want if d not in CONTROL]
+        self.want = want
+        self.computed = [d for d in want if d not in CONTROL]
+        self.full = any(d != "mean_speed" for d in self.computed)
+        self.axes = {n: np.asarray(grid[n], dtype=float).reshape(-1) for n in self.names}
+        self.shape = (len(fields),) + tuple(len(a) for a in self.axes.values())
+        self.mode_names = list(fields)
+        self.key = fingerprint(robot, fluid, fields, config, self.axes,
+                               (tuple(diagnostics), mask_failures))
+        self.ravel = _state_codec(robot, fluid, fields[self.mode_names[0]], config)
+        # Several processes (`jax.distributed`): chunks are dealt round-robin, each process
+        # saves its own part file and the results are gathered to all at the end.
+        self.nproc, self.pid = jax.process_count(), jax.process_index()
+        self.path = path
+        self.own = None if path is None else (os.fspath(path) if self.nproc == 1
+                                              else f"{os.fspath(path)}.part{self.pid}")
+        self.ndev = jax.local_device_count()
+        self.chunk = -(-chunk // self.ndev) * self.ndev
+        self._allocate()
+        self.points = list(itertools.product(*[range(s) for s in self.shape]))
+        self.mine = np.zeros(self.shape, dtype=bool)  # the points this process runs
+        self.keys = self._point_keys()
+
+    def _allocate(self):
+        """The arrays the points fill, NaN (not done), then what saved files of the same
+        sweep (fingerprint) have done."""
+        shape = self.shape
+        self.values = {d: np.full(shape, np.nan) for d in self.want}
+        self.n_tr = np.zeros(shape, dtype=np.int64)
+        self.status = np.zeros(shape, dtype=np.int8)
+        self.fail_t = np.full(shape, np.nan)
+        self.done = np.zeros(shape, dtype=bool)
+        self.orbit_state = np.full(shape + (self.ravel.size,), np.nan)
+        arrays = {**self.values, "n_transient": self.n_tr, "status": self.status,
+                  "failure_time": self.fail_t, "done": self.done,
+                  "orbit_state": self.orbit_state}
+        for saved_path in {p for p in (self.path, self.own) if p is not None}:
+            resume(arrays, saved_path, self.key, shape)
+
+    def point_values(self, p):
+        return {n: self.axes[n][p[i + 1]] for i, n in enumerate(self.names)}
+
+    def point(self, p, m=None):
+        """The robot, fluid and field of grid point `p` (of mode `m`, default `p`'s)."""
+        field = self.fields[self.mode_names[p[0] if m is None else m]]
+        return build(self.robot, self.fluid, field, self.point_values(p))
+
+    def _point_keys(self):
+        """Every point's (mode, transient, continued) key, its values checked here (a
+        ValueError naming the field), so that the batched programs carry no runtime check,
+        whose host callback would keep them out of JAX's persistent compilation cache. The
+        transient per point (concrete values), then groups of one (mode, transient), cut into
+        chunks from the whole grid: a resumed sweep evaluates exactly the batches an
+        uninterrupted one would, so its numbers are the same bit for bit."""
+        keys = []
+        for p in self.points:
+            r, f, fl = self.point(p)
+            check_concrete(r, f, fl)
+            keys.append((p[0], int(transient_for(r, f, fl, self.config)), False))
+        return keys
+
+    def to_control(self):
         """The points whose run ended ok: the error control's, after every run (it leaves
         `n_nodes` set, whatever it decides; only ok runs are controlled)."""
-        return done & ((status == Status.ok) | np.isfinite(values["n_nodes"]))
+        return self.done & ((self.status == Status.ok) | np.isfinite(self.values["n_nodes"]))
 
-    def report():
+    def report(self):
         """`callback(steps done, steps)`: a point's run is one step, its control another."""
-        if callback is None:
+        if self.callback is None:
             return
-        finished = int(done.sum())
-        if controlled:
-            finished += int((done & ~to_control()).sum() + np.isfinite(values["n_nodes"]).sum())
-        callback(finished, total * (2 if controlled else 1))
+        finished = int(self.done.sum())
+        if self.controlled:
+            finished += int((self.done & ~self.to_control()).sum()
+                            + np.isfinite(self.values["n_nodes"]).sum())
+        self.callback(finished, int(np.prod(self.shape)) * (2 if self.controlled else 1))
 
-    report()
-    by_device = lambda k: min(chunk, -(-k // ndev) * ndev)  # noqa: E731
-    ravel = _state_codec(robot, fluid, fields[mode_names[0]], config)
+    def _dataset(self):
+        return dataset(self.values, self.n_tr, self.status, self.fail_t, self.done, self.axes,
+                       self.mode_names, self.has_mode, self.robot, self.fluid, self.fields,
+                       self.config, self.key, self.diagnostics, self.orbit_state)
 
-    def save():
-        if own is not None:
-            _write(_dataset(values, n_tr, status, fail_t, done, axes, mode_names, has_mode,
-                            robot, fluid, fields, config, key_hash, diagnostics, orbit_state),
-                   own)
+    def save(self):
+        if self.own is not None:
+            write(self._dataset(), self.own)
 
-    def run_chunk(key, part, padded):
+    def run_points(self):
+        """Every point's run, chunk by chunk. Continuation (the periodic-orbit engine, one
+        process): along the longest grid axis the first point of each line starts from rest,
+        every later one from its predecessor's orbit, wave by wave; a predecessor that did
+        not end ok is no start: that point starts from rest."""
+        points, status = self.points, self.status
+        cont = _continuation_axis(self.axes, self.config, self.fields, self.nproc)
+        waves = ([list(range(len(points)))] if cont is None else
+                 [[i for i, p in enumerate(points) if p[cont + 1] == j]
+                  for j in range(len(self.axes[self.names[cont]]))])
+        by_device = lambda k: min(self.chunk, -(-k // self.ndev) * self.ndev)  # noqa: E731
+        index = 0
+        for wave in waves:
+            wave_keys = []
+            for i in wave:
+                p = points[i]
+                ok_before = (cont is not None and p[cont + 1] > 0
+                             and status[_before(p, cont)] == Status.ok)
+                wave_keys.append((p[0], 0, True) if ok_before else self.keys[i])
+            for key, part, padded in chunks(wave_keys, self.chunk, by_device):
+                part, padded = [points[wave[i]] for i in part], [points[wave[i]] for i in padded]
+                index += 1
+                if (index - 1) % self.nproc != self.pid:
+                    continue
+                for p in part:
+                    self.mine[p] = True
+                if all(self.done[p] for p in part):
+                    continue
+                self.run_chunk(key, part, padded, cont)
+                self.save()
+                self.report()
+
+    def run_chunk(self, key, part, padded, cont):
         """Evaluate the points `part` (padded to `padded`) of one (mode, transient,
-        continued) key; a continued point starts from its predecessor's orbit."""
+        continued) key; a continued point starts from its predecessor's orbit (along `cont`)."""
         m, n, continued = key
-        batch = _shard({k: np.array([point_values(p)[k] for p in padded]) for k in names}, ndev)
-        starts = jnp.asarray(np.stack([orbit_state[_before(p, cont)] if continued
-                                       else orbit_state[p] for p in padded]))
-        field = fields[mode_names[m]]
-        out = _chunk_program(robot, fluid, field, config, batch, starts,
-                             *transient_arguments(field, config, n), continued, full,
-                             tuple(computed), mask_failures)
+        batch = _shard({k: np.array([self.point_values(p)[k] for p in padded])
+                        for k in self.names}, self.ndev)
+        starts = jnp.asarray(np.stack([self.orbit_state[_before(p, cont)] if continued
+                                       else self.orbit_state[p] for p in padded]))
+        field = self.fields[self.mode_names[m]]
+        out = _chunk_program(self.robot, self.fluid, field, self.config, batch, starts,
+                             *transient_arguments(field, self.config, n), continued, self.full,
+                             tuple(self.computed), self.mask)
         out = {d: np.asarray(v)[:len(part)] for d, v in out.items()}
         for i, p in enumerate(part):
-            for d in computed:
-                values[d][p] = out[d][i]
-            status[p], fail_t[p] = out["status"][i], out["failure_time"][i]
-            orbit_state[p] = out["orbit_state"][i]
-            n_tr[p] = n
-            done[p] = True
-            if status[p] == Status.not_converged:  # a long transient may settle it
-                settle(p, m, n)
+            for d in self.computed:
+                self.values[d][p] = out[d][i]
+            self.status[p], self.fail_t[p] = out["status"][i], out["failure_time"][i]
+            self.orbit_state[p] = out["orbit_state"][i]
+            self.n_tr[p] = n
+            self.done[p] = True
+            if self.status[p] == Status.not_converged:  # a long transient may settle it
+                self.settle(p, m, n)
 
-    def settle(p, m, n):
+    def settle(self, p, m, n):
         """The asynchronous fallback (`Status.asynchronous`) of an unconverged point."""
-        r, f, fl = _build(robot, fluid, fields[mode_names[m]], point_values(p))
-        warmup = max(n, int(transient_for(r, f, fl, config)))  # a continued point had none
-        res = _settle(r, f, fl, config, warmup, status[p])
+        r, f, fl = self.point(p, m)
+        warmup = max(n, int(transient_for(r, f, fl, self.config)))  # a continued point had none
+        res = settle_unconverged(r, f, fl, self.config, warmup, self.status[p])
         if res is None:
             return
         code = Status(int(res.status))
-        bad = not code.usable if mask_failures else code is Status.diverged
-        for d in computed:
-            values[d][p] = np.nan if bad else float(getattr(res, d))
-        status[p], fail_t[p] = int(code), float(res.failure_time)
+        bad = not code.usable if self.mask else code is Status.diverged
+        for d in self.computed:
+            self.values[d][p] = np.nan if bad else float(getattr(res, d))
+        self.status[p], self.fail_t[p] = int(code), float(res.failure_time)
 
-    def batched(cfg, m, full_run, vals, starts):
+    def batched(self, cfg, m, full_run, vals, starts):
         """Vmapped runs at `cfg` of the points `vals` from `starts` (a batched State), `chunk`
         at a time, the last batch padded to a power of two of at least `chunk` / 8: few
         programs, since on a CPU each batch size's compile costs more than running a batch
         of `chunk` / 8 at the resolutions the control visits (`benchmarks/bench_orbit.py`'s
         grid, compile column); NumPy outputs."""
+        chunk, ndev = self.chunk, self.ndev
+
         def size(k):
             return min(chunk, max(ndev, chunk // 8, 1 << (k - 1).bit_length()))
 
         outs = []
         for _, part, padded in chunks([m] * len(vals), chunk, size):
-            batch = _shard({n: np.array([vals[i][n] for i in padded]) for n in names}, ndev)
+            batch = _shard({n: np.array([vals[i][n] for i in padded]) for n in self.names},
+                           ndev)
             take, k = jnp.asarray(padded), len(part)
-            out = _refined_program(robot, fluid, fields[mode_names[m]], cfg, batch,
-                                   jax.tree_util.tree_map(lambda a, t=take: a[t], starts),
-                                   full_run, tuple(computed))
+            out = _refined_program(self.robot, self.fluid, self.fields[self.mode_names[m]], cfg,
+                                   batch, jax.tree_util.tree_map(lambda a, t=take: a[t], starts),
+                                   full_run, tuple(self.computed))
             outs.append(jax.tree_util.tree_map(lambda a, k=k: np.asarray(a)[:k], out))
         return jax.tree_util.tree_map(lambda *a: np.concatenate(a), *outs)
 
-    def control(pts, m):
+    def control_points(self):
+        """The error control after all runs, not chunk by chunk: each mode's ok points in
+        blocks of `CONTROL_BLOCKS` chunks, so that every resolution the control visits is
+        compiled once, for full batches, rather than for each chunk's few points (a wave of a
+        continued sweep holds one point per line). The blocks are cut from the points whose
+        run ended ok, which a resumed sweep finds again; a block is saved once controlled
+        whole."""
+        wanted, block = self.mine & self.to_control(), CONTROL_BLOCKS * self.chunk
+        for m in range(len(self.fields)):
+            pts = [p for p in self.points if p[0] == m and wanted[p]]
+            for s in range(0, len(pts), block):
+                part = pts[s:s + block]
+                if all(np.isfinite(self.values["n_nodes"][p]) for p in part):
+                    continue
+                self.control(part, m)
+                self.save()
+                self.report()
+
+    def control(self, pts, m):
         """Error control of a block of ok points of mode `m` (`_accuracy.control_batch`)."""
+        values = self.values
+
         def run_batch(cfg, group, starts, full_run):
-            return batched(cfg, m, full_run and full, [point_values(p) for p in group], starts)
+            return self.batched(cfg, m, full_run and self.full,
+                                [self.point_values(p) for p in group], starts)
 
         def scale(p, u):
-            r, _, fl = _build(robot, fluid, fields[mode_names[m]], point_values(p))
+            r, _, fl = self.point(p, m)
             return _accuracy.speed_scale(r, fl, u)
 
         decided = _accuracy.control_batch(
-            pts, config, {p: float(values["mean_speed"][p]) for p in pts},
-            {p: ravel.unravel(jnp.asarray(orbit_state[p])) for p in pts}, run_batch, scale)
+            pts, self.config, {p: float(values["mean_speed"][p]) for p in pts},
+            {p: self.ravel.unravel(jnp.asarray(self.orbit_state[p])) for p in pts}, run_batch,
+            scale)
         for p, rec in decided.items():
             values["speed_error"][p] = rec.bound
             values["n_nodes"][p], values["steps_per_cycle"][p] = (
                 rec.level.n_nodes, rec.level.steps_per_cycle)
             if rec.out is not None:  # a refined run: its numbers replace the first run's
-                fail_t[p] = rec.out["failure_time"]
-                for d in computed:
+                self.fail_t[p] = rec.out["failure_time"]
+                for d in self.computed:
                     values[d][p] = rec.out[d]
-            status[p] = int(rec.status)
-            bad = rec.status is not Status.ok if mask_failures else (
-                rec.status is Status.diverged)
+            self.status[p] = int(rec.status)
+            bad = rec.status is not Status.ok if self.mask else rec.status is Status.diverged
             if bad:
-                for d in computed:
+                for d in self.computed:
                     values[d][p] = np.nan
 
-    # Continuation (the periodic-orbit engine, one process): along the longest grid axis the
-    # first point of each line starts from rest, every later one from its predecessor's orbit,
-    # wave by wave; a predecessor that did not end ok is no start: that point starts from rest.
-    cont = _continuation_axis(axes, config, fields, nproc)
-    waves = ([list(range(len(points)))] if cont is None else
-             [[i for i, p in enumerate(points) if p[cont + 1] == j]
-              for j in range(len(axes[names[cont]]))])
-    index = 0
-    for wave in waves:
-        wave_keys = []
-        for i in wave:
-            p = points[i]
-            ok_before = (cont is not None and p[cont + 1] > 0
-                         and status[_before(p, cont)] == Status.ok)
-            wave_keys.append((p[0], 0, True) if ok_before else keys[i])
-        for key, part, padded in chunks(wave_keys, chunk, by_device):
-            part, padded = [points[wave[i]] for i in part], [points[wave[i]] for i in padded]
-            index += 1
-            if (index - 1) % nproc != pid:
-                continue
-            for p in part:
-                mine[p] = True
-            if all(done[p] for p in part):
-                continue
-            run_chunk(key, part, padded)
-            save()
-            report()
-    # The error control after all runs, not chunk by chunk: each mode's ok points in blocks
-    # of `CONTROL_BLOCKS` chunks, so that every resolution the control visits is compiled
-    # once, for full batches, rather than for each chunk's few points (a wave of a continued
-    # sweep holds one point per line). The blocks are cut from the points whose run ended
-    # ok, which a resumed sweep finds again; a block is saved once controlled whole.
-    if controlled:
-        wanted, block = mine & to_control(), CONTROL_BLOCKS * chunk  # the control keeps it
-        for m in range(len(fields)):
-            pts = [p for p in points if p[0] == m and wanted[p]]
-            for s in range(0, len(pts), block):
-                part = pts[s:s + block]
-                if all(np.isfinite(values["n_nodes"][p]) for p in part):
-                    continue
-                control(part, m)
-                save()
-                report()
-    if nproc > 1:
-        values, n_tr, status, fail_t, done = _gather(values, n_tr, status, fail_t, done)
-    ds = _dataset(values, n_tr, status, fail_t, done, axes, mode_names, has_mode, robot, fluid,
-                  fields, config, key_hash, diagnostics, orbit_state)
-    if "sperm_number" in diagnostics:
-        ds["sperm_number"] = _sperm_numbers(ds, robot, fluid, fields, axes, mode_names, has_mode)
-    if path is not None and pid == 0:
-        _write(ds, path)
-    ds = ds.drop_vars("orbit_state")  # kept in the file, for resuming continuation
-    if path is not None and nproc > 1:
-        from jax.experimental import multihost_utils
+    def finish(self):
+        """The Dataset of every process's points (written to `path` by the first process)."""
+        if self.nproc > 1:
+            self.values, self.n_tr, self.status, self.fail_t, self.done = gather(
+                self.values, self.n_tr, self.status, self.fail_t, self.done)
+        ds = self._dataset()
+        if "sperm_number" in self.diagnostics:
+            ds["sperm_number"] = sperm_numbers(ds, self.robot, self.fluid, self.fields,
+                                               self.axes, self.mode_names, self.has_mode)
+        if self.path is not None and self.pid == 0:
+            write(ds, self.path)
+        ds = ds.drop_vars("orbit_state")  # kept in the file, for resuming continuation
+        if self.path is not None and self.nproc > 1:
+            from jax.experimental import multihost_utils
 
-        multihost_utils.sync_global_devices("robosperm_jax sweep written")
-        os.unlink(own)  # the merged file holds it now
-    return ds
+            multihost_utils.sync_global_devices("robosperm_jax sweep written")
+            os.unlink(self.own)  # the merged file holds it now
+        return ds
 
 
 # The vmapped point programs, at module level so that a sweep called again with the same
@@ -387,8 +376,8 @@ def _chunk_program(robot, fluid, field, config, batch, starts, n, warmup, contin
     ravel = _state_codec(robot, fluid, field, config)
 
     def one(vals, start):
-        r, f, fl = _build(robot, fluid, field, vals)
-        out = _run(r, f, fl, config, n, full=full,
+        r, f, fl = build(robot, fluid, field, vals)
+        out = plain_run(r, f, fl, config, n, full=full,
                    start=ravel.unravel(start) if continued else None, checked=True)
         vals = {d: getattr(out, d) for d in computed} if full else {"mean_speed": out.speed}
         bad = out.status != Status.ok if mask_failures else out.status == Status.diverged
@@ -405,8 +394,8 @@ def _refined_program(robot, fluid, field, config, batch, starts, full, computed)
     (a batched State)."""
 
     def one(v, start):
-        r, f, fl = _build(robot, fluid, field, v)
-        out = _run(r, f, fl, config, 0, full=full, start=start, checked=True)
+        r, f, fl = build(robot, fluid, field, v)
+        out = plain_run(r, f, fl, config, 0, full=full, start=start, checked=True)
         res = {d: getattr(out, d) for d in computed} if full else {}
         res["mean_speed"] = out.mean_speed if full else out.speed
         return {**res, "status": out.status, "failure_time": out.failure_time,
@@ -448,42 +437,6 @@ def _before(p, axis):
     return p[:axis + 1] + (p[axis + 1] - 1,) + p[axis + 2:]
 
 
-def _resume(arrays, path, key, shape):
-    """Fill `arrays` from the points a saved file of the same sweep (fingerprint) has done."""
-    import xarray as xr
-
-    if not os.path.exists(path):
-        return
-    with xr.open_dataset(path, engine="scipy") as old:
-        if old.attrs.get("fingerprint") != key:
-            return
-        got = old["done"].values.reshape(shape).astype(bool) & ~arrays["done"]
-        for name, arr in arrays.items():
-            if name not in old:
-                continue
-            arr[got] = old[name].values.reshape(arr.shape)[got].astype(arr.dtype)
-
-
-def _gather(values, n_tr, status, fail_t, done):
-    """Every process's points, on every process. Floats travel as their bytes (uint32 pairs),
-    so the merge is exact whatever the JAX precision setting."""
-    from jax.experimental import multihost_utils
-
-    floats = {d: np.ascontiguousarray(v[..., None]).view(np.uint32)  # (..., 2)
-              for d, v in {**values, "failure_time": fail_t}.items()}
-    got = multihost_utils.process_allgather({
-        "floats": floats, "n_transient": n_tr.astype(np.int32), "status": status.astype(np.int32),
-        "done": done.astype(np.int32)})
-    got = jax.tree_util.tree_map(np.asarray, got)
-    owner = np.argmax(got["done"], axis=0)  # the process that computed each point
-    pick = lambda a: np.take_along_axis(a, owner[None], axis=0)[0]  # noqa: E731
-    merged = {d: np.ascontiguousarray(np.take_along_axis(v, owner[None, ..., None], axis=0)[0])
-              .view(np.float64)[..., 0] for d, v in got["floats"].items()}
-    fail_t = merged.pop("failure_time")
-    return (merged, pick(got["n_transient"]).astype(np.int64),
-            pick(got["status"]).astype(np.int8), fail_t, pick(got["done"]).astype(bool))
-
-
 def _shard(batch, ndev):
     """Place the batch on all devices along its leading axis (one device: unchanged)."""
     if ndev == 1:
@@ -493,65 +446,3 @@ def _shard(batch, ndev):
     return {k: jax.device_put(jnp.asarray(v), spec) for k, v in batch.items()}
 
 
-def _dataset(values, n_tr, status, fail_t, done, axes, mode_names, has_mode, robot, fluid,
-             fields, config, key, diagnostics, orbit_state=None):
-    import xarray as xr
-
-    dims = ["mode"] + list(axes)
-    coords = {"mode": mode_names, **axes}
-    sl = (slice(None),) if has_mode else (0,)
-    if not has_mode:
-        dims, coords = dims[1:], {k: v for k, v in coords.items() if k != "mode"}
-    data = {}
-    for d, v in values.items():
-        unit, desc = DIAGNOSTICS[d]
-        data[d] = (dims, v[sl], {"units": unit, "long_name": desc})
-    data["n_transient"] = (dims, n_tr[sl], {"units": "cycles",
-                                            "long_name": "transient periods before averaging"})
-    data["status"] = (dims, status[sl], {
-        "long_name": "simulation status (robosperm_jax.Status)",
-        "flag_values": np.arange(len(Status), dtype=np.int8),
-        "flag_meanings": " ".join(st.name for st in Status)})
-    data["failure_time"] = (dims, fail_t[sl], {
-        "units": "s", "long_name": "first instant a status check failed (NaN when ok)"})
-    data["done"] = (dims, done[sl].astype(np.int8), {"long_name": "point computed (1) or not"})
-    if orbit_state is not None:
-        data["orbit_state"] = (dims + ["state"], orbit_state[sl], {
-            "long_name": "integrator state at the start of the averaged cycles (scaled)"})
-    ds = xr.Dataset(data, coords=coords)
-    for n in axes:
-        ds[n].attrs["units"] = UNITS.get(n, "SI")
-    ds.attrs.update({
-        "title": "robosperm_jax sweep",
-        "fingerprint": key,
-        "robot": json.dumps(_describe(robot)),
-        "fluid": json.dumps(_describe(fluid)),
-        "fields": json.dumps({k: {"type": type(f).__name__, **_describe(f)}
-                              for k, f in fields.items()}),
-        "config": json.dumps(dataclasses.asdict(config)),
-        "diagnostics": json.dumps(list(diagnostics)),
-        "jax_devices": jax.device_count(),
-    })
-    return ds
-
-
-def _sperm_numbers(ds, robot, fluid, fields, axes, mode_names, has_mode):
-    """Standard Sp at every point (planar waves: E I; helical: G J, SPEC 1.9)."""
-    import xarray as xr
-
-    shape = (len(mode_names),) + tuple(len(a) for a in axes.values())
-    sp = np.empty(shape)
-    for p in itertools.product(*[range(s) for s in shape]):
-        field = fields[mode_names[p[0]]]
-        vals = {n: axes[n][p[i + 1]] for i, n in enumerate(axes)}
-        r, f, fl = _build(robot, fluid, field, vals)
-        mode = "helical" if isinstance(fl, HelicalField) else "planar"
-        sp[p] = float(sperm_number(r, f, fl.frequency, mode=mode))
-    dims = (["mode"] if has_mode else []) + list(axes)
-    return xr.DataArray(sp if has_mode else sp[0], dims=dims,
-                        attrs={"units": "-", "long_name": "sperm number L (C_n omega / K)^(1/4)"})
-
-
-def _write(ds, path):
-    """netCDF through a temporary file and a rename: a killed sweep leaves the last good file."""
-    atomic_write(path, lambda tmp: ds.to_netcdf(tmp, engine="scipy"))

@@ -28,7 +28,7 @@ jax.config.update("jax_enable_x64", True)
 # persistent compilation cache, so a program one worker compiled (or compiled before dropping
 # it, below) is loaded, not compiled again. The controller makes the folder before it starts
 # the workers, which inherit its environment; it is removed at the end of the session.
-# (Only programs without host callbacks are cached: see `_simulate._run`.)
+# (Only programs without host callbacks are cached: see `_simulate.plain_run`.)
 if "RSJ_TEST_COMPILATION_CACHE" not in os.environ:
     os.environ["RSJ_TEST_COMPILATION_CACHE"] = tempfile.mkdtemp(prefix="rsj-jax-cache-")
     atexit.register(shutil.rmtree, os.environ["RSJ_TEST_COMPILATION_CACHE"], True)

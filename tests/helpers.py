@@ -7,14 +7,14 @@ import numpy as np
 
 import robosperm_jax as rsj
 from robosperm_jax._nonlocal import _tail_line
-from robosperm_jax._simulate import _run
+from robosperm_jax._simulate import plain_run
 
 COARSE = rsj.SimConfig(n_nodes=16, steps_per_cycle=128, shapes_per_cycle=32, n_cycles=2,
                        n_transient=3)
 
 
 def speed(robot, fluid, field, config=COARSE):
-    return float(_run(robot, fluid, field, config, config.n_transient, full=False).speed)
+    return float(plain_run(robot, fluid, field, config, config.n_transient, full=False).speed)
 
 
 class _Derived(rsj.AbstractField):

@@ -10,7 +10,7 @@ import robosperm_jax as rsj
 from robosperm_jax import _design
 from robosperm_jax._design import _value_and_grad, from_unconstrained, to_unconstrained
 from robosperm_jax._relaxation import bucket_transient
-from robosperm_jax._simulate import _run
+from robosperm_jax._simulate import plain_run
 
 TINY = rsj.SimConfig(n_nodes=12, steps_per_cycle=64, shapes_per_cycle=16, n_cycles=1,
                      n_transient=2)
@@ -87,7 +87,7 @@ def test_batched_evaluation_matches_single_runs_across_transient_buckets():
                                                 {"frequency": freqs}, chunk=4)
     assert n_tr.tolist() == [4, 16, 4, 8, 4]
     for f, v, n in zip(freqs, values, n_tr, strict=True):
-        single = _run(robot, fluid, rsj.PlanarField(frequency=f), BATCH, int(n),
+        single = plain_run(robot, fluid, rsj.PlanarField(frequency=f), BATCH, int(n),
                       full=False).speed
         # vmap and a single call fuse differently: rounding through 4-16 periods of stiff
         # steps. The same runs in float32 differ by <= 9.2e-5, for float64 a bound of 1.7e-12
@@ -111,7 +111,7 @@ def test_optimiser_climbs_and_stays_in_bounds():
     # The cold start: the program of the run's first iterate's warm-up (from rest, then the
     # orbit's solve, forward; no further compile), at the last iterate's design.
     last = res.history[-1]
-    cold = _run(robot, fluid, rsj.PlanarField(frequency=last.values["frequency"]), TINY, 2,
+    cold = plain_run(robot, fluid, rsj.PlanarField(frequency=last.values["frequency"]), TINY, 2,
                 full=False)
     assert int(cold.status) == rsj.Status.ok
     assert last.objective == pytest.approx(float(cold.speed), rel=1e-6)
@@ -139,7 +139,7 @@ def test_gradient_of_the_design_objective_matches_finite_differences():
     box = tuple((n, b) for n, b in SOFT_BOX.items())
     u0, h = -1.9, 1e-5  # a 135 um tail
     length = from_unconstrained({"tail_length": jnp.asarray(u0)}, SOFT_BOX)["tail_length"]
-    warm = _run(rsj.Robot(tail_length=length), fluid, field, TINY, 2, full=False)
+    warm = plain_run(rsj.Robot(tail_length=length), fluid, field, TINY, 2, full=False)
 
     def f(u):
         (value, _), grad = _value_and_grad({"tail_length": jnp.asarray(u, jnp.float64)},

@@ -14,7 +14,7 @@ import robosperm_jax as rsj
 from robosperm_jax import _periodic
 from robosperm_jax._integrate import initial_state, scan_steps
 from robosperm_jax._relaxation import orbit_warmup
-from robosperm_jax._simulate import _run, _run_program, tail_setup
+from robosperm_jax._simulate import _run_program, plain_run, tail_setup
 from robosperm_jax._steady import coarse_start, warm_up
 
 # Coarse, so that the long reference transients stay cheap; the engine is tight.
@@ -460,7 +460,7 @@ def test_a_field_gradient_is_not_periodic():
     """With a field gradient the forces depend on the position: the engine says so."""
     robot, fluid, _ = _case("planar", 1.0, 1.0)
     field = rsj.PlanarField(gradient=jnp.eye(3) * 1e-3)
-    out = _run(robot, fluid, field, rsj.SimConfig(**BASE), 4, full=False)
+    out = plain_run(robot, fluid, field, rsj.SimConfig(**BASE), 4, full=False)
     assert int(out.status) == rsj.Status.not_converged
 
 

@@ -109,14 +109,14 @@ BOX_CONFIG = rsj.SimConfig(n_nodes=16, steps_per_cycle=64, shapes_per_cycle=16, 
 
 
 def _box_speeds(mu, f, m, b):
-    from robosperm_jax._simulate import _run
+    from robosperm_jax._simulate import plain_run
 
     def run(mu, f, m, b):
         robot = rsj.Robot(magnetic_moment=m)
         fluid = rsj.Fluid(viscosity=mu)
-        planar = _run(robot, fluid, rsj.PlanarField(frequency=f, strength=b), BOX_CONFIG, 1,
+        planar = plain_run(robot, fluid, rsj.PlanarField(frequency=f, strength=b), BOX_CONFIG, 1,
                       full=False).speed
-        hel = _run(robot, fluid, rsj.HelicalField(frequency=f, strength=b), BOX_CONFIG, 1,
+        hel = plain_run(robot, fluid, rsj.HelicalField(frequency=f, strength=b), BOX_CONFIG, 1,
                    full=False).speed
         return jnp.stack([planar, hel])
 
@@ -143,8 +143,8 @@ def test_float32_agrees_with_float64():
     field = jax.tree_util.tree_map(lambda x: jnp.asarray(x, f32), rsj.PlanarField())
     u32 = speed(robot, fluid, field)
     u64 = speed(rsj.Robot(), GRAVITY_OFF, rsj.PlanarField())
-    from robosperm_jax._simulate import _run
-    assert _run(robot, fluid, field, COARSE, 1, full=False).speed.dtype == f32
+    from robosperm_jax._simulate import plain_run
+    assert plain_run(robot, fluid, field, COARSE, 1, full=False).speed.dtype == f32
     # SPEC 2 asks for 1 %. Float32 rounding, amplified by the stiff step's conditioning, moves
     # the mean speed by ~1e-4 to ~1e-3 (measured -4e-4 to +5e-4 for this 16-node, dense-solve
     # config as the compiled program varies; up to 3e-3 with the block solve at 24 nodes).

@@ -210,7 +210,7 @@ def test_the_fallback_judges_a_transient_only_after_one_relaxation_time(monkeypa
             return long
         return SimpleNamespace(status=jnp.asarray(rsj.Status.not_converged, jnp.int32))
 
-    monkeypatch.setattr(_simulate, "_run", run)
+    monkeypatch.setattr(_simulate, "plain_run", run)
     config = rsj.SimConfig(accuracy=None)
     args = (rsj.Robot(), rsj.Fluid(), rsj.PlanarField())
     for relaxation, expected in ((10**6, None), (100, long)):

@@ -11,7 +11,7 @@ import pytest
 
 import robosperm_jax as rsj
 from robosperm_jax import _sweep
-from robosperm_jax._simulate import _run
+from robosperm_jax._simulate import plain_run
 
 xr = pytest.importorskip("xarray")
 
@@ -68,8 +68,9 @@ def test_sweep_values_dims_and_metadata(reference):
         for mu in (1.0, 5.0):
             for freq in (1.0, 2.0):
                 point = ds.sel(mode=mode, viscosity=mu, frequency=freq)
-                single = _run(rsj.Robot(), rsj.Fluid(viscosity=mu), type(field)(frequency=freq),
-                              ns["CFG"], int(point.n_transient), full=False)
+                single = plain_run(rsj.Robot(), rsj.Fluid(viscosity=mu),
+                                   type(field)(frequency=freq), ns["CFG"],
+                                   int(point.n_transient), full=False)
                 assert int(point.status) == int(single.status)
                 if int(single.status) == rsj.Status.ok:
                     # ROUNDING_RTOL: measured <= 1.5e-13 (AVX2 1.2e-13).
@@ -89,7 +90,7 @@ def test_sweep_keeps_outside_model_values_when_asked(monkeypatch):
 
     kept = kept_sweep()
     assert int(kept.status[0]) == rsj.Status.large_slope
-    single = _run(rsj.Robot(), rsj.Fluid(viscosity=5.0), rsj.PlanarField(frequency=1.0),
+    single = plain_run(rsj.Robot(), rsj.Fluid(viscosity=5.0), rsj.PlanarField(frequency=1.0),
                   ns["CFG"], int(kept.n_transient[0]), full=False)
     # ROUNDING_RTOL: measured 9.7e-14 (AVX2 7.7e-14).
     np.testing.assert_allclose(float(kept.mean_speed[0]), float(single.speed),
@@ -97,7 +98,7 @@ def test_sweep_keeps_outside_model_values_when_asked(monkeypatch):
     # The same sweep again (equal, freshly built arguments) reuses the compiled program:
     # nothing is traced.
     traced = []
-    monkeypatch.setattr(_sweep, "_run", lambda *a, **k: traced.append(1) or _run(*a, **k))
+    monkeypatch.setattr(_sweep, "plain_run", lambda *a, **k: traced.append(1) or plain_run(*a, **k))
     again = kept_sweep()
     assert not traced
     np.testing.assert_array_equal(again.mean_speed.values, kept.mean_speed.values)
@@ -159,7 +160,7 @@ def test_sweep_groups_points_by_the_transient_each_needs():
     n = ds.n_transient.values
     assert n[0] < n[1]
     for f, ni, v in zip([0.5, 4.0], n, ds.mean_speed.values, strict=True):
-        single = _run(rsj.Robot(), rsj.Fluid(), rsj.PlanarField(frequency=f), cfg, int(ni),
+        single = plain_run(rsj.Robot(), rsj.Fluid(), rsj.PlanarField(frequency=f), cfg, int(ni),
                       full=False).speed
         # ROUNDING_RTOL: measured 2.7e-13 (AVX2 5.7e-13, after 32 periods).
         np.testing.assert_allclose(v, float(single), rtol=ROUNDING_RTOL)
