@@ -209,8 +209,37 @@ def optimize_design(
     **Returns:** a `DesignResult` (the best ok iterate, and the history).
     """
     config = SimConfig() if config is None else config
-    bounds = {**DESIGN_BOUNDS, **(bounds or {})}
     free = tuple(free)
+    start, free_bounds = _design_start(robot, field, free, bounds, objective, start,
+                                       save_every)
+    opt = optimizer or optax.adam(optax.cosine_decay_schedule(learning_rate, steps, alpha=0.05))
+    task = _Optimisation(robot, fluid, field, config, free, free_bounds, objective, opt)
+    u = to_unconstrained({n: jnp.asarray(v) for n, v in start.items()}, free_bounds)
+    run = _Run(k=0, u=u, opt_state=opt.init(u), history=[], last_ok=None, backtracks=0,
+               stopped="", orbit_state=None, resolution=(config.n_nodes, config.steps_per_cycle))
+    key = _fingerprint(robot, fluid, field, config, free, free_bounds, objective, start, steps,
+                       learning_rate, optimizer is None)
+    if checkpoint is not None:
+        run = _load_run(checkpoint, key, run)
+    while run.k <= steps and not run.stopped:
+        rec = task.iterate(run, steps)
+        if callback is not None:
+            callback(rec)
+        if checkpoint is not None and (run.k % save_every == 0 or run.k > steps
+                                       or run.stopped):
+            _save_run(checkpoint, key, run)
+    good = [h for h in run.history if h.status == "ok"]
+    if not good:
+        raise ValueError(f"no design was simulated ok: the start {start} is "
+                         f"{run.history[0].status}; choose another start or bounds")
+    best = max(good, key=lambda h: h.objective)
+    return DesignResult(values=best.values, objective=best.objective, history=run.history,
+                        objective_name=objective, bounds=free_bounds, stopped=run.stopped)
+
+
+def _design_start(robot, field, free, bounds, objective, start, save_every):
+    """The checked start design {name: value} and the free parameters' bounds."""
+    bounds = {**DESIGN_BOUNDS, **(bounds or {})}
     if objective not in OBJECTIVES:
         raise ValueError(f"objective must be one of {OBJECTIVES}, got {objective!r}")
     if not (isinstance(save_every, int) and save_every >= 1):
@@ -219,60 +248,78 @@ def optimize_design(
     current = {n: float(getattr(owners[_owner(n, field)], n)) for n in free}
     start = {**current, **(start or {})}
     _check_bounds(free, bounds, start)
-    free_bounds = {n: bounds[n] for n in free}
-    static = dict(config=config, objective=objective,
-                  bounds=tuple((n, tuple(float(b) for b in free_bounds[n])) for n in free))
+    return start, {n: bounds[n] for n in free}
 
-    def value_and_grad(u, n_tr, orbit, level):
-        return _value_and_grad(u, orbit, robot, fluid, field, n_tr=n_tr,
-                               **{**static, "config": level})
 
-    u = to_unconstrained({n: jnp.asarray(v) for n, v in start.items()}, free_bounds)
-    opt = optimizer or optax.adam(optax.cosine_decay_schedule(learning_rate, steps, alpha=0.05))
-    continued = config.steady_for(field).continuable
-    controlled = config.error_controlled(field)
-    plain = dataclasses.replace(config, accuracy=None)  # the same program as "auto"'s
-    run = _Run(k=0, u=u, opt_state=opt.init(u), history=[], last_ok=None, backtracks=0,
-               stopped="", orbit=None, resolution=(config.n_nodes, config.steps_per_cycle))
-    key = _fingerprint(robot, fluid, field, config, free, free_bounds, objective, start, steps,
-                       learning_rate, optimizer is None)
-    if checkpoint is not None:
-        run = _load_run(checkpoint, key, run)
-    while run.k <= steps and not run.stopped:
-        k, u = run.k, run.u
-        design = {n: float(v) for n, v in from_unconstrained(u, free_bounds).items()}
-        n_tr = config.n_transient
-        orbit = run.orbit if continued else None
-        if orbit is not None:  # continuation: from the last ok iterate's orbit, no warm-up
-            n_tr = 0
-        elif n_tr is None:
-            r, f = apply_design(robot, field, design)
-            n_tr = transient_for(r, fluid, f, config)
+class _Optimisation:
+    """What `optimize_design` does at each iterate of a run (`_Run`): choose the transient,
+    evaluate the objective and its gradient (from the last ok iterate's orbit where the
+    steady state continues), control its error, record it and step."""
+
+    def __init__(self, robot, fluid, field, config, free, free_bounds, objective, opt):
+        self.robot, self.fluid, self.field, self.config = robot, fluid, field, config
+        self.free_bounds, self.objective, self.opt = free_bounds, objective, opt
+        self.static = dict(config=config, objective=objective,
+                           bounds=tuple((n, tuple(float(b) for b in free_bounds[n]))
+                                        for n in free))
+        self.continued = config.steady_for(field).continuable
+        self.controlled = config.error_controlled(field)
+        self.plain = dataclasses.replace(config, accuracy=None)  # the same program as "auto"'s
+
+    def value_and_grad(self, u, n_tr, orbit, level):
+        return _value_and_grad(u, orbit, self.robot, self.fluid, self.field, n_tr=n_tr,
+                               **{**self.static, "config": level})
+
+    def transient(self, run, design, orbit):
+        """The iterate's transient or warm-up: none from an orbit (continuation); else
+        `config.n_transient`, or from the physics, shortened only by a factor 4 or more
+        (hysteresis): the objective does not flicker between two transients, yet a path out
+        of a slow region speeds up."""
+        if orbit is not None:
+            return 0
+        n_tr = self.config.n_transient
+        if n_tr is None:
+            r, f = apply_design(self.robot, self.field, design)
+            n_tr = transient_for(r, self.fluid, f, self.config)
             if run.history and n_tr < run.history[-1].n_transient:
-                # Shortened only by a factor 4 or more (hysteresis): the objective does not
-                # flicker between two transients, yet a path out of a slow region speeds up.
                 last = run.history[-1].n_transient
                 n_tr = n_tr if 4 * n_tr <= last else last
-        level = _accuracy.at_resolution(plain, *run.resolution) if controlled else plain
-        if continued and orbit is None:
+        return n_tr
+
+    def evaluate(self, run, u, design, n_tr, orbit, level):
+        """(objective, status, orbit state, gradient, the level it was accepted at, the
+        error `Estimate` or None) of the iterate."""
+        if self.continued and orbit is None:
             # The warm-up from rest runs forward only; the gradient program, shared by every
             # iterate, starts from its orbit (one gradient compile per run, not two).
-            r, f = apply_design(robot, field, design)
-            warm = plain_run(r, fluid, f, level, n_tr, full=False)
-            orbit = warm.orbit_state if Status(int(warm.status)) is Status.ok else None
-        if continued and orbit is None:  # the warm-up failed: its status is the iterate's
-            val, status, orbit_state = jnp.nan, warm.status, None
-            grad = jax.tree_util.tree_map(jnp.zeros_like, u)
-        else:
-            (val, (status, orbit_state)), grad = value_and_grad(
-                u, 0 if continued else n_tr, orbit, level)
+            r, f = apply_design(self.robot, self.field, design)
+            warm = plain_run(r, self.fluid, f, level, n_tr, full=False)
+            if Status(int(warm.status)) is not Status.ok:  # its status is the iterate's
+                return jnp.nan, warm.status, None, jax.tree_util.tree_map(jnp.zeros_like, u), \
+                    level, None
+            orbit = warm.orbit_state
+        (val, (status, orbit_state)), grad = self.value_and_grad(
+            u, 0 if self.continued else n_tr, orbit, level)
         estimate = None
-        if controlled and Status(int(status)) is Status.ok and np.isfinite(float(val)):
+        if self.controlled and Status(int(status)) is Status.ok and np.isfinite(float(val)):
             (val, status, orbit_state, grad), level, estimate, status = _controlled_iterate(
-                robot, fluid, field, config, design, objective, value_and_grad, u, level,
-                (val, status, orbit_state, grad))
+                self.robot, self.fluid, self.field, self.config, design, self.objective,
+                self.value_and_grad, u, level, (val, status, orbit_state, grad))
             if Status(int(status)) is Status.ok:  # later iterates continue from this orbit
                 run.resolution = (level.n_nodes, level.steps_per_cycle)
+        return val, status, orbit_state, grad, level, estimate
+
+    def iterate(self, run, steps):
+        """Evaluate iterate `run.k`, record it in `run.history`, step `run` to the next.
+        Returns its `DesignStep`."""
+        k, u = run.k, run.u
+        design = {n: float(v) for n, v in from_unconstrained(u, self.free_bounds).items()}
+        orbit = run.orbit_state if self.continued else None
+        n_tr = self.transient(run, design, orbit)
+        level = (_accuracy.at_resolution(self.plain, *run.resolution) if self.controlled
+                 else self.plain)
+        val, status, orbit_state, grad, level, estimate = self.evaluate(
+            run, u, design, n_tr, orbit, level)
         val, status = float(val), Status(int(status))
         ok = status is Status.ok and np.isfinite(val) and all(
             bool(jnp.all(jnp.isfinite(g))) for g in jax.tree_util.tree_leaves(grad))
@@ -287,23 +334,12 @@ def optimize_design(
                          speed_error=None if estimate is None else estimate.bound,
                          n_nodes=level.n_nodes, steps_per_cycle=level.steps_per_cycle)
         run.history.append(rec)
-        if callback is not None:
-            callback(rec)
-        if ok and continued:
-            run.orbit = orbit_state
+        if ok and self.continued:
+            run.orbit_state = orbit_state
         if k < steps:
-            _advance(run, opt, grad, ok, status)
+            _advance(run, self.opt, grad, ok, status)
         run.k += 1
-        if checkpoint is not None and (run.k % save_every == 0 or run.k > steps
-                                       or run.stopped):
-            _save_run(checkpoint, key, run)
-    good = [h for h in run.history if h.status == "ok"]
-    if not good:
-        raise ValueError(f"no design was simulated ok: the start {start} is "
-                         f"{run.history[0].status}; choose another start or bounds")
-    best = max(good, key=lambda h: h.objective)
-    return DesignResult(values=best.values, objective=best.objective, history=run.history,
-                        objective_name=objective, bounds=free_bounds, stopped=run.stopped)
+        return rec
 
 
 def _controlled_iterate(robot, fluid, field, config, design, objective, value_and_grad, u,
@@ -360,7 +396,7 @@ class _Run:
     last_ok: dict | None
     backtracks: int
     stopped: str
-    orbit: object = None  # the last ok iterate's orbit state (continuation), or None
+    orbit_state: object = None  # the last ok iterate's orbit state (continuation), or None
     resolution: tuple = ()  # (n_nodes, steps_per_cycle) the error control has reached
 
 
@@ -397,7 +433,8 @@ def _save_run(path, key, run):
     as_numpy = lambda tree: jax.tree_util.tree_map(np.asarray, tree)  # noqa: E731
     state = dataclasses.replace(run, u=as_numpy(run.u), opt_state=as_numpy(run.opt_state),
                                 last_ok=None if run.last_ok is None else as_numpy(run.last_ok),
-                                orbit=None if run.orbit is None else as_numpy(run.orbit))
+                                orbit_state=None if run.orbit_state is None
+                                else as_numpy(run.orbit_state))
     payload = pickle.dumps({"fingerprint": key, "run": state})
 
     def write(tmp):
@@ -423,8 +460,8 @@ def _load_run(path, key, fresh):
         treedef, [jnp.asarray(x) for x in jax.tree_util.tree_leaves(run.opt_state)])
     run.u = as_jax(run.u)
     run.last_ok = None if run.last_ok is None else as_jax(run.last_ok)
-    orbit = getattr(run, "orbit", None)
-    run.orbit = None if orbit is None else as_jax(orbit)
+    orbit = getattr(run, "orbit_state", None)
+    run.orbit_state = None if orbit is None else as_jax(orbit)
     run.resolution = getattr(run, "resolution", fresh.resolution) or fresh.resolution
     return run
 
@@ -467,21 +504,7 @@ def evaluate_designs(
         check_concrete(r, fluid, f)
     n_tr = np.array([transient_for(r, fluid, f, config) for r, f in built], dtype=int)
     controlled = config.error_controlled(field)
-    pow2 = lambda k: min(chunk, 1 << (k - 1).bit_length())  # noqa: E731
-
-    def run_batch(cfg, idx, starts, n):
-        """The runs of designs `idx` at `cfg` (padded to a power of two), NumPy outputs."""
-        k = len(idx)
-        padded = list(idx) + [idx[-1]] * (pow2(k) - k)
-        vals = {c: jnp.asarray(cols[c][padded]) for c in names}
-        if starts is not None:
-            starts = jax.tree_util.tree_map(
-                lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], len(padded) - k, 0)]), starts)
-        static, warmup = transient_arguments(field, cfg, n)
-        out = _batched_runs(vals, starts, robot, fluid, field, n_transient=static, config=cfg,
-                            warmup=warmup)
-        return jax.tree_util.tree_map(lambda a: np.asarray(a)[:k], out)
-
+    batches = _DesignBatches(robot, fluid, field, cols, chunk)
     speed = np.full(m, np.nan)
     status = np.zeros(m, dtype=np.int32)
     error = np.full(m, np.nan)
@@ -489,8 +512,8 @@ def evaluate_designs(
     steps = np.full(m, config.steps_per_cycle)
     done = 0
     plain = dataclasses.replace(config, accuracy=None)  # the same program as "auto"'s
-    for n, part, _ in chunks(n_tr.tolist(), chunk, pow2):
-        out = run_batch(plain, part, None, int(n))
+    for n, part, _ in chunks(n_tr.tolist(), chunk, batches.pow2):
+        out = batches.run(plain, part, None, int(n))
         speed[part], status[part] = out["mean_speed"], out["status"]
         if controlled:
             row = {i: j for j, i in enumerate(part) if out["status"][j] == Status.ok}
@@ -498,7 +521,7 @@ def evaluate_designs(
                 list(row), config, {i: float(speed[i]) for i in row},
                 {i: jax.tree_util.tree_map(lambda a, j=j: jnp.asarray(a[j]),
                                            out["orbit_state"]) for i, j in row.items()},
-                lambda cfg, idx, starts, full: run_batch(cfg, idx, starts, 0),
+                lambda cfg, idx, starts, full: batches.run(cfg, idx, starts, 0),
                 lambda i, u: _accuracy.speed_scale(*built[i], u))
             for i, rec in decided.items():
                 error[i], nodes[i], steps[i] = (rec.bound, rec.level.n_nodes,
@@ -515,6 +538,32 @@ def evaluate_designs(
         return values, n_tr, status
     return {"values": values, "n_transient": n_tr, "status": status, "speed_error": error,
             "n_nodes": nodes, "steps_per_cycle": steps}
+
+
+class _DesignBatches:
+    """`evaluate_designs`' vmapped runs of the designs `cols` ({name: (M,)}), `chunk` at a
+    time, padded to a power of two (few programs)."""
+
+    def __init__(self, robot, fluid, field, cols, chunk):
+        self.robot, self.fluid, self.field, self.cols, self.chunk = (
+            robot, fluid, field, cols, chunk)
+
+    def pow2(self, k):
+        return min(self.chunk, 1 << (k - 1).bit_length())
+
+    def run(self, cfg, idx, starts, n):
+        """The runs of designs `idx` at `cfg` after `n` periods of transient or warm-up (from
+        `starts`, a batched State, where given), NumPy outputs."""
+        k = len(idx)
+        padded = list(idx) + [idx[-1]] * (self.pow2(k) - k)
+        vals = {c: jnp.asarray(v[padded]) for c, v in self.cols.items()}
+        if starts is not None:
+            starts = jax.tree_util.tree_map(
+                lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], len(padded) - k, 0)]), starts)
+        static, warmup = transient_arguments(self.field, cfg, n)
+        out = _batched_runs(vals, starts, self.robot, self.fluid, self.field,
+                            n_transient=static, config=cfg, warmup=warmup)
+        return jax.tree_util.tree_map(lambda a: np.asarray(a)[:k], out)
 
 
 # Compiled once per static configuration (resolution; the transient of a `Transient` run) and
