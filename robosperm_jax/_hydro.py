@@ -9,7 +9,10 @@ The head's resistance comes in two models:
   of Eq 12 is then 13 % too large and the axial torque of Eq 13 12 % too small.
 """
 
+import jax
 import jax.numpy as jnp
+
+from ._rotation import hat
 
 HEAD_MODELS = ("exact", "paper")
 
@@ -82,3 +85,51 @@ def head_resistance(robot, fluid, model="exact"):
     n_x = 16.0 / 3.0 * jnp.pi * mu * a * b**2 / (1 - (1 - e2) * g)  # a^3 (1 - e^2) = a b^2
     n_yz = 16.0 / 3.0 * jnp.pi * mu * a**3 * (2 - e2) / (1 + (1 + e2) * g)
     return (d_x, d_yz), (n_x, n_yz)
+
+
+def tail_geometry(shape):
+    """Unit tangents (N, 3) and arc-length weights (N,) of node positions (N, 3): second-order
+    differences in the node index (one-sided at the ends), trapezoid in the index."""
+    n = shape.shape[0]
+    inner = 0.5 * (shape[2:] - shape[:-2])
+    first = -1.5 * shape[0] + 2.0 * shape[1] - 0.5 * shape[2]
+    last = 1.5 * shape[-1] - 2.0 * shape[-2] + 0.5 * shape[-3]
+    dp = jnp.concatenate([first[None], inner, last[None]], axis=0)
+    stretch = jnp.linalg.norm(dp, axis=1)
+    trapezoid = jnp.ones(n, shape.dtype).at[0].set(0.5).at[-1].set(0.5)
+    return dp / stretch[:, None], trapezoid * stretch
+
+
+def rigid_resistance(shape, c_t, c_n, d_head, n_head, c_h):
+    """(6, 6) resistance of the rigid robot about the junction on [V; Omega], body frame, and
+    the (N, 3, 3) tail tensors times arc length, for the stroke's own velocity."""
+    tangent, dl = tail_geometry(shape)
+    eye = jnp.eye(3, dtype=shape.dtype)
+    k = dl[:, None, None] * (c_n * eye + (c_t - c_n) * tangent[:, :, None] * tangent[:, None, :])
+    # Rigid velocity at a point p: V + Omega x p = [I, -[p]x] [V; Omega].
+    proj = jnp.concatenate([jnp.broadcast_to(eye, k.shape), -jax.vmap(hat)(shape)], axis=2)
+    r_tail = jnp.einsum("kia,kij,kjb->ab", proj, k, proj)
+    proj_h = jnp.concatenate([eye, -hat(c_h)], axis=1)
+    r_head = proj_h.T @ jnp.diag(d_head) @ proj_h
+    r_head = r_head.at[3:, 3:].add(jnp.diag(n_head))
+    return r_tail + r_head, k, proj
+
+
+def rft_stroke_resistance(robot, fluid, shapes, shape_rates, head_model="exact",
+                          coefficients=None):
+    """The (S, 6, 6) resistances about the junction on [V; Omega] (N s/m, N s, N m s blocks)
+    and the (S, 6) loads of the stroke's own deformation (N, N m), body frame, at S tail
+    shapes (S, N, 3) m with their time derivatives (S, N, 3) m/s: resistive-force theory on
+    the tail (Eq 5; `coefficients` (C_t, C_n) Pa s, default `rft_coefficients`) beside the
+    head's resistance (`head_model`, Eqs 9-13 or exact)."""
+    dtype = shapes.dtype
+    c_t, c_n = rft_coefficients(robot, fluid) if coefficients is None else coefficients
+    (d_x, d_yz), (n_x, n_yz) = head_resistance(robot, fluid, head_model)
+    d_head = jnp.stack([d_x, d_yz, d_yz]).astype(dtype)
+    n_head = jnp.stack([n_x, n_yz, n_yz]).astype(dtype)
+    a = robot.head_semi_axes[0]
+    c_h = jnp.stack([a, 0.0 * a, 0.0 * a]).astype(dtype)
+    resist, k, proj = jax.vmap(rigid_resistance, in_axes=(0, None, None, None, None, None))(
+        shapes, c_t, c_n, d_head, n_head, c_h)
+    # The stroke's own drag, as a load on [V; Omega]: -sum_k P_k^T K_k dp_k/dt.
+    return resist, -jnp.einsum("skia,skij,skj->sa", proj, k, shape_rates)

@@ -27,10 +27,11 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array
 
-from . import _elastic, _nonlocal
+from . import _elastic
 from ._banded import BandedElastic, small_spd_solve, spd_block_solve
 from ._hydro import head_resistance, rft_coefficients
-from ._rotation import dexp_inv_matrix, expm_so3, hat, right_jacobian
+from ._hydrodynamics import RFT, AbstractHydrodynamics
+from ._rotation import dexp_inv_matrix, expm_so3, hat, right_jacobian, rigid_modes
 
 E_X = np.array([1.0, 0.0, 0.0])
 
@@ -56,7 +57,10 @@ class Scaled(eqx.Module):
     period: Array  # tau, s
     profile: Array  # (K,) cosine coefficients of the relative bending stiffness (Robot)
     spin: Array  # 4 pi r^2 / L^2: rotational drag about the tangent per unit length (the rod)
-    head_modes: object = None  # _nonlocal.HeadModes: nonlocal hydrodynamics (the rod), else None
+    # The hydrodynamics model (`_hydrodynamics`), and what it made once per run (`prepare`:
+    # a nonlocal model's head modes; None for a local one).
+    hydro: AbstractHydrodynamics = eqx.field(static=True, default=RFT())
+    prepared: object = None
 
     @property
     def head_centre(self):
@@ -111,6 +115,7 @@ def scale(robot, fluid, field, timoshenko=False, head_model="exact", hydro=None)
         period=period,
         profile=robot.stiffness_profile,
         spin=4 * jnp.pi * (robot.tail_radius / length) ** 2,
+        hydro=RFT() if hydro is None else hydro,
     )
 
 
@@ -381,7 +386,7 @@ def constrain(mat, rhs, hold=False, omega=None):
 def nonlocal_resistance(s: Scaled, grid: Grid, phi):
     """The beam's (2n + 6) dissipation matrix on xi = [dphi/dt (component-major), V, Omega]
     under nonlocal hydrodynamics, and the (3, 2n + 6) map from xi to the fluid's force on the
-    tail (`_nonlocal.rod_resistance`).
+    tail (`AbstractHydrodynamics.resistance`).
 
     The tail is the polyline through the graph's nodes p_j = [-q_j, phi_j] (Eq 1), a constant
     force on each chord, the velocity collocated at the chords' midpoints: there it is the
@@ -398,11 +403,11 @@ def nonlocal_resistance(s: Scaled, grid: Grid, phi):
     lateral = np.zeros((n + 1, 3, 2, n))
     idx = np.arange(n)
     lateral[idx + 1, 1, 0, idx] = lateral[idx + 1, 2, 1, idx] = 1.0
-    rigid = _nonlocal.rigid_modes(p).reshape(n + 1, 3, 6)  # V + Omega x p_j
+    rigid = rigid_modes(p).reshape(n + 1, 3, 6)  # V + Omega x p_j
     node_map = jnp.concatenate([jnp.asarray(lateral.reshape(n + 1, 3, 2 * n), dtype), rigid],
                                axis=2)
     link_map = (0.5 * (node_map[:-1] + node_map[1:])).reshape(3 * n, 2 * n + 6)
-    return _nonlocal.rod_resistance(s.head_modes, p, link_map)
+    return s.hydro.resistance(s.prepared, p, link_map)
 
 
 def _nonlocal_system(s, grid, elastic2, beta, phi_ex, hist_c, rhs_l, loads):
@@ -515,7 +520,7 @@ def implicit_solve(s: Scaled, field, grid: Grid, elastic2, beta, t, rot_n, hist_
       the magnetic torque linearised in the rotation about the extrapolated orientation.
     `elastic2` is the (2n, 2n) block-diagonal elastic operator diag(E, E) (see
     `elastic_operator`), solved densely, or the same in `_banded.BandedElastic` form, solved
-    in O(n) (`_banded_solve`). With nonlocal hydrodynamics (`s.head_modes` set) the drag
+    in O(n) (`_banded_solve`). With nonlocal hydrodynamics (not `s.hydro.local`) the drag
     rows come from the dense dissipation of `nonlocal_resistance` instead of the node-local
     K_j (`_nonlocal_system`), and the system is solved densely.
 
@@ -547,7 +552,7 @@ def implicit_solve(s: Scaled, field, grid: Grid, elastic2, beta, t, rot_n, hist_
     # magnetic stiffness G in the Omega block (non-symmetric when the head is off the field).
     # Cholesky of the symmetric part and a rank-3 Woodbury update for G.
     g = jnp.zeros_like(g_full) if omega is not None else g_full  # no torque balance, no G
-    if s.head_modes is not None:  # nonlocal hydrodynamics: a dense dissipation, dense solve
+    if not s.hydro.local:  # nonlocal hydrodynamics: a dense dissipation, dense solve
         sym, rhs, r_xp, r_xx, on_tail = _nonlocal_system(s, grid, elastic2, beta, phi_ex,
                                                          hist_c, rhs_l, loads)
         rhs_r = rhs[2 * n:]
@@ -568,7 +573,7 @@ def implicit_solve(s: Scaled, field, grid: Grid, elastic2, beta, t, rot_n, hist_
     holder = r_xp @ z[:2 * n] + r_xx @ z[2 * n:] - rhs_r
     holder = holder.at[3:].add(g_full @ om)
     # The tail's drag force on the robot: -(deformation-rate drag + rigid-motion drag).
-    if s.head_modes is not None:
+    if not s.hydro.local:
         tail_force = on_tail @ jnp.concatenate([(z[:2 * n] - hist_c) / beta, z[2 * n:]])
     else:
         tail_force = -(r_xp[:3] @ (z[:2 * n] - hist_c) + r_tail[:3] @ z[2 * n:])

@@ -77,7 +77,7 @@ from scipy.interpolate import CubicSpline
 
 from ._hydro import head_resistance
 from ._hydrodynamics import AbstractHydrodynamics
-from ._rotation import hat
+from ._rotation import hat, rigid_modes
 
 _SQRT_E = float(np.sqrt(np.e))  # eps / r on the tail: Johnson's slender-body theory (above)
 _NEWTON_ITERATIONS = 12  # of the equal-area band positions, from a guess within 10 %
@@ -130,6 +130,15 @@ class Nonlocal(AbstractHydrodynamics):
     def prepare(self, robot, dtype):
         """The head's rigid flow modes (`head_modes`), once per run."""
         return head_modes(robot, dtype, self.head_points, self.tail_profile)
+
+    def resistance(self, prepared, nodes, link_map):
+        """The robot's dissipation with the head-tail interaction (`rod_resistance`)."""
+        return rod_resistance(prepared, nodes, link_map)
+
+    def stroke_resistance(self, robot, fluid, shapes, shape_rates, head_model="exact"):
+        # The head's resistance is the surface solve's (or the exact one without the
+        # interaction): `head_model` does not enter.
+        return nonlocal_resistance(robot, fluid, shapes, shape_rates, self)
 
     def __check_init__(self):
         if self.tail_profile not in TAIL_PROFILES:
@@ -194,12 +203,6 @@ def surface_mobility(points, normals, point_area):
     tangential = jnp.eye(3, dtype=points.dtype) - normals[:, :, None] * normals[:, None, :]
     idx = 3 * jnp.arange(points.shape[0])[:, None] + jnp.arange(3)[None, :]
     return m.at[idx[:, :, None], idx[:, None, :]].add(eps / (4.0 * point_area) * tangential)
-
-
-def rigid_modes(points):
-    """(3n, 6) velocities of the points per unit [V; Omega] about the origin: [I, -[x]x]."""
-    eye = jnp.broadcast_to(jnp.eye(3, dtype=points.dtype), (points.shape[0], 3, 3))
-    return jnp.concatenate([eye, -jax.vmap(hat)(points)], axis=2).reshape(-1, 6)
 
 
 @functools.lru_cache(maxsize=32)

@@ -47,7 +47,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import _nonlocal
 from ._model import (
     E_X,
     constrain,
@@ -235,7 +234,7 @@ def nonlocal_resistance(s, psi):
     jac = tangent_jacobian(psi)
     p = nodes(psi)
     mid = p[:-1] + 0.5 * t / m
-    full, on_tail = _nonlocal.rod_resistance(s.head_modes, p, midpoint_map(psi, mid, jac))
+    full, on_tail = s.hydro.resistance(s.prepared, p, midpoint_map(psi, mid, jac))
     rot_pp, rot_op, rot_oo = _rotation_terms(s, t, jac)
     full = full.at[:2 * m, :2 * m].add(rot_pp).at[2 * m + 3:, :2 * m].add(rot_op)
     full = full.at[:2 * m, 2 * m + 3:].add(rot_op.T).at[2 * m + 3:, 2 * m + 3:].add(rot_oo)
@@ -259,7 +258,7 @@ def _loads(s, field, grid, psi, rot, x, t):
     and the field in the body frame."""
     m = psi.shape[0]
     dtype = psi.dtype
-    if s.head_modes is None:
+    if s.hydro.local:
         r_tail, mid, jac = resistance(s, psi)
         full = r_tail.at[2 * m:, 2 * m:].add(head_resistance_matrix(s))
         on_tail = -r_tail[2 * m:2 * m + 3]

@@ -1,5 +1,6 @@
 """SO(3) helpers: the orientation stays a rotation matrix (SPEC 1.7)."""
 
+import jax
 import jax.numpy as jnp
 
 
@@ -75,3 +76,9 @@ def rotation_from_x(h):
     r = jnp.eye(3, dtype=h.dtype) + k + (k @ k) * jnp.where(s2 < 1e-24, 0.0, (1 - c) / s2s)
     flip = jnp.diag(jnp.array([-1.0, -1.0, 1.0], dtype=h.dtype))
     return jnp.where(opposite, flip, r)
+
+
+def rigid_modes(points):
+    """(3n, 6) velocities of the points per unit [V; Omega] about the origin: [I, -[x]x]."""
+    eye = jnp.broadcast_to(jnp.eye(3, dtype=points.dtype), (points.shape[0], 3, 3))
+    return jnp.concatenate([eye, -jax.vmap(hat)(points)], axis=2).reshape(-1, 6)

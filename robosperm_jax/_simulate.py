@@ -84,7 +84,7 @@ def tail_setup(robot, fluid, field, config, dtype, hold=False, drive_angle=None)
     s = scale(robot, fluid, field, timoshenko=config.timoshenko, head_model=config.head_model,
               hydro=config.hydro)
     # What the hydrodynamics makes once per run (a nonlocal model's head modes; None for RFT).
-    s = dataclasses.replace(s, head_modes=config.hydro.prepare(robot, dtype))
+    s = dataclasses.replace(s, prepared=config.hydro.prepare(robot, dtype))
     grid = Grid.make(config.n_nodes, dtype)
     tail = config.tail
     # A prescribed angle in the integrator's time unit (periods).

@@ -27,11 +27,10 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from ._hydro import head_resistance, rft_coefficients
-from ._nonlocal import Nonlocal, nonlocal_resistance
-from ._rotation import expm_so3, hat
+from ._hydro import tail_geometry
+from ._params import as_hydrodynamics
+from ._rotation import expm_so3
 
-HYDRODYNAMICS = ("rft", "nonlocal")
 _STENCIL = 7  # points of the time-difference stencils: sixth order
 
 
@@ -84,34 +83,6 @@ def time_derivative_matrix(n_samples):
     return d
 
 
-def _tail_geometry(shape):
-    """Unit tangents (N, 3) and arc-length weights (N,) of node positions (N, 3): second-order
-    differences in the node index (one-sided at the ends), trapezoid in the index."""
-    n = shape.shape[0]
-    inner = 0.5 * (shape[2:] - shape[:-2])
-    first = -1.5 * shape[0] + 2.0 * shape[1] - 0.5 * shape[2]
-    last = 1.5 * shape[-1] - 2.0 * shape[-2] + 0.5 * shape[-3]
-    dp = jnp.concatenate([first[None], inner, last[None]], axis=0)
-    stretch = jnp.linalg.norm(dp, axis=1)
-    trapezoid = jnp.ones(n, shape.dtype).at[0].set(0.5).at[-1].set(0.5)
-    return dp / stretch[:, None], trapezoid * stretch
-
-
-def _resistance(shape, c_t, c_n, d_head, n_head, c_h):
-    """(6, 6) resistance of the rigid robot about the junction on [V; Omega], body frame, and
-    the (N, 3, 3) tail tensors times arc length, for the stroke's own velocity."""
-    tangent, dl = _tail_geometry(shape)
-    eye = jnp.eye(3, dtype=shape.dtype)
-    k = dl[:, None, None] * (c_n * eye + (c_t - c_n) * tangent[:, :, None] * tangent[:, None, :])
-    # Rigid velocity at a point p: V + Omega x p = [I, -[p]x] [V; Omega].
-    proj = jnp.concatenate([jnp.broadcast_to(eye, k.shape), -jax.vmap(hat)(shape)], axis=2)
-    r_tail = jnp.einsum("kia,kij,kjb->ab", proj, k, proj)
-    proj_h = jnp.concatenate([eye, -hat(c_h)], axis=1)
-    r_head = proj_h.T @ jnp.diag(d_head) @ proj_h
-    r_head = r_head.at[3:, 3:].add(jnp.diag(n_head))
-    return r_tail + r_head, k, proj
-
-
 def _magnus_step(omega_0, omega_1, omega_2, omega_3, dt):
     """exp of the fourth-order Magnus exponent of dR/dt = R [Omega]x over one sample interval,
     Omega at the Gauss points from the cubic through four samples around the interval."""
@@ -161,19 +132,16 @@ def stroke_speed(robot, fluid, times: Float[Array, " S"], tail_shapes: Float[Arr
       With it the head's rotation is prescribed; without it the motion is torque-free too.
     - `hydrodynamics`: `"rft"`, the tail's resistive-force theory (Eq 5) beside the head's
       resistance; `"nonlocal"`, regularized Stokeslets on the head's surface and along the
-      tail with the head-tail interaction (`Nonlocal()`'s default resolution); or a
-      `Nonlocal` with its own resolution.
-    - `head_model`: `"exact"` or `"paper"` (`head_resistance`), for `"rft"` only.
+      tail with the head-tail interaction (`Nonlocal()`'s default resolution); or any
+      `AbstractHydrodynamics` (a `Nonlocal` with its own resolution, an `RFT` subclass),
+      whose `stroke_resistance` is used.
+    - `head_model`: `"exact"` or `"paper"` (`head_resistance`), for local models only.
     - `gravity`: include the buoyant weights of head and tail (needs `orientation`, which
       says where down is; lab z is up). Default True.
 
     **Returns:** a `StrokeResult`; `mean_speed` in m/s.
     """
-    if isinstance(hydrodynamics, str) and hydrodynamics == "nonlocal":
-        hydrodynamics = Nonlocal()
-    if not isinstance(hydrodynamics, Nonlocal) and hydrodynamics not in HYDRODYNAMICS:
-        raise ValueError(f"stroke_speed hydrodynamics must be one of {HYDRODYNAMICS}, got "
-                         f"{hydrodynamics!r}")
+    hydrodynamics = as_hydrodynamics(hydrodynamics)
     times = jnp.asarray(times)
     shapes = jnp.asarray(tail_shapes, times.dtype)
     if shapes.ndim != 3 or shapes.shape[-1] != 3 or shapes.shape[0] != times.shape[0]:
@@ -196,20 +164,10 @@ def _stroke_speed(robot, fluid, times, shapes, orientation, hydrodynamics, head_
     dt = period / (n_samples - 1)
     deriv = jnp.asarray(time_derivative_matrix(n_samples), times.dtype) / dt
     shape_rate = jnp.einsum("st,tnk->snk", deriv, shapes)
-    c_t, c_n = rft_coefficients(robot, fluid)
-    (d_x, d_yz), (n_x, n_yz) = head_resistance(robot, fluid, head_model)
-    d_head = jnp.stack([d_x, d_yz, d_yz]).astype(times.dtype)
-    n_head = jnp.stack([n_x, n_yz, n_yz]).astype(times.dtype)
     a = robot.head_semi_axes[0]
     c_h = jnp.stack([a, 0.0 * a, 0.0 * a]).astype(times.dtype)
-    if isinstance(hydrodynamics, Nonlocal):
-        resist, stroke_load = nonlocal_resistance(robot, fluid, shapes, shape_rate,
-                                                  hydrodynamics)
-    else:
-        resist, k, proj = jax.vmap(_resistance, in_axes=(0, None, None, None, None, None))(
-            shapes, c_t, c_n, d_head, n_head, c_h)
-        # The stroke's own drag, as a load on [V; Omega]: -sum_k P_k^T K_k dp_k/dt.
-        stroke_load = -jnp.einsum("skia,skij,skj->sa", proj, k, shape_rate)
+    resist, stroke_load = hydrodynamics.stroke_resistance(robot, fluid, shapes, shape_rate,
+                                                          head_model)
 
     if orientation is None:
         xi = jnp.linalg.solve(resist, stroke_load[..., None])[..., 0]  # force- and torque-free
@@ -226,7 +184,7 @@ def _stroke_speed(robot, fluid, times, shapes, orientation, hydrodynamics, head_
             down = jnp.einsum("sji,j->si", rot, jnp.array([0.0, 0.0, -1.0], times.dtype))
             g = fluid.gravity
             head_w = (robot.head_density - fluid.density) * robot.head_volume * g
-            _, dl = jax.vmap(_tail_geometry)(shapes)
+            _, dl = jax.vmap(tail_geometry)(shapes)
             tail_w = (robot.tail_density - fluid.density) * robot.cross_section_area * g
             load = load + (head_w + tail_w * jnp.sum(dl, axis=1))[:, None] * down
         v = jnp.linalg.solve(resist[:, :3, :3], load[..., None])[..., 0]

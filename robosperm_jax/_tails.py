@@ -77,7 +77,7 @@ class Beam(AbstractTail):
     def solver(self, s, field, grid, operator, inertia, banded):
         if banded is None:
             # O(n) at high resolution; the nonlocal drag couples every node (dense).
-            banded = grid.q.shape[0] >= BANDED_FROM and not inertia and s.head_modes is None
+            banded = grid.q.shape[0] >= BANDED_FROM and not inertia and s.hydro.local
         if banded:
             elastic2 = BandedElastic.from_dense(operator)
         else:

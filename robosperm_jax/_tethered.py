@@ -18,6 +18,7 @@ the junction (lab frame), which the holder balances.
 
 import dataclasses
 import functools
+from typing import ClassVar
 
 import equinox as eqx
 import jax
@@ -58,6 +59,8 @@ class PrescribedAngle(eqx.Module):
 
     frequency: Array = eqx.field(default=1.0, converter=_arr)
     amplitude: Array = eqx.field(default=0.1, converter=_arr)
+
+    repeats: ClassVar[bool] = True  # its motion repeats every period (`AbstractField.repeats`)
 
     def __check_init__(self):
         check_range("PrescribedAngle", "frequency", self.frequency, "Hz", 0.0)

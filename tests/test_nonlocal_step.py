@@ -81,7 +81,7 @@ def test_the_dissipation_is_positive_and_the_head_reduction_sound():
         # The force on the tail of a rigid translation opposes it.
         assert float(on_tail[0, -6]) < 0
     # The head's rigid modes: their resistance is the surface solve's, SPD.
-    assert np.linalg.eigvalsh(np.asarray(s.head_modes.resistance)).min() > 0
+    assert np.linalg.eigvalsh(np.asarray(s.prepared.resistance)).min() > 0
 
 
 def stroke_model(shape, rates):
