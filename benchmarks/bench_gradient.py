@@ -23,11 +23,11 @@ import jax.numpy as jnp  # noqa: E402
 from bench_orbit import FIELDS, POINTS, best_times  # noqa: E402
 
 import robosperm_jax as rsj  # noqa: E402
-from robosperm_jax import _periodic  # noqa: E402
 from robosperm_jax._integrate import initial_state  # noqa: E402
-from robosperm_jax._relaxation import orbit_warmup  # noqa: E402
 from robosperm_jax._simulate import tail_setup  # noqa: E402
-from robosperm_jax._steady import warm_up  # noqa: E402
+from robosperm_jax._steady import periodic as _periodic  # noqa: E402
+from robosperm_jax._steady.orbit import warm_up  # noqa: E402
+from robosperm_jax._steady.relaxation import orbit_warmup  # noqa: E402
 
 
 def speed(params, fluid, config):

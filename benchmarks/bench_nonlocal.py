@@ -33,8 +33,8 @@ import numpy as np  # noqa: E402
 from bench_gradient import best_times, planned_bytes  # noqa: E402
 
 import robosperm_jax as rsj  # noqa: E402
-from robosperm_jax import _nonlocal  # noqa: E402
-from robosperm_jax._relaxation import orbit_warmup  # noqa: E402
+from robosperm_jax._hydrodynamics import stokeslets as _nonlocal  # noqa: E402
+from robosperm_jax._steady.relaxation import orbit_warmup  # noqa: E402
 
 MODELS = {  # name: (SimConfig keywords, the name of the same tail under RFT)
     "rod, RFT": (dict(tail_model="rod", hydrodynamics="rft"), "rod, RFT"),

@@ -45,7 +45,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 import robosperm_jax as rsj  # noqa: E402
-from robosperm_jax._batch import transient_for  # noqa: E402
+from robosperm_jax._steady.relaxation import transient_for  # noqa: E402
 
 POINTS = [(1.0, 1.0), (5.0, 4.0), (10.0, 8.0)]  # (Pa s, Hz)
 FIELDS = {"planar": rsj.PlanarField, "helical": rsj.HelicalField}

@@ -7,13 +7,13 @@ Measured in one run, per time step, at the default resolution (float64, 24 nodes
 - `floor, dense`: a `lax.scan` whose body is only the dense path's matrix work: the Cholesky
   factorisation of a 52 x 52 SPD matrix (perturbed by the carry, so XLA cannot hoist it), the
   triangular solves for the step's 4 right-hand sides and the 3 x 3 Woodbury correction;
-- `floor, block`: the same for the block path (the default from `_banded.BANDED_FROM` nodes):
+- `floor, block`: the same for the block path (the default from `_tails.banded.BANDED_FROM` nodes):
   the block tridiagonal solve of 12 4x4 blocks for 7 columns, the 6 x 6 Schur solve, 3 x 3;
 - `assembly`: the real step (drag tensors, geometry, loads) with its solves replaced by a
   diagonal scaling (what the step costs without its linear algebra).
 Prints each, and simulation / the default path's floor (the issue's target: at most 5).
 Then one step solved densely (the dense Cholesky, forced) and by the O(n) block tridiagonal
-solve that `make_step` uses from `_banded.BANDED_FROM` nodes, at 24, 48, 96 and 250 nodes
+solve that `make_step` uses from `_tails.banded.BANDED_FROM` nodes, at 24, 48, 96 and 250 nodes
 (the paper's resolution, dt = 5e-5 s at 1 Hz, with the implied wall time of its preset,
 7 + 5 cycles of 20 000 steps) and at 24 nodes vmapped over 512 robots, with their ratios.
 Run: `.venv/bin/python benchmarks/bench_profile.py`.
@@ -28,7 +28,9 @@ jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp  # noqa: E402
 
 import robosperm_jax as rsj  # noqa: E402
-from robosperm_jax import _banded, _integrate, _model  # noqa: E402
+from robosperm_jax import _integrate, _model  # noqa: E402
+from robosperm_jax._tails import banded as _banded  # noqa: E402
+from robosperm_jax._tails import beam as _beam  # noqa: E402
 
 REPEATS = 5
 
@@ -95,7 +97,7 @@ def main():
     # The real step with its solves swapped for a diagonal scaling: assembly alone.
     s = _model.scale(robot, fluid, field)
     grid = _model.Grid.make(cfg.n_nodes, jnp.float64)
-    elastic = _model.elastic_operator(s, grid)
+    elastic = _beam.elastic_operator(s, grid)
     original = _model.spd_solve, _model.spd_block_solve, _model.small_spd_solve
     _model.spd_solve = _model.small_spd_solve = lambda m, b: b / jnp.diag(m)[:, None]
     _model.spd_block_solve = lambda d, s, r: r / d[..., :1, :1]
@@ -127,13 +129,13 @@ def paper_resolution(robot, fluid, field, sizes=(24, 48, 96, 250), steps=400, ba
     """One step solved densely (the dense Cholesky, forced) and by the block tridiagonal solve
     (forced), per step, at each of `sizes` nodes; at the first size also vmapped over
     `batch` robots (100 steps)."""
-    print("per step, dense Cholesky vs block tridiagonal (`_banded`), same run:")
+    print("per step, dense Cholesky vs block tridiagonal (`_tails.banded`), same run:")
     print("| nodes | unknowns | dense (us) | banded (us) | dense / banded |")
     print("|---|---|---|---|---|")
     for n_nodes in sizes:
         s = _model.scale(robot, fluid, field)
         grid = _model.Grid.make(n_nodes, jnp.float64)
-        elastic = _model.elastic_operator(s, grid)
+        elastic = _beam.elastic_operator(s, grid)
         state = _integrate.initial_state(field, n_nodes - 1, jnp.float64)
         dt = 1.0 / 20000 if n_nodes == 250 else 1.0 / 256
         per_step, per_batch = {}, {}

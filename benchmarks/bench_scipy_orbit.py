@@ -4,7 +4,7 @@ write instead, SciPy's stiff integrators through the transient, at equal accurac
 The point: the paper's robot, planar field, 5 Pa s, 4 Hz (a slow alignment: the transient
 from rest needs ~130 periods), the small-deflection beam at the default 24 nodes. Every tool
 integrates the same semi-discrete equations (the library's RFT / beam balance of one instant,
-`_model.solve_velocities`, Eqs 3-13), so each is compared with one reference: the engine at
+`_beam.solve_velocities`, Eqs 3-13), so each is compared with one reference: the engine at
 the same nodes and 2048 steps per period (its time error is printed against 1024).
 
 - ours: `rsj.mean_speed(robot, fluid, field, SimConfig(accuracy=None))`: the default engine
@@ -37,6 +37,7 @@ from scipy.integrate import solve_ivp  # noqa: E402
 import robosperm_jax as rsj  # noqa: E402
 from robosperm_jax import _model  # noqa: E402
 from robosperm_jax._integrate import initial_state  # noqa: E402
+from robosperm_jax._tails import beam as _beam  # noqa: E402
 
 ROBOT = rsj.Robot()
 FLUID = rsj.Fluid(viscosity=5.0)
@@ -64,7 +65,7 @@ def scipy_problem():
     and the head centre of a state."""
     s = _model.scale(ROBOT, FLUID, FIELD)
     grid = _model.Grid.make(NODES, jnp.float64)
-    elastic = _model.elastic_operator(s, grid)
+    elastic = _beam.elastic_operator(s, grid)
     n = NODES - 1
 
     def unpack(y):
@@ -73,7 +74,7 @@ def scipy_problem():
     def rhs(t, y):
         phi, x, q = unpack(y)
         rot = quat_to_rot(q)
-        vel = _model.solve_velocities(s, FIELD, grid, elastic, phi, rot, x, t)
+        vel = _beam.solve_velocities(s, FIELD, grid, elastic, phi, rot, x, t)
         om = vel.angular_velocity
         # dq/dt = q (0, Omega) / 2 for the body-frame angular velocity.
         w, v = q[0], q[1:]

@@ -4,16 +4,18 @@ Model: Khalil et al., "Controllable switching between planar and helical flagell
 of a soft robotic sperm", PLoS ONE (2018). The project's SPEC lists the readings used.
 """
 
-from ._calibrate import MODULUS_PRIOR as MODULUS_PRIOR
-from ._calibrate import CalibrationResult as CalibrationResult
-from ._calibrate import SpeedMeasurement as SpeedMeasurement
-from ._calibrate import calibrate as calibrate
-from ._design import DESIGN_BOUNDS as DESIGN_BOUNDS
-from ._design import OBJECTIVES as OBJECTIVES
-from ._design import DesignResult as DesignResult
-from ._design import DesignStep as DesignStep
-from ._design import evaluate_designs as evaluate_designs
-from ._design import optimize_design as optimize_design
+from ._applications.calibrate import MODULUS_PRIOR as MODULUS_PRIOR
+from ._applications.calibrate import CalibrationResult as CalibrationResult
+from ._applications.calibrate import SpeedMeasurement as SpeedMeasurement
+from ._applications.calibrate import calibrate as calibrate
+from ._applications.design import DESIGN_BOUNDS as DESIGN_BOUNDS
+from ._applications.design import OBJECTIVES as OBJECTIVES
+from ._applications.design import DesignResult as DesignResult
+from ._applications.design import DesignStep as DesignStep
+from ._applications.design import evaluate_designs as evaluate_designs
+from ._applications.design import optimize_design as optimize_design
+from ._applications.sweep import DIAGNOSTICS as DIAGNOSTICS
+from ._applications.sweep import sweep as sweep
 from ._diagnostics import frenet_frame as frenet_frame
 from ._diagnostics import sperm_number as sperm_number
 from ._diagnostics import wave_fit as wave_fit
@@ -23,18 +25,17 @@ from ._fields import FourierPlanarField as FourierPlanarField
 from ._fields import HelicalField as HelicalField
 from ._fields import PlanarField as PlanarField
 from ._fields import SwitchingField as SwitchingField
-from ._hydro import head_resistance as head_resistance
-from ._hydro import rft_coefficients as rft_coefficients
 from ._hydrodynamics import RFT as RFT
 from ._hydrodynamics import AbstractHydrodynamics as AbstractHydrodynamics
-from ._nonlocal import Nonlocal as Nonlocal
+from ._hydrodynamics.resistance import head_resistance as head_resistance
+from ._hydrodynamics.resistance import rft_coefficients as rft_coefficients
+from ._hydrodynamics.stokeslets import Nonlocal as Nonlocal
 from ._params import COIL_MAX_FIELD as COIL_MAX_FIELD
 from ._params import DEFAULT_MAGNETIC_MOMENT as DEFAULT_MAGNETIC_MOMENT
 from ._params import MAGNETIC_MOMENT_BOUND as MAGNETIC_MOMENT_BOUND
 from ._params import Fluid as Fluid
 from ._params import Robot as Robot
 from ._params import SimConfig as SimConfig
-from ._relaxation import transient_cycles as transient_cycles
 from ._results import Result as Result
 from ._simulate import choose_resolution as choose_resolution
 from ._simulate import mean_speed as mean_speed
@@ -44,10 +45,9 @@ from ._status import Status as Status
 from ._steady import AbstractSteadyState as AbstractSteadyState
 from ._steady import PeriodicOrbit as PeriodicOrbit
 from ._steady import Transient as Transient
+from ._steady.relaxation import transient_cycles as transient_cycles
 from ._stroke import StrokeResult as StrokeResult
 from ._stroke import stroke_speed as stroke_speed
-from ._sweep import DIAGNOSTICS as DIAGNOSTICS
-from ._sweep import sweep as sweep
 from ._tails import AbstractTail as AbstractTail
 from ._tails import Beam as Beam
 from ._tails import Rod as Rod

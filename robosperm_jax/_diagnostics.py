@@ -2,7 +2,7 @@
 
 import jax.numpy as jnp
 
-from ._hydro import rft_coefficients
+from ._hydrodynamics.resistance import rft_coefficients
 from ._validate import check_range
 
 

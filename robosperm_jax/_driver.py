@@ -165,7 +165,7 @@ def _differentiable_jvp(problem, static, config, throw, primals, tangents):
     resolution refined by the error control, a run the engine did not converge on settled),
     and the derivative is that of the plain run which returns the same numbers: at the
     accepted resolution, from the run's own periodic state (one period of the solve,
-    then the implicit gradient, `_periodic`). Under `jit` (traced primal values) nothing can
+    then the implicit gradient, `_steady.periodic`). Under `jit` (traced primal values) nothing can
     be chosen: the run is at `config`'s resolution and transient (which must be set), without
     error control, and differentiated as it stands."""
     (dynamic,), (tangent,) = primals, tangents

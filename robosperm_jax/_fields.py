@@ -25,7 +25,7 @@ from ._validate import check_range
 DEFAULT_FIELD_STRENGTH = 70e-3  # T
 
 
-def _arr(x):
+def to_array(x):
     return jnp.asarray(x)
 
 
@@ -93,11 +93,11 @@ class PlanarField(AbstractField):
     - `gradient`: constant dB_i/dx_j, T/m, shape (3, 3). Default zero.
     """
 
-    frequency: Array = eqx.field(default=1.0, converter=_arr)
-    strength: Array = eqx.field(default=DEFAULT_FIELD_STRENGTH, converter=_arr)
-    sweep: Array = eqx.field(default=jnp.pi / 4, converter=_arr)
-    heading: Array = eqx.field(default=0.0, converter=_arr)
-    gradient: Array = eqx.field(default_factory=_zero_gradient, converter=_arr)
+    frequency: Array = eqx.field(default=1.0, converter=to_array)
+    strength: Array = eqx.field(default=DEFAULT_FIELD_STRENGTH, converter=to_array)
+    sweep: Array = eqx.field(default=jnp.pi / 4, converter=to_array)
+    heading: Array = eqx.field(default=0.0, converter=to_array)
+    gradient: Array = eqx.field(default_factory=_zero_gradient, converter=to_array)
 
     def __check_init__(self):
         check_range("PlanarField", "frequency", self.frequency, "Hz", 0.0)
@@ -129,10 +129,10 @@ class HelicalField(AbstractField):
     - `gradient`: constant dB_i/dx_j, T/m, shape (3, 3). Default zero.
     """
 
-    frequency: Array = eqx.field(default=1.0, converter=_arr)
-    strength: Array = eqx.field(default=DEFAULT_FIELD_STRENGTH, converter=_arr)
-    cone_angle: Array = eqx.field(default=jnp.pi / 4, converter=_arr)
-    gradient: Array = eqx.field(default_factory=_zero_gradient, converter=_arr)
+    frequency: Array = eqx.field(default=1.0, converter=to_array)
+    strength: Array = eqx.field(default=DEFAULT_FIELD_STRENGTH, converter=to_array)
+    cone_angle: Array = eqx.field(default=jnp.pi / 4, converter=to_array)
+    gradient: Array = eqx.field(default_factory=_zero_gradient, converter=to_array)
 
     def __check_init__(self):
         check_range("HelicalField", "frequency", self.frequency, "Hz", 0.0)
@@ -171,12 +171,12 @@ class FourierPlanarField(AbstractField):
     - `gradient`: constant dB_i/dx_j, T/m, shape (3, 3). Default zero.
     """
 
-    frequency: Array = eqx.field(default=1.0, converter=_arr)
-    strength: Array = eqx.field(default=DEFAULT_FIELD_STRENGTH, converter=_arr)
-    cosine: Array = eqx.field(default_factory=lambda: jnp.array([jnp.pi / 4]), converter=_arr)
-    sine: Array = eqx.field(default_factory=lambda: jnp.zeros(0), converter=_arr)
-    heading: Array = eqx.field(default=0.0, converter=_arr)
-    gradient: Array = eqx.field(default_factory=_zero_gradient, converter=_arr)
+    frequency: Array = eqx.field(default=1.0, converter=to_array)
+    strength: Array = eqx.field(default=DEFAULT_FIELD_STRENGTH, converter=to_array)
+    cosine: Array = eqx.field(default_factory=lambda: jnp.array([jnp.pi / 4]), converter=to_array)
+    sine: Array = eqx.field(default_factory=lambda: jnp.zeros(0), converter=to_array)
+    heading: Array = eqx.field(default=0.0, converter=to_array)
+    gradient: Array = eqx.field(default_factory=_zero_gradient, converter=to_array)
 
     def __check_init__(self):
         check_range("FourierPlanarField", "frequency", self.frequency, "Hz", 0.0)
@@ -221,7 +221,7 @@ class SwitchingField(AbstractField):
 
     first: AbstractField
     second: AbstractField
-    switch_time: Array = eqx.field(converter=_arr)
+    switch_time: Array = eqx.field(converter=to_array)
 
     repeats: ClassVar[bool] = False  # and its periodic checks do not apply
 

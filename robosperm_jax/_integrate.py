@@ -11,7 +11,7 @@ near the negative real axis.
 
 Each step solves BDF of order p, written in increments (`BDF`):
 y_{n+1} = y_n + h1 (y_n - y_{n-1}) + h2 (y_{n-1} - y_{n-2}) + beta dt F(y_{n+1}), linearised
-once (`_model.implicit_solve`):
+once (`_tails.beam.implicit_solve`):
 - the geometry (tangents, |dp/dq|, node positions, orientation) is the extrapolation of the
   same order p to t_{n+1} (3 y_n - 3 y_{n-1} + y_{n-2} for BDF3): an O(dt^p) error, where
   lagging it would be O(dt);
@@ -33,9 +33,9 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array
 
-from ._banded import FACTOR_NAME
 from ._rotation import expm_so3, orthonormalize, rotation_from_x
 from ._tails import Beam
+from ._tails.banded import FACTOR_NAME
 
 BEAM = Beam()  # make_step's default tail model
 
@@ -121,7 +121,7 @@ def make_step(s, field, grid, elastic, dt, inertia=False, hold=False, angle=None
 
     `tail` (`_tails`) is the tail model whose implicit solve the step makes: the beam's
     deflections phi or the rod's link angles psi, advanced by the same BDF formulas;
-    `elastic` is its `operator`. `banded` picks the beam's O(n) step solve (`_banded`);
+    `elastic` is its `operator`. `banded` picks the beam's O(n) step solve (`_tails.banded`);
     None: from `BANDED_FROM` nodes unless `inertia` (whose elastic operator is dense) or
     nonlocal hydrodynamics (whose drag is).
     """
@@ -183,7 +183,7 @@ def deflection_monitor(state):
 
 
 # What a stored period keeps of each step for its linearisation (`scan_steps(remat=False)`):
-# the outputs of the matrix products and the beam's step factorisation (`_banded.FACTOR_NAME`:
+# the outputs of the matrix products and the beam's step factorisation (`_tails.banded.FACTOR_NAME`:
 # the block inverses of its cyclic reduction and of its 6 x 6 Schur complement), not the
 # elementwise intermediates, which the tangent and cotangent passes recompute. Measured with
 # the implicit gradient at the default resolution, both policies in one process, calls

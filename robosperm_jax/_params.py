@@ -7,9 +7,9 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array
 
-from ._hydro import HEAD_MODELS
 from ._hydrodynamics import RFT, AbstractHydrodynamics
-from ._nonlocal import Nonlocal
+from ._hydrodynamics.resistance import HEAD_MODELS
+from ._hydrodynamics.stokeslets import Nonlocal
 from ._steady import AbstractSteadyState, PeriodicOrbit
 from ._tails import AbstractTail, as_tail
 from ._validate import check_int, check_range
@@ -161,7 +161,7 @@ class SimConfig(eqx.Module):
     - `time_order`: order of the BDF time integration, 2 or 3 (`_integrate`). Default 3: at 128
       steps per cycle it is as accurate as BDF2 at ~300 (`experiments/convergence.py`).
     - `steady_state`: how the periodic swimming state is reached: `PeriodicOrbit()` (the
-      default) solves for it as the fixed point of the period map (`_periodic`: Anderson
+      default) solves for it as the fixed point of the period map (`_steady.periodic`: Anderson
       acceleration, implicit gradients); `Transient()` integrates from rest for `n_transient`
       periods, the reference (and what a `SwitchingField` or a field gradient, whose motion
       does not repeat, always uses).
@@ -175,7 +175,7 @@ class SimConfig(eqx.Module):
     - `timoshenko`: include the Timoshenko-Rayleigh terms of Eq 3, bool. Default False.
     - `tail_model`: the tail model (`_tails.AbstractTail`), or its name: `"small_deflection"`
       (`Beam`), the paper's graph p = [-q, phi_y, phi_z] (Eqs 1-3), or `"rod"` (`Rod`), the
-      inextensible, geometrically exact Kirchhoff rod (`_rod`; valid at any deflection; see
+      inextensible, geometrically exact Kirchhoff rod (`_tails.rod`; valid at any deflection; see
       the README for which to use when). `SimConfig.tail` is the model. Default
       "small_deflection".
     - `solver`: the beam's step solve: `"dense"` (a Cholesky of the whole (2n + 6) system),
@@ -190,7 +190,8 @@ class SimConfig(eqx.Module):
       `SimConfig.hydro` is the model), or its name: `"rft"` (`RFT`), the paper's
       resistive-force theory on the tail (Eqs 4-5)
       beside the head's resistance (`head_model`); `"nonlocal"`, the Stokes flow of the whole
-      robot with the head-tail interaction both ways (`_nonlocal`: exact regularized-Stokeslet
+      robot with the head-tail interaction both ways (`_hydrodynamics.stokeslets`: exact
+      regularized-Stokeslet
       segments on the tail's links, the rod's or the chords between the beam's nodes, the
       head's surface flow in its rigid modes at `Nonlocal().head_points` points), or a
       `Nonlocal` that sets the head's points and the tail's blob (its `tail_points` are not

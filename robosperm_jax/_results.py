@@ -49,7 +49,7 @@ class Result(eqx.Module):
     #   the head lags it (beyond 90 degrees the field's torque no longer pulls it forward)
     cycle_spread: Array  # max |cycle speed - mean| / max(|U|, 1e-3 L f), -
     orbit_residual: Array  # max |Phi(z) - z| of the periodic state (scaled units; NaN for a
-    #   transient run), `_periodic`
+    #   transient run), `_steady.periodic`
     orbit_error: Array  # bound on the periodic state's distance from the orbit, scaled units
     #   as orbit_residual: max(|Phi(z) - z|_2, tol) |(I - dPhi/dz)^-1| (NaN unless
     #   `PeriodicOrbit(error_check=True)`; above `PeriodicOrbit.max_error`: inaccurate)

@@ -10,18 +10,10 @@ import numpy as np
 
 from . import _accuracy
 from ._diagnostics import wave_fit
-from ._driver import (
-    AbstractProblem,
-    concrete_status,
-    control,
-    entry,
-    raise_or_flag,
-    usable,
-)
+from ._driver import AbstractProblem, concrete_status, control, entry, raise_or_flag, usable
 from ._integrate import initial_state, make_step
 from ._model import Grid, scale
 from ._params import SimConfig
-from ._relaxation import transient_cycles
 from ._results import Outcome, Result, across_heading, lab_points
 from ._status import (
     ASYNC_BLOCKS,
@@ -34,6 +26,7 @@ from ._status import (
     first_failure,
 )
 from ._steady import Transient
+from ._steady.relaxation import transient_cycles
 
 
 def _resolve_transient(robot, fluid, field, config):
@@ -57,7 +50,7 @@ _TRACED_CHECKS = (
 )
 
 
-def _guarded(robot, fluid, field):
+def guarded(robot, fluid, field):
     """`robot`, `fluid`, `field` with equinox runtime checks on their main fields: a traced
     NaN, infinite or non-positive value stops the computation with an error naming the field."""
     mods = {"Robot": robot, "Fluid": fluid, "field": field}
@@ -128,7 +121,7 @@ def plain_run(robot, fluid, field, config, n_transient, full=True, start=None, c
     passed as an array (the transient of a `Transient` run is a scan length, static).
     Concrete parameters are checked here, so that the program carries no runtime check (nor
     its host callback, which would keep it out of JAX's persistent compilation cache); traced
-    ones inside it (`_guarded`), unless the caller has `checked` their values on the host
+    ones inside it (`guarded`), unless the caller has `checked` their values on the host
     (`check_concrete`: a sweep checks each point's before batching them)."""
     concrete = _accuracy.concrete((robot, fluid, field))
     if concrete:
@@ -150,7 +143,7 @@ def plain_run(robot, fluid, field, config, n_transient, full=True, start=None, c
 
 
 def check_concrete(robot, fluid, field):
-    """`_guarded`'s checks on concrete values: a ValueError naming the field."""
+    """`guarded`'s checks on concrete values: a ValueError naming the field."""
     mods = {"Robot": robot, "Fluid": fluid, "field": field}
     for owner, name, unit, lo in _TRACED_CHECKS:
         v = getattr(mods[owner], name, None)
@@ -173,7 +166,7 @@ def _run_program(robot, fluid, field, config, n_transient, full=True, start=None
     recorded = -1 if warmup is not None else n_transient
     n_transient = warmup if warmup is not None else n_transient
     if guard:
-        robot, fluid, field = _guarded(robot, fluid, field)
+        robot, fluid, field = guarded(robot, fluid, field)
     dtype = jnp.result_type(robot.tail_length, fluid.viscosity, field.frequency, float)
     s, grid, step = tail_setup(robot, fluid, field, config, dtype)
     n = config.n_nodes - 1
@@ -200,7 +193,7 @@ def _run_program(robot, fluid, field, config, n_transient, full=True, start=None
     # Periods simulated before the averaged ones (warm-up and solve, or the transient).
     before = n_transient + (0 if orbit is None else orbit["iterations"])
     times = before * s.period + jnp.arange(n_save + 1) * s.period / k
-    checks = _status_checks(s, field, grid, config, saved, monitor, times, speed, cycle_speeds,
+    checks = status_checks(s, field, grid, config, saved, monitor, times, speed, cycle_speeds,
                             SPEED_FLOOR * s.length / s.period, orbit)
     status, failure_time = first_failure(checks["checks"], dtype)
     if not full:
@@ -238,7 +231,7 @@ def _run_program(robot, fluid, field, config, n_transient, full=True, start=None
     )
 
 
-def _status_checks(s, field, grid, config, saved, monitor, times, value, cycle_values, floor,
+def status_checks(s, field, grid, config, saved, monitor, times, value, cycle_values, floor,
                    orbit=None):
     """The failure checks of `_status` on a run: the per-block deflection monitor of the
     transient, and the states saved over the averaged cycles (`times`, s). Periodicity is
@@ -371,7 +364,7 @@ def settle_unconverged(robot, fluid, field, config, n_transient, status):
         return None
 
 
-def _error_control(robot, fluid, field, config, first, full):
+def error_control(robot, fluid, field, config, first, full):
     """`_accuracy.control` on a concrete free run `first` (a `Result` if `full`, else an
     `Outcome`): (the accepted run, its config, its `Estimate`, its status), or None where
     there is no control (no target, a transient or traced run, a run that is not ok)."""

@@ -9,8 +9,8 @@ on the whole robot balance its buoyant weight (Eq 7 without the magnetic terms):
 - the head (Eqs 9-13, or the exact spheroid, `head_resistance`): -D (V + Omega x c_h) at its
   centre c_h and the torque -N Omega;
 - or, with `hydrodynamics="nonlocal"` (or a `Nonlocal`), regularized Stokeslets on the head's
-  surface and along the tail, coupled both ways (`_nonlocal`), which give the same (6, 6)
-  resistance and stroke load in place of the two above.
+  surface and along the tail, coupled both ways (`_hydrodynamics.stokeslets`), which give the same
+  (6, 6) resistance and stroke load in place of the two above.
 With `orientation` the head's rotation is prescribed (whatever torque the field applies closes
 the torque balance) and the force balance gives V. Without it the motion is also torque-free,
 and the orientation is integrated from Omega (fourth-order Magnus); the lab frame is then the
@@ -18,7 +18,7 @@ first sample's body frame and gravity, whose direction it does not know, is left
 
 Time derivatives are sixth-order finite differences over the samples (one-sided at the ends),
 which need not repeat in the body frame (a helical stroke rolls about the head axis); tangents
-are second-order differences along the nodes, as in the simulator (`_model.geometry`).
+are second-order differences along the nodes, as in the simulator (`_tails.beam.geometry`).
 """
 
 import equinox as eqx
@@ -27,7 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from ._hydro import tail_geometry
+from ._hydrodynamics.resistance import tail_geometry
 from ._params import as_hydrodynamics
 from ._rotation import expm_so3
 

@@ -29,22 +29,22 @@ from jaxtyping import Array
 from . import _accuracy
 from ._diagnostics import wave_fit
 from ._driver import AbstractProblem, entry, raise_or_flag
-from ._fields import AbstractField, _arr
-from ._hydro import rft_coefficients
+from ._fields import AbstractField, to_array
+from ._hydrodynamics.resistance import rft_coefficients
 from ._integrate import initial_state
 from ._params import SimConfig
-from ._relaxation import MIN_WARMUP, transient_cycles
 from ._results import across_heading, lab_points
 from ._simulate import (
-    _guarded,
-    _status_checks,
     fallback_periods,
+    guarded,
     orbit_reports,
+    status_checks,
     steady_run,
     tail_setup,
 )
 from ._status import Status, first_failure
 from ._steady import Transient
+from ._steady.relaxation import MIN_WARMUP, transient_cycles
 from ._validate import check_range
 
 
@@ -57,8 +57,8 @@ class PrescribedAngle(eqx.Module):
     - `amplitude`: theta0, rad, in (0, pi/2). Default 0.1.
     """
 
-    frequency: Array = eqx.field(default=1.0, converter=_arr)
-    amplitude: Array = eqx.field(default=0.1, converter=_arr)
+    frequency: Array = eqx.field(default=1.0, converter=to_array)
+    amplitude: Array = eqx.field(default=0.1, converter=to_array)
 
     repeats: ClassVar[bool] = True  # its motion repeats every period (`AbstractField.repeats`)
 
@@ -160,7 +160,7 @@ def tethered_transient(robot, fluid, drive, decay=10.0, max_cycles=400):
 def _run_tethered(robot, fluid, drive, config, n_transient, start=None):
     prescribed = isinstance(drive, PrescribedAngle)
     field = _NoField(frequency=drive.frequency) if prescribed else drive
-    robot, fluid, field = _guarded(robot, fluid, field)
+    robot, fluid, field = guarded(robot, fluid, field)
     dtype = jnp.result_type(robot.tail_length, fluid.viscosity, field.frequency, float)
     s, grid, step = tail_setup(robot, fluid, field, config, dtype, hold=True,
                                drive_angle=drive.angle if prescribed else None)
@@ -185,7 +185,7 @@ def _run_tethered(robot, fluid, drive, config, n_transient, start=None):
     net_t = jnp.einsum("sab,sb->sa", saved.rot, -saved.holder[:, 3:]) * torque_unit
     tail_f = jnp.einsum("sab,sb->sa", saved.rot, saved.tail_force) * force_unit
     if orbit is not None:
-        # The solved start state carries no loads of its own (`_periodic.unpack` keeps the
+        # The solved start state carries no loads of its own (`_steady.periodic.unpack` keeps the
         # warm-up's): the start of a periodic orbit is its end, in the lab frame.
         net_f, net_t, tail_f = (a.at[0].set(a[-1]) for a in (net_f, net_t, tail_f))
     thrust, tail_series = net_f @ heading, tail_f @ heading
@@ -203,7 +203,7 @@ def _run_tethered(robot, fluid, drive, config, n_transient, start=None):
     cycle = jax.vmap(mean)(thrust.reshape(-1)[jnp.arange(n_cycles)[:, None] * k
                                               + jnp.arange(k + 1)[None, :]])
     floor = 1e-3 * s.c_n * force_unit  # C_n L (1e-3 L f): the drag of a slow tail
-    checks = _status_checks(s, field, grid, config, saved, monitor, times, mean_thrust, cycle,
+    checks = status_checks(s, field, grid, config, saved, monitor, times, mean_thrust, cycle,
                             floor, orbit)
     status, failure_time = first_failure(checks["checks"], dtype)
     return TetheredResult(

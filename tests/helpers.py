@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import robosperm_jax as rsj
-from robosperm_jax._nonlocal import _tail_line
+from robosperm_jax._hydrodynamics.stokeslets import _tail_line
 from robosperm_jax._simulate import plain_run
 
 COARSE = rsj.SimConfig(n_nodes=16, steps_per_cycle=128, shapes_per_cycle=32, n_cycles=2,
@@ -55,7 +55,7 @@ class Mirrored(_Derived):
 
 def tail_point_rates(shape, rate, method):
     """The node rates (N, 3) m/s at the tail's force points of `robot_mobility` for `method`
-    (a `Nonlocal`): `stroke_speed`'s own map (`_nonlocal._tail_line`)."""
+    (a `Nonlocal`): `stroke_speed`'s own map (`_hydrodynamics.stokeslets._tail_line`)."""
     return np.asarray(_tail_line_compiled(jnp.asarray(shape)[None], jnp.asarray(rate)[None],
                                           0.0, method, 1.0)[1][0])
 

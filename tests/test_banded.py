@@ -1,4 +1,4 @@
-"""The O(n) block tridiagonal step solve (`_banded`) against the dense one it replaces."""
+"""The O(n) block tridiagonal step solve (`_tails.banded`) against the dense one it replaces."""
 
 import functools
 
@@ -9,8 +9,10 @@ import pytest
 from helpers import as_dtype, rounding_tolerance
 
 import robosperm_jax as rsj
-from robosperm_jax import _banded, _model
+from robosperm_jax import _model
 from robosperm_jax._rotation import rotation_from_x
+from robosperm_jax._tails import banded as _banded
+from robosperm_jax._tails import beam as _beam
 
 EPS = np.finfo(np.float64).eps
 
@@ -133,7 +135,7 @@ def test_block_tridiagonal_solve_is_accurate_for_the_stiff_beam():
     rhs = band.to_blocks(jax.random.normal(jax.random.PRNGKey(3), (249, 2, 1)))
     x = _banded.block_tridiagonal_solve((band.diag + band.drag_blocks(k_ll)) / beta,
                                         band.sub / beta, rhs)
-    node_major = (np.kron(np.asarray(_model.elastic_operator(s, grid)), np.eye(2))
+    node_major = (np.kron(np.asarray(_beam.elastic_operator(s, grid)), np.eye(2))
                   + np.asarray(jax.scipy.linalg.block_diag(*k_ll))) / beta
     assert np.linalg.cond(node_major) > 1e8  # the test is of a stiff system
     b = np.asarray(band.from_blocks(rhs)).reshape(-1)
@@ -148,7 +150,7 @@ def _step_inputs(n_nodes):
     robot, fluid, field = rsj.Robot(), rsj.Fluid(), rsj.HelicalField()
     s = _model.scale(robot, fluid, field)
     grid = _model.Grid.make(n_nodes, jnp.float64)
-    elastic = _model.elastic_operator(s, grid)
+    elastic = _beam.elastic_operator(s, grid)
     q = grid.q[1:, None]
     phi = 0.2 * jnp.concatenate([q**2 * jnp.sin(3 * q), q**2 * jnp.cos(2 * q)], axis=1)
     zero = jnp.zeros_like(elastic)
@@ -165,7 +167,7 @@ def _step_inputs_in(n_nodes, dtype):
     s, field, grid, dense, band, args = _step_inputs(n_nodes)
     if dtype == jnp.float64:
         return s, field, grid, dense, band, args
-    band = _banded.BandedElastic.from_dense(as_dtype(_model.elastic_operator(s, grid), dtype))
+    band = _banded.BandedElastic.from_dense(as_dtype(_beam.elastic_operator(s, grid), dtype))
     s, field, dense, args = (as_dtype(x, dtype) for x in (s, field, dense, args))
     return s, field, _model.Grid.make(n_nodes, dtype), dense, band, args
 
@@ -176,7 +178,7 @@ def _step_defects(n_nodes, constraint, dtype):
     kw = {"hold": constraint != "free"}
     if constraint == "hold+omega":
         kw["omega"] = jnp.array([0.0, 0.0, 0.7], dtype)
-    solve = jax.jit(lambda op, *a: _model.implicit_solve(s, field, grid, op, *a, **kw))
+    solve = jax.jit(lambda op, *a: _beam.implicit_solve(s, field, grid, op, *a, **kw))
     out_d, out_b = solve(dense, *args), solve(band, *args)
     assert all(d.dtype == dtype for d in out_d)
     return [float(jnp.max(jnp.abs(b - d))) / (float(jnp.max(jnp.abs(d))) or 1.0)
@@ -202,7 +204,7 @@ def _gradient_defect(dtype):
     s, field, grid, dense, band, args = _step_inputs_in(33, dtype)
 
     def loss(op, phi_ex):
-        phi, v, om, *_ = _model.implicit_solve(s, field, grid, op, *args[:-1], phi_ex)
+        phi, v, om, *_ = _beam.implicit_solve(s, field, grid, op, *args[:-1], phi_ex)
         return jnp.sum(phi**2) + jnp.sum(v) + jnp.sum(om)
 
     grad = jax.jit(jax.grad(loss, argnums=1))  # eager op-by-op dispatch would take a minute

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 import robosperm_jax as rsj
-from robosperm_jax import _calibrate
-from robosperm_jax._calibrate import model_speed
+from robosperm_jax._applications import calibrate as _calibrate
+from robosperm_jax._applications.calibrate import model_speed
 
 TINY = rsj.SimConfig(n_nodes=12, steps_per_cycle=64, shapes_per_cycle=16, n_cycles=1,
                      n_transient=3)
@@ -33,8 +33,8 @@ def synthetic(robot, planar, helical, rel_sigma=0.02, conditions=CONDITIONS, con
 
 @pytest.fixture(scope="module", autouse=True)
 def _release_fit_programs():
-    """The fits' compiled programs (`_calibrate` keeps them for later fits) are shared by this
-    module's tests only: dropped after them, as they were after each fit (each program holds
+    """The fits' compiled programs (`_applications.calibrate` keeps them for later fits) are shared
+    by this module's tests only: dropped after them, as they were after each fit (each program holds
     about a thousand memory mappings, see conftest.py)."""
     yield
     _calibrate._residual_and_status.clear_cache()
@@ -43,7 +43,7 @@ def _release_fit_programs():
 
 # The fit of the moment and the cone angle to speeds simulated at (0.7e-9 A m^2, 0.9 rad):
 # computed once per test process, checked by the recovery test and the reference of the
-# resume test (both run its compiled programs: `_calibrate` shares them between fits).
+# resume test (both run its compiled programs: `_applications.calibrate` shares them between fits).
 FIT_A = dict(config=TINY_TRANSIENT, free=("magnetic_moment", "cone_angle"))
 TRUTH_A = (0.7e-9, 0.9)
 

@@ -7,10 +7,14 @@ import numpy as np
 import pytest
 
 import robosperm_jax as rsj
-from robosperm_jax import _design
-from robosperm_jax._design import _value_and_grad, from_unconstrained, to_unconstrained
-from robosperm_jax._relaxation import bucket_transient
+from robosperm_jax._applications import design as _design
+from robosperm_jax._applications.design import (
+    _value_and_grad,
+    from_unconstrained,
+    to_unconstrained,
+)
 from robosperm_jax._simulate import plain_run
+from robosperm_jax._steady.relaxation import bucket_transient
 
 TINY = rsj.SimConfig(n_nodes=12, steps_per_cycle=64, shapes_per_cycle=16, n_cycles=1,
                      n_transient=2)
@@ -23,14 +27,14 @@ BATCH = rsj.SimConfig(n_nodes=12, steps_per_cycle=64, shapes_per_cycle=16, n_cyc
                       steady_state=rsj.Transient())
 # The soft-tail box of the tests of the optimiser's gradient and of iterates outside the
 # model: with the same box, resolution and objective they run one compiled program
-# (`_design._value_and_grad`, shared within a test process).
+# (`_applications.design._value_and_grad`, shared within a test process).
 SOFT_BOX = {"tail_length": (100e-6, 1000e-6)}
 
 
 @pytest.fixture(scope="module", autouse=True)
 def _release_design_programs():
-    """The design programs (`_design` keeps them for later runs) are shared by this module's
-    tests only: dropped after them, as they were after each run (each program holds about a
+    """The design programs (`_applications.design` keeps them for later runs) are shared by this
+    module's tests only: dropped after them, as they were after each run (each program holds about a
     thousand memory mappings, see conftest.py)."""
     yield
     _design._value_and_grad.clear_cache()

@@ -9,6 +9,7 @@ from helpers import speed
 
 import robosperm_jax as rsj
 from robosperm_jax import _integrate, _model, _rotation
+from robosperm_jax._tails import beam as _beam
 
 FLUID = rsj.Fluid(viscosity=1.0, gravity=0.0)
 
@@ -28,7 +29,7 @@ def test_scan_agrees_with_diffrax_kvaerno5(field):
     # integrated by an adaptive L-stable ESDIRK of order 5 with its own Newton solver.
     s = _model.scale(robot, FLUID, field)
     grid = _model.Grid.make(n_nodes, jnp.float64)
-    elastic = _model.elastic_operator(s, grid)
+    elastic = _beam.elastic_operator(s, grid)
     n = n_nodes - 1
     rot0 = _integrate.initial_state(field, n, jnp.float64).rot
 
@@ -36,7 +37,7 @@ def test_scan_agrees_with_diffrax_kvaerno5(field):
         x, q, phi = y[:3], y[3:7], y[7:].reshape(n, 2)
         q = q / jnp.linalg.norm(q)
         rot = _quat_to_rot(q)
-        vel = _model.solve_velocities(s, field, grid, elastic, phi, rot, x, t)
+        vel = _beam.solve_velocities(s, field, grid, elastic, phi, rot, x, t)
         om = vel.angular_velocity
         dq = 0.5 * _quat_mul(q, jnp.concatenate([jnp.zeros(1), om]))
         return jnp.concatenate([rot @ vel.velocity, dq, vel.phi_rate.reshape(-1)])

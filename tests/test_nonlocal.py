@@ -13,7 +13,7 @@ from helpers import tail_point_rates
 from stokeslet_reference import extrapolated_stroke_mean_velocity, stroke_mean_velocity
 
 import robosperm_jax as rsj
-from robosperm_jax._nonlocal import (
+from robosperm_jax._hydrodynamics.stokeslets import (
     Nonlocal,
     head_surface_resistance,
     nonlocal_resistance,

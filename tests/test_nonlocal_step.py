@@ -13,9 +13,11 @@ import pytest
 from helpers import tail_point_rates
 
 import robosperm_jax as rsj
-from robosperm_jax import _model, _nonlocal, _rod
+from robosperm_jax._hydrodynamics import stokeslets as _nonlocal
 from robosperm_jax._simulate import tail_setup
 from robosperm_jax._stroke import time_derivative_matrix
+from robosperm_jax._tails import beam as _beam
+from robosperm_jax._tails import rod as _rod
 
 ROBOT = rsj.Robot()
 FLUID = rsj.Fluid(viscosity=1.0)
@@ -129,7 +131,7 @@ def beam_setup(n_nodes, head_points=200):
     return s, grid
 
 
-beam_resistance = jax.jit(_model.nonlocal_resistance)
+beam_resistance = jax.jit(_beam.nonlocal_resistance)
 
 
 def test_the_beams_nonlocal_drag_is_the_surface_and_line_solves():
@@ -154,7 +156,7 @@ def test_the_beams_nonlocal_drag_is_the_surface_and_line_solves():
         assert np.linalg.eigvalsh(full).min() > 0  # the dissipation of every motion (cond 5e4)
         m = n - 1
         load = -full[2 * m:, :2 * m] @ rate.T.reshape(-1)
-        shape = _model.geometry(grid, phi).p * ROBOT.tail_length
+        shape = _beam.geometry(grid, phi).p * ROBOT.tail_length
         rates = np.zeros((n, 3))
         rates[1:, 1:] = rate * ROBOT.tail_length  # m/s at 1 Hz
         reference, ref_load = stroke_model(shape, rates)
@@ -305,7 +307,8 @@ def test_the_nonlocal_step_vmaps_and_runs_in_float32(tail_model):
 
 def test_the_head_in_its_rigid_modes_is_close_to_the_full_surface_solve():
     # The step's head reduction (the surface forces restricted to the lone head's six rigid-
-    # mode distributions T, `_nonlocal` module comment) against the full surface operator, on
+    # mode distributions T, `_hydrodynamics.stokeslets` module comment) against the full surface
+    # operator, on
     # the same points and the same Stokeslet tail: the swimming velocity of one instant of a
     # bent tail's stroke. Measured 0.09 % apart here (0.12 % with the uniform blob, which
     # also gave 0.3 % on the mean speeds of the paper's robot's simulated strokes, planar and

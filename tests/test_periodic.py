@@ -1,5 +1,5 @@
-"""The periodic-orbit engine (`_periodic`): its fixed point is the long transient's limit, the
-roll symmetry it quotients by is exact, its implicit gradients match finite differences, and
+"""The periodic-orbit engine (`_steady.periodic`): its fixed point is the long transient's limit,
+the roll symmetry it quotients by is exact, its implicit gradients match finite differences, and
 it batches, fails honestly and works in float32."""
 
 import functools
@@ -11,11 +11,11 @@ import pytest
 from helpers import as_dtype, rounding_tolerance
 
 import robosperm_jax as rsj
-from robosperm_jax import _periodic
 from robosperm_jax._integrate import initial_state, scan_steps
-from robosperm_jax._relaxation import orbit_warmup
 from robosperm_jax._simulate import _run_program, plain_run, tail_setup
-from robosperm_jax._steady import coarse_start, warm_up
+from robosperm_jax._steady import periodic as _periodic
+from robosperm_jax._steady.orbit import coarse_start, warm_up
+from robosperm_jax._steady.relaxation import orbit_warmup
 
 # Coarse, so that the long reference transients stay cheap; the engine is tight.
 TIGHT = rsj.PeriodicOrbit(tol=1e-11, max_iterations=120)
@@ -150,7 +150,7 @@ def test_anderson_solves_a_linear_map_with_slow_modes():
 
 def test_anderson_carries_the_components_its_least_squares_leaves_out():
     """With `fit` 0 on a part of the unknowns (as the engine leaves out the BDF increments,
-    `_periodic.fitted_components`), that part is combined with the same coefficients but not
+    `_steady.periodic.fitted_components`), that part is combined with the same coefficients but not
     fitted: it still converges to the fixed point, as the fitted part does."""
     rng = np.random.default_rng(1)
     n = 20

@@ -13,6 +13,7 @@ from helpers import COARSE, Mirrored, TimeShifted, as_dtype, rounding_tolerance,
 
 import robosperm_jax as rsj
 from robosperm_jax import _integrate, _model
+from robosperm_jax._tails import beam as _beam
 
 GRAVITY_OFF = rsj.Fluid(viscosity=1.0, gravity=0.0)
 EPS = np.finfo(np.float64).eps
@@ -34,14 +35,14 @@ def test_force_torque_and_lateral_balance_at_every_step():
     res = rsj.simulate(robot, fluid, field, cfg, throw=False)
     s = _model.scale(robot, fluid, field)
     grid = _model.Grid.make(16, jnp.float64)
-    elastic = _model.elastic_operator(s, grid)
+    elastic = _beam.elastic_operator(s, grid)
     phi = res.tail_shape[:, 1:, 1:] / s.length
     x = res.junction_position / s.length
     t = res.time / s.period
 
     def residual(phi_i, rot_i, x_i, t_i):
-        vel = _model.solve_velocities(s, field, grid, elastic, phi_i, rot_i, x_i, t_i)
-        return jnp.stack(_model.balance_residuals(s, field, grid, elastic, phi_i, rot_i, x_i,
+        vel = _beam.solve_velocities(s, field, grid, elastic, phi_i, rot_i, x_i, t_i)
+        return jnp.stack(_beam.balance_residuals(s, field, grid, elastic, phi_i, rot_i, x_i,
                                                   t_i, vel))
 
     r = jax.jit(jax.vmap(residual))(phi, res.orientation, x, t)
@@ -157,7 +158,7 @@ def test_implicit_step_satisfies_the_balance_at_the_new_state_to_second_order():
     robot, field = rsj.Robot(), rsj.HelicalField(frequency=1.0)
     s = _model.scale(robot, GRAVITY_OFF, field)
     grid = _model.Grid.make(16, jnp.float64)
-    elastic = _model.elastic_operator(s, grid)
+    elastic = _beam.elastic_operator(s, grid)
 
     @functools.partial(jax.jit, static_argnums=0)
     def velocity_error(steps):
@@ -165,7 +166,7 @@ def test_implicit_step_satisfies_the_balance_at_the_new_state_to_second_order():
         step = _integrate.make_step(s, field, grid, elastic, dt)
         state = _integrate.initial_state(field, 15, jnp.float64)
         state, _ = _integrate.scan_steps(step, state, 0, 3, steps // 2, save=False)  # 1.5 periods
-        exact = _model.solve_velocities(s, field, grid, elastic, state.phi, state.rot, state.x,
+        exact = _beam.solve_velocities(s, field, grid, elastic, state.phi, state.rot, state.x,
                                         3 * (steps // 2) * dt)
         xi = jnp.concatenate([state.velocity, state.angular_velocity])
         ref = jnp.concatenate([exact.velocity, exact.angular_velocity])

@@ -6,7 +6,8 @@ import pytest
 from helpers import as_dtype, rounding_tolerance, speed
 
 import robosperm_jax as rsj
-from robosperm_jax._model import Grid, bending_matrix, scale, stiffness_along
+from robosperm_jax._model import Grid, scale, stiffness_along
+from robosperm_jax._tails.beam import bending_matrix
 
 COEFFS = jnp.array([0.8, -0.4, 0.2])
 EPS = np.finfo(np.float64).eps

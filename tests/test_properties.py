@@ -25,6 +25,7 @@ from hypothesis import strategies as st  # noqa: E402
 import robosperm_jax as rsj  # noqa: E402
 from robosperm_jax import _model  # noqa: E402
 from robosperm_jax._status import RUNAWAY_DEFLECTION, SLOPE_LIMIT  # noqa: E402
+from robosperm_jax._tails import beam as _beam  # noqa: E402
 
 # The periodic-orbit engine (default) with a short budget: the properties are about the status
 # logic, which must hold whether or not a draw's orbit converges. Without the long-transient
@@ -70,14 +71,14 @@ def final_balance(robot, fluid, field, result):
     """Eq 7 residuals of the exact instantaneous balance at the run's last saved state."""
     s = _model.scale(robot, fluid, field)
     grid = _model.Grid.make(CFG.n_nodes, jnp.float64)
-    elastic = _model.elastic_operator(s, grid)
+    elastic = _beam.elastic_operator(s, grid)
     length = robot.tail_length
     phi = result.tail_shape[-1, 1:, 1:] / length
     rot = result.orientation[-1]
     x = result.junction_position[-1] / length
     t = result.time[-1] * field.frequency
-    vel = _model.solve_velocities(s, field, grid, elastic, phi, rot, x, t)
-    return jnp.stack(_model.balance_residuals(s, field, grid, elastic, phi, rot, x, t, vel))
+    vel = _beam.solve_velocities(s, field, grid, elastic, phi, rot, x, t)
+    return jnp.stack(_beam.balance_residuals(s, field, grid, elastic, phi, rot, x, t, vel))
 
 
 @given(POINTS)

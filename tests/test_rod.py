@@ -1,4 +1,4 @@
-"""The large-deflection tail: the Kirchhoff rod of `_rod` against the elastica, an
+"""The large-deflection tail: the Kirchhoff rod of `_tails.rod` against the elastica, an
 independent assembly of its balance, the small-deflection model's limit, and the symmetries."""
 
 import dataclasses
@@ -12,7 +12,8 @@ from helpers import COARSE, Mirrored, TimeShifted, as_dtype, rounding_tolerance,
 from scipy.integrate import quad
 
 import robosperm_jax as rsj
-from robosperm_jax import _model, _rod
+from robosperm_jax import _model
+from robosperm_jax._tails import rod as _rod
 
 GRAVITY_OFF = rsj.Fluid(viscosity=1.0, gravity=0.0)
 EPS = np.finfo(np.float64).eps

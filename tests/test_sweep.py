@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import robosperm_jax as rsj
-from robosperm_jax import _sweep
+from robosperm_jax._applications import sweep as _sweep
 from robosperm_jax._simulate import plain_run
 
 xr = pytest.importorskip("xarray")

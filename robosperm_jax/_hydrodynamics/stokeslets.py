@@ -75,9 +75,9 @@ import jax.numpy as jnp
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-from ._hydro import head_resistance
-from ._hydrodynamics import AbstractHydrodynamics
-from ._rotation import hat, rigid_modes
+from .._rotation import hat, rigid_modes
+from .base import AbstractHydrodynamics
+from .resistance import head_resistance
 
 _SQRT_E = float(np.sqrt(np.e))  # eps / r on the tail: Johnson's slender-body theory (above)
 _NEWTON_ITERATIONS = 12  # of the equal-area band positions, from a guess within 10 %
@@ -279,7 +279,7 @@ def nonlocal_resistance(robot, fluid, shapes, shape_rates, method: Nonlocal):
     """The (S, 6, 6) resistances about the junction on [V; Omega] (N s/m, N s, N m s blocks) and
     the (S, 6) loads of the stroke's own deformation (N, N m), body frame, at S samples of
     tail shapes (S, N, 3) m and their time derivatives (S, N, 3) m/s; the analogue of RFT's
-    `_stroke._resistance` for `Nonlocal` hydrodynamics."""
+    `_hydrodynamics.resistance.rft_stroke_resistance` for `Nonlocal` hydrodynamics."""
     dtype = shapes.dtype
     scale = jnp.asarray(robot.tail_length, dtype)
     eps_t = jnp.asarray(tail_blob(robot), dtype) / scale
@@ -369,7 +369,7 @@ def head_surface_resistance(robot, fluid, head_points):
 #
 # The dynamics solve the Stokes problem at every step, so their discretisation is the tail's own:
 # - the tail: a constant force density on each straight link (the rod's links; the chords
-#   between the beam's nodes, `_model.nonlocal_resistance`), whose regularized
+#   between the beam's nodes, `_tails.beam.nonlocal_resistance`), whose regularized
 #   Stokeslet (eps on `Nonlocal.tail_profile`, as above) is integrated exactly along the link
 #   (`segment_stokeslet`), the velocity collocated at the link midpoints. On a straight tail the
 #   sum over the links is the line integral of the slender-body theory above at any number of

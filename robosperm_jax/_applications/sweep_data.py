@@ -13,11 +13,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._diagnostics import sperm_number
-from ._fields import HelicalField
-from ._io import atomic_write
-from ._params import Fluid, Robot
-from ._status import Status
+from .._diagnostics import sperm_number
+from .._fields import HelicalField
+from .._io import atomic_write
+from .._params import Fluid, Robot
+from .._status import Status
 
 _ROBOT = {f.name for f in dataclasses.fields(Robot)}
 _FLUID = {f.name for f in dataclasses.fields(Fluid)}

@@ -8,7 +8,7 @@ import bisect
 import jax
 import numpy as np
 
-from ._hydro import head_resistance, rft_coefficients
+from .._hydrodynamics.resistance import head_resistance, rft_coefficients
 
 TRANSIENT_BUCKETS = (4, 8, 12, 16, 24, 32, 48, 64, 96, 128, 192, 256, 320, 400)
 

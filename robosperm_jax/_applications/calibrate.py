@@ -25,14 +25,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import _accuracy
-from ._design import _fingerprint, apply_design
-from ._fields import HelicalField, PlanarField
-from ._io import atomic_write
-from ._params import COIL_MAX_FIELD, MAGNETIC_MOMENT_BOUND, Fluid, Robot, SimConfig
-from ._relaxation import transient_for
-from ._simulate import _error_control, plain_run
-from ._status import Status
+from .. import _accuracy
+from .._fields import HelicalField, PlanarField
+from .._io import atomic_write
+from .._params import COIL_MAX_FIELD, MAGNETIC_MOMENT_BOUND, Fluid, Robot, SimConfig
+from .._simulate import error_control, plain_run
+from .._status import Status
+from .._steady.relaxation import transient_for
+from .design import apply_design, fingerprint
 
 # Parameter -> (where it lives, unconstrained coordinate).
 CALIBRATION_PARAMETERS = {
@@ -248,7 +248,7 @@ def calibrate(
         bounds = {"magnetic_moment": (1e-14, MAGNETIC_MOMENT_BOUND * COIL_MAX_FIELD / b0)}
     task = _Calibration(list(measurements), robot, planar, helical, config, free, priors,
                         bounds)
-    key = _fingerprint(robot, planar, helical, config, task.meas, free, priors, bounds,
+    key = fingerprint(robot, planar, helical, config, task.meas, free, priors, bounds,
                        max_steps, tol)
     task.resume(checkpoint, key)
     task.start()
@@ -444,7 +444,7 @@ def _prediction_errors(built, meas, config, fit):
         fluid = Fluid(viscosity=m.viscosity)
         field = apply_design(r, p if m.mode == "planar" else h, {"frequency": m.frequency})[1]
         first = plain_run(r, fluid, field, level, 0, full=False, start=start)
-        decided = _error_control(r, fluid, field, target, first, full=False)
+        decided = error_control(r, fluid, field, target, first, full=False)
         if decided is None:  # the prediction is not ok: its status says so already
             bounds.append(float("nan"))
             codes.append(Status(int(first.status)))

@@ -1,11 +1,6 @@
-"""How a run reaches the robot's steady swimming state: a strategy (`AbstractSteadyState`),
-`PeriodicOrbit` (the default: solve for the periodic state, `_periodic`) or `Transient`
-(integrate from rest: the reference). `SimConfig(steady_state=...)` holds it; the run's step
-and the steady state it reaches are the same for both, so that their numbers agree to the
-orbit's tolerance (tests/test_periodic.py).
-"""
+"""`PeriodicOrbit`: reach the periodic state by solving for it (the engine is
+`_steady.periodic`), and its warm-up."""
 
-import abc
 import dataclasses
 from typing import ClassVar
 
@@ -13,77 +8,18 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from . import _accuracy, _periodic
-from ._integrate import deflection_monitor, scan_steps
-from ._periodic import (
-    FLOAT32_ACCEPT,
-    FLOAT32_FLOOR,
-    FLOAT32_MAX_ERROR,
-    MAX_ERROR,
-    MIN_COARSE_STEPS,
-)
-from ._relaxation import bucket_transient, orbit_warmup, transient_cycles
-from ._status import RUNAWAY_DEFLECTION
-
-
-class AbstractSteadyState(eqx.Module):
-    """How the steady state is reached. Subclasses implement `reach` and `periods_before`,
-    and say whether their runs end on a state another run continues from (`continuable`)."""
-
-    # Whether a run ends on its periodic state, from which a run at the same resolution
-    # continues (`start=`): continuation in sweeps and designs, the error control's refined
-    # runs (which start there) and the implicit gradient need it.
-    continuable: ClassVar[bool] = False
-    # Whether a concrete run the strategy did not converge on is settled by a long transient
-    # (`_simulate.asynchronous_fallback`).
-    fallback: ClassVar[bool] = False
-    # Periods averaged where `SimConfig.n_cycles` is None.
-    default_cycles: ClassVar[int] = 5
-
-    def for_field(self, field) -> "AbstractSteadyState":
-        """The strategy that runs for `field` (this one; `PeriodicOrbit` hands a field whose
-        motion does not repeat to `Transient`)."""
-        return self
-
-    @abc.abstractmethod
-    def periods_before(self, robot, fluid, field, bucketed=False) -> int:
-        """Periods run before the averaged ones (the warm-up, or the transient) where
-        `SimConfig.n_transient` is None, from the physics (concrete values); `bucketed`:
-        rounded up to a `_relaxation.TRANSIENT_BUCKETS` length, so that batches share
-        their programs."""
-
-    def compiled_transient(self, n_transient):
-        """`n_transient` as a compiled program takes it: (a static scan length, None), or
-        (None, a traced warm-up length: one program for every length)."""
-        return n_transient, None
-
-    def for_program(self):
-        """This strategy without what does not enter the compiled program (the choice of a
-        traced warm-up's length), so that runs differing only there share a program."""
-        return self
-
-    @abc.abstractmethod
-    def reach(self, step, state, config, n_transient, field, make_step=None, theta=None,
-              start=None):
-        """From `state` (at rest, or `start` to continue from), the warm-up or transient,
-        then the averaged cycles, with `step` (`_integrate.make_step`).
-
-        Returns (monitor of the warm-up or transient: (values, block numbers), saved states
-        (S, ...), orbit): orbit None for a run that solves no orbit, else a dict of the
-        solve's `residual`, `iterations`, `converged`, the error bound `error` (NaN where not
-        estimated, `PeriodicOrbit.error_check`) and whether it is within `max_error`
-        (`precise`), and the `roll` angle per period (rad). `make_step(theta, config=config)`
-        builds `step` from the parameters `theta` (`_periodic.solve_orbit`), and at another
-        resolution's `config` the coarse stage's step (`coarse_start`). With the engine,
-        `n_transient` (the warm-up) may be traced (`warm_up`)."""
-
-    def for_companion(self):
-        """This strategy for the error control's coarser companion runs (`_accuracy`)."""
-        return self
+from .. import _accuracy
+from .._integrate import deflection_monitor, scan_steps
+from .._status import RUNAWAY_DEFLECTION
+from . import periodic as _periodic
+from .base import AbstractSteadyState, no_monitor
+from .periodic import FLOAT32_ACCEPT, FLOAT32_FLOOR, FLOAT32_MAX_ERROR, MAX_ERROR, MIN_COARSE_STEPS
+from .relaxation import orbit_warmup
+from .transient import Transient
 
 
 class PeriodicOrbit(AbstractSteadyState):
-    """Reach the periodic state by solving for it (the default; see `_periodic`).
+    """Reach the periodic state by solving for it (the default; see `_steady.periodic`).
 
     **Arguments:**
     - `warmup`: periods integrated from rest before the solve, to let the nonlinear start-up
@@ -91,7 +27,7 @@ class PeriodicOrbit(AbstractSteadyState):
       since Anderson's extrapolation is only reliable near the orbit. None (default): from
       the physics, `warmup_decay` times the slowest relaxation time (`transient_cycles`
       with decay = `warmup_decay`), at least 4 periods, rounded up to a bucket of
-      `_relaxation.TRANSIENT_BUCKETS` so that batches share their scan lengths.
+      `_steady.relaxation.TRANSIENT_BUCKETS` so that batches share their scan lengths.
     - `warmup_decay`: relaxation times of warm-up, -. Default 0.5: measured at the hardest
       points of the 512-point benchmark grid (10 Pa s, 6 and 8 Hz, both modes), warm-up +
       solve periods are 42-54 at 0.5 and 62-84 at 1; at 0.25 the planar solves are shorter
@@ -218,7 +154,7 @@ class PeriodicOrbit(AbstractSteadyState):
         solve and its averaged cycles (`AbstractSteadyState.reach`)."""
         inner = config.steps_per_cycle // config.shapes_per_cycle
         steps, shapes = config.steps_per_cycle, config.shapes_per_cycle
-        monitor = _no_monitor(state)
+        monitor = no_monitor(state)
         plain = 0
         if start is not None:
             state = jax.tree_util.tree_map(lambda a, b: jnp.asarray(a, b.dtype), start, state)
@@ -231,11 +167,12 @@ class PeriodicOrbit(AbstractSteadyState):
                 state, monitor = warm_up(make_step(fixed), state, n_transient, shapes, inner)
             else:
                 # No warm-up monitor: a coarse stage that runs away is not the run's failure;
-                # the reported period's own checks judge the run (`_status_checks`).
+                # the reported period's own checks judge the run (`status_checks`).
                 state, plain = coarse_start(make_step, fixed, state, config, coarse,
                                             n_transient)
         # The first reported period comes with the solve, from the linearisation its implicit
-        # gradient makes anyway (`_periodic.solve_orbit`); any further ones are integrated on.
+        # gradient makes anyway (`_steady.periodic.solve_orbit`); any further ones are integrated
+        # on.
         start, saved, sol, rot_ref = _periodic.solve_orbit(make_step, theta, state, steps, shapes,
                                                            self, plain)
         more = config.averaged_cycles(field) - 1
@@ -257,7 +194,8 @@ class PeriodicOrbit(AbstractSteadyState):
         gradient_free = jnp.all(jnp.asarray(getattr(field, "gradient", 0.0)) == 0)
         # Judged on the residual of the start of the cycles actually reported.
         converged = (residual <= tol) & gradient_free
-        # The orbit's error bound (`_periodic`): the amplification times the residual's 2-norm,
+        # The orbit's error bound (`_steady.periodic`): the amplification times the residual's
+        # 2-norm,
         # at least the tolerance (in float32 its floor); NaN and not judged unless `error_check`.
         if self.error_check:
             error = jnp.maximum(jnp.linalg.norm(f), self.tolerance(z0.dtype)) * sol.amplification
@@ -275,52 +213,13 @@ class PeriodicOrbit(AbstractSteadyState):
         return dataclasses.replace(self, error_check=False)
 
 
-class Transient(AbstractSteadyState):
-    """Reach the periodic state by integrating a transient from rest (the reference, and the
-    only way for a field that is not periodic, such as `SwitchingField`): `n_transient`
-    periods (`SimConfig`, None: `transient_cycles`), then `n_cycles` averaged."""
-
-    def periods_before(self, robot, fluid, field, bucketed=False):
-        n = transient_cycles(robot, fluid, field)
-        return bucket_transient(n) if bucketed else n
-
-    def reach(self, step, state, config, n_transient, field, make_step=None, theta=None,
-              start=None):
-        """`n_transient` periods from rest, then the averaged cycles (`scan_run`); no orbit."""
-        n_cycles = self.default_cycles if config.n_cycles is None else config.n_cycles
-        monitor, saved = scan_run(step, state, config, n_transient, n_cycles)
-        return monitor, saved, None
-
-
-def scan_run(step, state, config, n_transient, n_cycles):
-    """The transient (not saved: a per-block deflection monitor instead), then `n_cycles`
-    averaged cycles, saved `shapes_per_cycle` times per period together with their starting
-    state."""
-    inner = config.steps_per_cycle // config.shapes_per_cycle
-    monitor = _no_monitor(state)
-    if n_transient > 0:
-        state, values = scan_steps(step, state, 0, n_transient * config.shapes_per_cycle,
-                                   inner, save=False)
-        monitor = (values, jnp.arange(1, values.shape[0] + 1))
-    _, saved = scan_steps(step, state, n_transient * config.steps_per_cycle,
-                          n_cycles * config.shapes_per_cycle, inner,
-                          save=True)
-    saved = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[None], b]), state, saved)
-    return monitor, saved
-
-
-def _no_monitor(state):
-    """The deflection monitor of no transient: (values (0,), block numbers (0,))."""
-    return jnp.zeros(0, state.x.dtype), jnp.zeros(0, jnp.int32)
-
-
 def warm_up(step, state, n_periods, shapes, inner):
     """`n_periods` periods from `state` in blocks of `inner` steps, `shapes` blocks a period:
     the engine's warm-up. `n_periods` may be traced, so that one compiled program serves every
     warm-up length (a loop, not a scan: `step` must carry no derivatives, the warm-up is not
     differentiated). Returns the end state and the deflection monitor's verdict, (values (1,),
     block numbers (1,)): the first block whose `deflection_monitor` ran away (value inf), or
-    0 at block 1 if none did (the checks of `_status_checks`)."""
+    0 at block 1 if none did (the checks of `status_checks`)."""
 
     def block(i, carry):
         st, first = carry
@@ -337,7 +236,7 @@ def warm_up(step, state, n_periods, shapes, inner):
 
 def coarse_start(make_coarse, theta, rest, config, coarse, n_transient):
     """The engine's start from rest with `PeriodicOrbit.coarse`: the warm-up and a first
-    solve at `coarse` steps per cycle (`_periodic.coarse_orbit`), carried to `config`'s steps
+    solve at `coarse` steps per cycle (`_steady.periodic.coarse_orbit`), carried to `config`'s steps
     (`_accuracy.regrid`). Returns (that start, the periods of plain iteration the solve at
     `config`'s steps is to begin with: 0, or where the coarse stage ended non-finite
     `n_transient` from `rest`, the warm-up it would have had without it, inside its solve).

@@ -33,7 +33,8 @@ the force is -h K_i U_i at the midpoint and the torque about it -(h^3 / 12) C_n
 (Omega x t_i + dt_i/dt), plus the spin drag -4 pi mu r^2 h (Omega . t_i) t_i. Gravity and
 buoyancy act at the link midpoints, on the shape as well as on the body. With nonlocal
 hydrodynamics (`SimConfig.hydrodynamics`) the links' translational drag and the head's
-resistance become the whole robot's nonlocal dissipation matrix (`_nonlocal.rod_resistance`:
+resistance become the whole robot's nonlocal dissipation matrix
+(`_hydrodynamics.stokeslets.rod_resistance`:
 a constant force per link, the velocity at its midpoint); each link's rotation about its
 midpoint and the spin drag stay these local terms, which the midpoint collocation does not see.
 
@@ -43,11 +44,13 @@ R xi = -dE_b/dpsi + G, R the (2M + 6) dissipation matrix of the drag (head inclu
 the balance of the work-conjugate load, so the force and torque rows are Eq 7.
 """
 
+from typing import ClassVar
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._model import (
+from .._model import (
     E_X,
     constrain,
     external_loads,
@@ -55,7 +58,8 @@ from ._model import (
     magnetic_linearisation,
     stiffness_along,
 )
-from ._rotation import dexp_inv_matrix, expm_so3, hat
+from .._rotation import dexp_inv_matrix, expm_so3, hat
+from .base import AbstractTail, interpolate
 
 # Below this r^2 the chart's functions use their Taylor series (exact to rounding there, and
 # smooth, so that gradients and Hessians at the straight tail are finite).
@@ -224,7 +228,8 @@ def midpoint_map(psi, mid, jac):
 
 
 def nonlocal_resistance(s, psi):
-    """The robot's (2M + 6) dissipation matrix under nonlocal hydrodynamics (`_nonlocal`, the
+    """The robot's (2M + 6) dissipation matrix under nonlocal hydrodynamics
+    (`_hydrodynamics.stokeslets`, the
     rod's nonlocal step: exact Stokeslet segments on the links, the head's rigid modes), the
     links' rotation about their midpoints kept from RFT (a local term that vanishes like h^2,
     which the midpoint collocation does not see); with the (3, 2M + 6) map to the fluid's
@@ -283,13 +288,13 @@ def velocities(s, field, grid, psi, rot, x, t):
 
 def implicit_solve(s, field, grid, beta, t, rot_n, hist_phi, hist_theta, theta_ex, x_ex, phi_ex,
                    hold=False, omega=None):
-    """The rod's linearised BDF step, with the interface of `_model.implicit_solve` (the
+    """The rod's linearised BDF step, with the interface of `_tails.beam.implicit_solve` (the
     state's `phi` is psi here).
 
     psi_{n+1} = hist + beta dpsi/dt; geometry (R, midpoints, Jacobians) at the extrapolated
     state; the elastic load linearised there with the exact Hessian,
     dE/dpsi(psi_{n+1}) ~ dE/dpsi(psi_ex) + H (hist + beta dpsi/dt - psi_ex); the magnetic
-    torque linearised in the head's rotation as in `_model.implicit_solve`. One dense LU
+    torque linearised in the head's rotation as in `_tails.beam.implicit_solve`. One dense LU
     solve of (R + beta H - beta M_theta) xi = loads (the Hessian may be indefinite when the
     tail is strongly bent, so no Cholesky).
     """
@@ -317,3 +322,46 @@ def implicit_solve(s, field, grid, beta, t, rot_n, hist_phi, hist_theta, theta_e
     holder = full_mat[2 * m:] @ xi - full_rhs[2 * m:]
     tail_force = on_tail @ xi
     return psi, v, om, theta, holder, tail_force
+
+
+class Rod(AbstractTail):
+    """The inextensible, geometrically exact Kirchhoff rod of `_tails.rod`: valid at any
+    deflection short of folding (no slope limit)."""
+
+    name: ClassVar[str] = "rod"
+    exact_at_any_slope: ClassVar[bool] = True
+
+    def operator(self, s, grid, timoshenko):
+        return None  # the rod evaluates its elasticity at every step
+
+    def solver(self, s, field, grid, operator, inertia, banded):
+        def solve(beta, t, rot, hist_phi, hist_th, th_ex, x_ex, phi_ex, acc, hold, omega):
+            return implicit_solve(s, field, grid, beta, t, rot, hist_phi, hist_th, th_ex,
+                                       x_ex, phi_ex, hold=hold, omega=omega)
+        return solve
+
+    def body_shapes(self, grid, phi):
+        return nodes(phi)
+
+    def slopes(self, grid, phi):
+        # The graph slope |t_lateral| / (-t_x) of the links (infinite past 90 degrees).
+        t = tangents(phi)
+        across = jnp.linalg.norm(t[..., 1:], axis=-1)
+        ahead = -t[..., 0] > 0
+        return jnp.where(ahead, across / jnp.where(ahead, -t[..., 0], 1.0), jnp.inf)
+
+    def unknown_positions(self, n_nodes):
+        m = n_nodes - 1
+        return (np.arange(1, m + 1) - 0.5) / m  # the link midpoints
+
+    def interpolation_matrix(self, n_from, n_to):
+        # Link angles, held constant beyond the first and last midpoints.
+        return interpolate(self.unknown_positions(n_from), self.unknown_positions(n_to))
+
+    def check(self, config):
+        if config.solver == "banded":
+            raise ValueError("SimConfig.solver = 'banded' needs the small-deflection beam without "
+                             "Timoshenko terms, under RFT (the rod's system is dense)")
+        if config.timoshenko:
+            raise ValueError("SimConfig.timoshenko = True needs tail_model = 'small_deflection' "
+                             "(Eq 3's Timoshenko-Rayleigh terms belong to the beam model)")

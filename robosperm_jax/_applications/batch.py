@@ -1,5 +1,5 @@
 """Batching shared by sweeps and design grids: points grouped by the transient they need
-(`_relaxation.transient_for`: a `Transient` run's scan length; for the engine a warm-up loop
+(`_steady.relaxation.transient_for`: a `Transient` run's scan length; for the engine a warm-up loop
 count, which one compiled program serves, grouped so that no point of a batch waits for a
 longer warm-up), cut into chunks padded to a few batch shapes."""
 

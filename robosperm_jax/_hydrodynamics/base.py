@@ -2,7 +2,8 @@
 
 A hydrodynamics model is a strategy (`AbstractHydrodynamics`): `RFT`, the paper's local
 resistive-force theory on the tail (Eqs 4-5) beside the head's own resistance (`head_model`),
-and `_nonlocal.Nonlocal`, the Stokes flow of the whole robot with the head-tail interaction.
+and `_hydrodynamics.stokeslets.Nonlocal`, the Stokes flow of the whole robot with the head-tail
+interaction.
 What a run needs of it: the tail's local drag coefficients (the local terms of every model,
 and the physics estimates: relaxation times, error scales), what it prepares once per run
 (the head's flow modes of a nonlocal model), whether its drag is local (a banded step solve,
@@ -16,7 +17,7 @@ from typing import ClassVar
 
 import equinox as eqx
 
-from ._hydro import rft_coefficients, rft_stroke_resistance
+from .resistance import rft_coefficients, rft_stroke_resistance
 
 
 class AbstractHydrodynamics(eqx.Module):

@@ -12,7 +12,7 @@ The head's resistance comes in two models:
 import jax
 import jax.numpy as jnp
 
-from ._rotation import hat
+from .._rotation import hat
 
 HEAD_MODELS = ("exact", "paper")
 

@@ -20,15 +20,15 @@ import jax.flatten_util
 import jax.numpy as jnp
 import numpy as np
 
-from . import _accuracy
-from ._batch import chunks
-from ._fields import AbstractField
-from ._integrate import initial_state
-from ._params import Fluid, Robot, SimConfig
-from ._relaxation import transient_for
-from ._simulate import check_concrete, plain_run, settle_unconverged, transient_arguments
-from ._status import Status
-from ._sweep_data import (
+from .. import _accuracy
+from .._fields import AbstractField
+from .._integrate import initial_state
+from .._params import Fluid, Robot, SimConfig
+from .._simulate import check_concrete, plain_run, settle_unconverged, transient_arguments
+from .._status import Status
+from .._steady.relaxation import transient_for
+from .batch import chunks
+from .sweep_data import (
     CONTROL,
     DIAGNOSTICS,
     build,

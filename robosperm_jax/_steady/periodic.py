@@ -65,8 +65,8 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from ._integrate import State, scan_steps
-from ._rotation import expm_so3
+from .._integrate import State, scan_steps
+from .._rotation import expm_so3
 
 # float32's rounding floor of the residual: the period map's tail shape is reproducible to
 # ~1e-4 (tail lengths) there, measured at the default robot and resolution. Measured at 12

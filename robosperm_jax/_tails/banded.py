@@ -1,7 +1,7 @@
 """O(n) solves of the beam's step system: block cyclic reduction of the lateral rows
 and a Schur complement on the six rigid unknowns.
 
-The lateral rows of `_model.implicit_solve` couple a node's (phi_y, phi_z) to the nodes at most
+The lateral rows of `_tails.beam.implicit_solve` couple a node's (phi_y, phi_z) to the nodes at most
 two away (the bending stencil is pentadiagonal, the drag is 2x2 per node): ordered node by node
 and grouped two nodes at a time, they form a symmetric positive definite block tridiagonal
 matrix of 4x4 blocks. It is solved by block cyclic reduction (`block_tridiagonal_solve`):
@@ -179,7 +179,7 @@ class BandedElastic(eqx.Module):
 
     @staticmethod
     def from_dense(elastic):
-        """From the (n, n) pentadiagonal operator (`_model.elastic_operator`, no Timoshenko
+        """From the (n, n) pentadiagonal operator (`_tails.beam.elastic_operator`, no Timoshenko
         terms: those make it dense)."""
         n = elastic.shape[0]
         nb = -(-n // NODES_PER_BLOCK)

@@ -26,13 +26,13 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from . import _accuracy
-from ._batch import chunks
-from ._io import atomic_write
-from ._params import Robot, SimConfig
-from ._relaxation import transient_for
-from ._simulate import check_concrete, plain_run, transient_arguments
-from ._status import Status
+from .. import _accuracy
+from .._io import atomic_write
+from .._params import Robot, SimConfig
+from .._simulate import check_concrete, plain_run, transient_arguments
+from .._status import Status
+from .._steady.relaxation import transient_for
+from .batch import chunks
 
 # The issue's physical box (SI units).
 DESIGN_BOUNDS = {
@@ -217,7 +217,7 @@ def optimize_design(
     u = to_unconstrained({n: jnp.asarray(v) for n, v in start.items()}, free_bounds)
     run = _Run(k=0, u=u, opt_state=opt.init(u), history=[], last_ok=None, backtracks=0,
                stopped="", orbit_state=None, resolution=(config.n_nodes, config.steps_per_cycle))
-    key = _fingerprint(robot, fluid, field, config, free, free_bounds, objective, start, steps,
+    key = fingerprint(robot, fluid, field, config, free, free_bounds, objective, start, steps,
                        learning_rate, optimizer is None)
     if checkpoint is not None:
         run = _load_run(checkpoint, key, run)
@@ -419,7 +419,7 @@ def _advance(run, opt, grad, ok, status):
     run.u = jax.tree_util.tree_map(lambda a, b: a + 0.5 * (b - a), run.last_ok, run.u)
 
 
-def _fingerprint(*parts):
+def fingerprint(*parts):
     """A hash of what defines a design run; a checkpoint resumes only the same run."""
     robot, fluid, field, config, *rest = parts
     h = hashlib.sha256()
