@@ -36,7 +36,11 @@ from ._params import MAGNETIC_MOMENT_BOUND as MAGNETIC_MOMENT_BOUND
 from ._params import Fluid as Fluid
 from ._params import Robot as Robot
 from ._params import SimConfig as SimConfig
+from ._results import OrbitState as OrbitState
+from ._results import OrbitStats as OrbitStats
 from ._results import Result as Result
+from ._results import SpeedError as SpeedError
+from ._results import Stats as Stats
 from ._simulate import choose_resolution as choose_resolution
 from ._simulate import mean_speed as mean_speed
 from ._simulate import simulate as simulate

@@ -14,6 +14,7 @@ import numpy as np
 
 from . import _accuracy
 from ._params import SimConfig
+from ._results import integrator_state
 from ._status import MESSAGES, SimulationError, Status
 
 
@@ -32,7 +33,7 @@ def check_start(start, config):
     unknowns are `config.n_nodes` - 1 nodes (or links) by 2, else a ValueError. An error-
     controlled run may have been refined: its `orbit_state` is at its `n_nodes` and
     `steps_per_cycle`, which the continued run's config must then set."""
-    shape, want = tuple(start.phi.shape), (config.n_nodes - 1, 2)
+    shape, want = tuple(integrator_state(start).phi.shape), (config.n_nodes - 1, 2)
     if shape != want:
         raise ValueError(
             f"start is an orbit_state whose tail unknowns have shape {shape}, the run's are "
@@ -77,10 +78,11 @@ def control(problem, robot, fluid, drive, config, first):
 
     def run(cfg, start, run_full):
         out = problem.run(robot, fluid, drive, cfg, 0, start, full=run_full and full)
-        return problem.value(out), out.status, out.orbit_state, out
+        return problem.value(out), out.status, integrator_state(out.orbit_state), out
 
     return _accuracy.control(run, robot, fluid, drive, config,
-                             (problem.value(first), first.status, first.orbit_state, first),
+                             (problem.value(first), first.status,
+                              integrator_state(first.orbit_state), first),
                              scale=problem.scale(robot, fluid, drive))
 
 

@@ -185,20 +185,9 @@ def deflection_monitor(state):
 # What a stored period keeps of each step for its linearisation (`scan_steps(remat=False)`):
 # the outputs of the matrix products and the beam's step factorisation (`_tails.banded.FACTOR_NAME`:
 # the block inverses of its cyclic reduction and of its 6 x 6 Schur complement), not the
-# elementwise intermediates, which the tangent and cotangent passes recompute. Measured with
-# the implicit gradient at the default resolution, both policies in one process, calls
-# interleaved:
-# - the products alone: a value+grad memory plan of 706 KiB instead of 6468 KiB for every
-#   residual, at the same time within the noise (433 against 440 ms at planar 5 Pa s, 4 Hz);
-#   keeping nothing makes each cotangent 1.4x slower;
-# - the factorisation too spares each tangent and cotangent its refactorisation (Gauss-Jordan
-#   sweeps, and their transposes for the Schur complement: a quarter of a cotangent's
-#   kernels): value+grad / forward 4.6 -> 3.0 at planar 1 Pa s, 1 Hz, 3.3 -> 2.0 at 5 Pa s,
-#   4 Hz, 2.3 -> 2.05 at 10 Pa s, 8 Hz, for a memory plan of 888 KiB instead of 679. Keeping
-#   the whole cyclic reduction (its off-diagonal products too) was no faster, at 1675 KiB;
-#   keeping the rod's dense LU factors gave no gain for 42 % more memory (one LAPACK call to
-#   recompute).
-# benchmarks/bench_gradient.py times the default.
+# elementwise intermediates, which the tangent and cotangent passes recompute: a tenth of the
+# memory of keeping every residual at the same speed, and no refactorisation in the tangent
+# and cotangent passes. benchmarks/bench_gradient.py times and sizes it.
 STORED_STEP_POLICY = jax.checkpoint_policies.save_from_both_policies(
     jax.checkpoint_policies.dots_saveable,
     jax.checkpoint_policies.save_only_these_names(FACTOR_NAME))

@@ -195,17 +195,12 @@ class SimConfig(eqx.Module):
       segments on the tail's links, the rod's or the chords between the beam's nodes, the
       head's surface flow in its rigid modes at `Nonlocal().head_points` points), or a
       `Nonlocal` that sets the head's points and the tail's blob (its `tail_points` are not
-      used: the tail is resolved by its links, `n_nodes`). Either tail model; at the paper's
-      amplitudes the rod, as under RFT. With the default spheroidal blob
-      (`Nonlocal.tail_profile`), whose line has no end layers, the paper's robot's speed moves
-      by 0.06 % from 24 to 96 nodes (with the uniform blob, whose end layers the links resolve
-      as they are refined, by 1.2 %; tests/test_nonlocal_step.py). Its error control is
-      asked for: `accuracy` "auto" is None under nonlocal hydrodynamics (a nonlocal step costs
-      several RFT steps, and the control runs two companions per level), a number turns it on
-      (`_accuracy`: its space part is estimated at first order, since the nonlocal speed's
-      convergence is not regular below 24 nodes). Where a soft tail bends strongly, 24 nodes
-      is as far from converged as under RFT (the same tail-shape error;
-      experiments/nonlocal_box.py): ask for the accuracy there. Default "rft".
+      used: the tail is resolved by its links, `n_nodes`). Either tail model. Its error
+      control is asked for: `accuracy` "auto" is None under nonlocal hydrodynamics (a nonlocal
+      step costs several RFT steps, and the control runs two companions per level); a number
+      turns it on, with the space part estimated at first order
+      (`AbstractHydrodynamics.space_rate`). Default "rft". The docs' hydrodynamics page
+      shows its convergence (tests/test_nonlocal_step.py, experiments/nonlocal_box.py).
     - `accuracy`: the target on the mean speed's discretisation error, a fraction of
       max(|U|, 1e-3 L f), -, or None. Where it is set, every concrete periodic-orbit run
       (`simulate`, `mean_speed`, `sweep`) estimates its time and space error from two coarser

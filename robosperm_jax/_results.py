@@ -9,6 +9,73 @@ from ._integrate import State
 from ._status import Status
 
 
+class OrbitState(eqx.Module):
+    """Where a run's averaged cycles start: pass it as `start=` to a run at nearby parameters
+    and the same resolution (`simulate`, `mean_speed`, `tethered`) and the periodic-orbit
+    solve continues from it, without a warm-up. Opaque: what it holds is the integrator's
+    state in its scaled units, which may change between versions; `n_nodes` says the
+    resolution it belongs to."""
+
+    state: State
+
+    @property
+    def n_nodes(self) -> int:
+        """The tail nodes of the run it came from."""
+        return self.state.phi.shape[-2] + 1
+
+
+def integrator_state(start):
+    """The integrator's `State` of a `start=` (an `OrbitState`, or a `State` itself)."""
+    return start.state if isinstance(start, OrbitState) else start
+
+
+class OrbitStats(eqx.Module):
+    """How the periodic state was reached (`Result.stats.orbit`): the periodic-orbit solve's
+    statistics; NaN (iterations 0) for a run that solves no orbit (`Transient`)."""
+
+    residual: Array  # max |Phi(z) - z| of the periodic state, scaled units (`_steady.periodic`)
+    error: Array  # bound on the periodic state's distance from the orbit, scaled units as
+    #   `residual`: max(|Phi(z) - z|_2, tol) |(I - dPhi/dz)^-1| (NaN unless
+    #   `PeriodicOrbit(error_check=True)`; above `PeriodicOrbit.max_error`: inaccurate)
+    iterations: Array  # int32, periods of the periodic-orbit solve
+    roll_rate: Array  # rad/s, the body's turn about its head axis per unit time in the
+    #   periodic state (a symmetry: the lab geometry repeats; NaN for a held robot)
+
+
+class SpeedError(eqx.Module):
+    """The error control's estimate of `mean_speed`'s discretisation error U - U*, m/s
+    (`Result.stats.speed_error`, `_accuracy`); NaN where not estimated (`SimConfig.accuracy`
+    None, a transient run, or a traced one)."""
+
+    bound: Array  # m/s, |time| + |space|
+    time: Array  # m/s, signed estimate of the time-step part
+    space: Array  # m/s, signed estimate of the node-spacing part
+
+
+class Stats(eqx.Module):
+    """A run's statistics (`Result.stats`): the orbit's solve and the error estimate."""
+
+    orbit: OrbitStats
+    speed_error: SpeedError
+
+
+def orbit_stats(orbit, dtype, period=None):
+    """`OrbitStats` from `steady_run`'s orbit dict (None for a run that solves no orbit);
+    the roll rate from the orbit's roll per `period` (s; None: not reported)."""
+    nan = jnp.asarray(jnp.nan, dtype)
+    if orbit is None:
+        return OrbitStats(residual=nan, error=nan, iterations=jnp.asarray(0, jnp.int32),
+                          roll_rate=nan)
+    return OrbitStats(residual=orbit["residual"], error=orbit["error"],
+                      iterations=orbit["iterations"],
+                      roll_rate=nan if period is None else orbit["roll"] / period)
+
+
+def no_estimate(dtype):
+    nan = jnp.asarray(jnp.nan, dtype)
+    return SpeedError(bound=nan, time=nan, space=nan)
+
+
 class Outcome(eqx.Module):
     """What `plain_run(..., full=False)` returns: the speed, the failure status, and the state the
     averaged cycles start from (for continuation)."""
@@ -23,6 +90,10 @@ class Result(eqx.Module):
     """Output of `simulate`. Positions in m, times in s, lab frame unless said otherwise.
 
     Saved samples cover the averaged cycles: S = n_cycles * shapes_per_cycle + 1 instants.
+    The core is the motion, its mean speed and diagnostics, and the status; `stats` nests
+    how the periodic state was found and the speed's error estimate (`Stats`; read also by
+    their former names, `orbit_residual`, `speed_error`, ...); `orbit_state` is the opaque
+    start of a continued run.
     """
 
     time: Array  # (S,) s
@@ -48,21 +119,8 @@ class Result(eqx.Module):
     max_field_angle: Array  # rad, largest angle between the head axis and the field: how far
     #   the head lags it (beyond 90 degrees the field's torque no longer pulls it forward)
     cycle_spread: Array  # max |cycle speed - mean| / max(|U|, 1e-3 L f), -
-    orbit_residual: Array  # max |Phi(z) - z| of the periodic state (scaled units; NaN for a
-    #   transient run), `_steady.periodic`
-    orbit_error: Array  # bound on the periodic state's distance from the orbit, scaled units
-    #   as orbit_residual: max(|Phi(z) - z|_2, tol) |(I - dPhi/dz)^-1| (NaN unless
-    #   `PeriodicOrbit(error_check=True)`; above `PeriodicOrbit.max_error`: inaccurate)
-    orbit_iterations: Array  # int32, periods of the periodic-orbit solve (0 for a transient)
-    roll_rate: Array  # rad/s, the body's turn about its head axis per unit time in the
-    #   periodic state (a symmetry: the lab geometry repeats; NaN for a transient run)
-    orbit_state: State  # integrator state (scaled units) at the start of the averaged cycles:
-    #   pass it as `start=` to a run at nearby parameters to continue from this orbit
-    speed_error: Array  # m/s, the bound |time part| + |space part| on mean_speed's
-    #   discretisation error (`_accuracy`; NaN where not estimated: SimConfig.accuracy None,
-    #   a transient run, or a traced one)
-    speed_error_time: Array  # m/s, signed estimate of the time-step part of U - U*
-    speed_error_space: Array  # m/s, signed estimate of the node-spacing part of U - U*
+    stats: Stats  # the orbit's solve and the error estimate (`Stats`)
+    orbit_state: OrbitState  # where the averaged cycles start: a `start=` for a nearby run
     n_transient: int = eqx.field(static=True)  # cycles simulated before averaging
     n_nodes: int = eqx.field(static=True)  # the resolution this result was computed at
     steps_per_cycle: int = eqx.field(static=True)
@@ -71,6 +129,42 @@ class Result(eqx.Module):
     def status_name(self) -> str:
         """'ok', or the failure (a single, unbatched result)."""
         return Status(int(self.status)).name
+
+    # The statistics by the names they had before `stats` (scripts written then keep working).
+    @property
+    def speed_error(self):
+        """`stats.speed_error.bound`, m/s."""
+        return self.stats.speed_error.bound
+
+    @property
+    def speed_error_time(self):
+        """`stats.speed_error.time`, m/s."""
+        return self.stats.speed_error.time
+
+    @property
+    def speed_error_space(self):
+        """`stats.speed_error.space`, m/s."""
+        return self.stats.speed_error.space
+
+    @property
+    def orbit_residual(self):
+        """`stats.orbit.residual`."""
+        return self.stats.orbit.residual
+
+    @property
+    def orbit_error(self):
+        """`stats.orbit.error`."""
+        return self.stats.orbit.error
+
+    @property
+    def orbit_iterations(self):
+        """`stats.orbit.iterations`."""
+        return self.stats.orbit.iterations
+
+    @property
+    def roll_rate(self):
+        """`stats.orbit.roll_rate`, rad/s."""
+        return self.stats.orbit.roll_rate
 
     def tail_lab(self):
         """(S, N, 3) tail node positions in the lab, m."""

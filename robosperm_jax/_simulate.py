@@ -14,7 +14,18 @@ from ._driver import AbstractProblem, concrete_status, control, entry, raise_or_
 from ._integrate import initial_state, make_step
 from ._model import Grid, scale
 from ._params import SimConfig
-from ._results import Outcome, Result, across_heading, lab_points
+from ._results import (
+    OrbitState,
+    Outcome,
+    Result,
+    SpeedError,
+    Stats,
+    across_heading,
+    integrator_state,
+    lab_points,
+    no_estimate,
+    orbit_stats,
+)
 from ._status import (
     ASYNC_BLOCKS,
     ASYNC_CYCLES,
@@ -103,17 +114,6 @@ def steady_run(step, state, config, n_transient, field, make_step=None, theta=No
                                           theta, start)
 
 
-def orbit_reports(orbit, dtype):
-    """{orbit_residual, orbit_error, orbit_iterations} of a run from `steady_run`'s orbit
-    dict (NaN, NaN, 0 for a transient run, whose `orbit` is None)."""
-    if orbit is None:
-        nan = jnp.asarray(jnp.nan, dtype)
-        return dict(orbit_residual=nan, orbit_error=nan,
-                    orbit_iterations=jnp.asarray(0, jnp.int32))
-    return dict(orbit_residual=orbit["residual"], orbit_error=orbit["error"],
-                orbit_iterations=orbit["iterations"])
-
-
 def plain_run(robot, fluid, field, config, n_transient, full=True, start=None, checked=False):
     """One run at `config`'s resolution (no error control): a `Result` (`full`) or an
     `Outcome`. Compiled once per resolution and options: the accuracy target, which does not
@@ -123,6 +123,7 @@ def plain_run(robot, fluid, field, config, n_transient, full=True, start=None, c
     its host callback, which would keep it out of JAX's persistent compilation cache); traced
     ones inside it (`guarded`), unless the caller has `checked` their values on the host
     (`check_concrete`: a sweep checks each point's before batching them)."""
+    start = integrator_state(start)
     concrete = _accuracy.concrete((robot, fluid, field))
     if concrete:
         check_concrete(robot, fluid, field)
@@ -221,12 +222,8 @@ def _run_program(robot, fluid, field, config, n_transient, full=True, start=None
         transient_time=before * s.period, status=status, failure_time=failure_time,
         max_slope=checks["max_slope"], max_field_angle=checks["max_field_angle"],
         cycle_spread=checks["cycle_spread"],
-        **orbit_reports(orbit, dtype),
-        roll_rate=(jnp.asarray(jnp.nan, dtype) if orbit is None
-                   else orbit["roll"] / s.period),
-        orbit_state=orbit_state,
-        speed_error=jnp.asarray(jnp.nan, dtype), speed_error_time=jnp.asarray(jnp.nan, dtype),
-        speed_error_space=jnp.asarray(jnp.nan, dtype),
+        stats=Stats(orbit=orbit_stats(orbit, dtype, s.period), speed_error=no_estimate(dtype)),
+        orbit_state=OrbitState(orbit_state),
         n_transient=recorded, n_nodes=config.n_nodes, steps_per_cycle=config.steps_per_cycle,
     )
 
@@ -401,7 +398,7 @@ class FreeSwimmer(AbstractProblem):
         value = self.value(refined)
         return Outcome(speed=value, status=jnp.asarray(status, jnp.int32),
                        failure_time=jnp.asarray(jnp.nan, jnp.result_type(value)),
-                       orbit_state=refined.orbit_state)
+                       orbit_state=integrator_state(refined.orbit_state))
 
     def report(self, out, throw):
         if self.full:
@@ -423,11 +420,9 @@ def _with_estimate(result, first, estimate, status):
                                                   estimate.space)
     dtype = result.mean_speed.dtype
     extra = 0.0 if result is first else first.transient_time
-    return eqx.tree_at(
-        lambda r: (r.speed_error, r.speed_error_time, r.speed_error_space, r.status,
-                   r.transient_time),
-        result, (*(jnp.asarray(v, dtype) for v in e), jnp.asarray(status, jnp.int32),
-                 result.transient_time + extra))
+    error = SpeedError(*(jnp.asarray(v, dtype) for v in e))
+    return eqx.tree_at(lambda r: (r.stats.speed_error, r.status, r.transient_time), result,
+                       (error, jnp.asarray(status, jnp.int32), result.transient_time + extra))
 
 
 def choose_resolution(robot, fluid, field, config=None):

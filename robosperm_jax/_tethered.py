@@ -33,11 +33,17 @@ from ._fields import AbstractField, to_array
 from ._hydrodynamics.resistance import rft_coefficients
 from ._integrate import initial_state
 from ._params import SimConfig
-from ._results import across_heading, lab_points
+from ._results import (
+    OrbitState,
+    OrbitStats,
+    across_heading,
+    integrator_state,
+    lab_points,
+    orbit_stats,
+)
 from ._simulate import (
     fallback_periods,
     guarded,
-    orbit_reports,
     status_checks,
     steady_run,
     tail_setup,
@@ -107,13 +113,9 @@ class TetheredResult(eqx.Module):
     status: Array  # int32 `Status` code
     failure_time: Array  # s (NaN when ok)
     max_slope: Array  # largest body-frame tail slope, -
-    orbit_state: object  # the periodic orbit's integrator state (a start for a nearby run)
+    orbit_state: OrbitState  # where the averaged cycles start: a `start=` for a nearby run
     thrust_error: Array  # N, error bound of mean_thrust (error control; NaN without)
-    orbit_residual: Array  # max |Phi(z) - z| of the periodic state, scaled units (NaN for a
-    #   transient run), as `Result.orbit_residual`
-    orbit_error: Array  # the orbit's error bound, scaled units, as `Result.orbit_error` (NaN
-    #   unless `PeriodicOrbit(error_check=True)`; above `PeriodicOrbit.max_error`: inaccurate)
-    orbit_iterations: Array  # int32, periods of the periodic-orbit solve (0 for a transient)
+    orbit: OrbitStats  # the periodic-orbit solve's statistics, as `Result.stats.orbit`
     n_transient: int = eqx.field(static=True)
     n_nodes: int = eqx.field(static=True, default=0)  # the resolution it was run at
     steps_per_cycle: int = eqx.field(static=True, default=0)
@@ -122,6 +124,22 @@ class TetheredResult(eqx.Module):
     def status_name(self) -> str:
         """'ok', or the failure (a single, unbatched result)."""
         return Status(int(self.status)).name
+
+    # The orbit's statistics by the names they had before `orbit` (scripts keep working).
+    @property
+    def orbit_residual(self):
+        """`orbit.residual`."""
+        return self.orbit.residual
+
+    @property
+    def orbit_error(self):
+        """`orbit.error`."""
+        return self.orbit.error
+
+    @property
+    def orbit_iterations(self):
+        """`orbit.iterations`."""
+        return self.orbit.iterations
 
 
 # The periodic-orbit engine's warm-up of a tethered run, relaxation times (`tethered_transient`):
@@ -158,6 +176,7 @@ def tethered_transient(robot, fluid, drive, decay=10.0, max_cycles=400):
 
 @functools.partial(jax.jit, static_argnames=("config", "n_transient"))
 def _run_tethered(robot, fluid, drive, config, n_transient, start=None):
+    start = integrator_state(start)
     prescribed = isinstance(drive, PrescribedAngle)
     field = _NoField(frequency=drive.frequency) if prescribed else drive
     robot, fluid, field = guarded(robot, fluid, field)
@@ -212,9 +231,10 @@ def _run_tethered(robot, fluid, drive, config, n_transient, start=None):
         mean_thrust=mean_thrust, tail_thrust=mean(tail_series), mean_torque=mean(net_t),
         tip_amplitude=amp, heading=heading, status=status, failure_time=failure_time,
         max_slope=checks["max_slope"],
-        orbit_state=jax.tree_util.tree_map(lambda a: jax.lax.stop_gradient(a[0]), saved),
+        orbit_state=OrbitState(jax.tree_util.tree_map(lambda a: jax.lax.stop_gradient(a[0]),
+                                                      saved)),
         thrust_error=jnp.asarray(jnp.nan, dtype),
-        **orbit_reports(orbit, dtype),
+        orbit=orbit_stats(orbit, dtype),
         n_transient=n_transient,
         n_nodes=config.n_nodes, steps_per_cycle=config.steps_per_cycle)
 

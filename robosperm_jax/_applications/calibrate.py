@@ -491,7 +491,10 @@ class _Fit:
 
 def _levenberg_marquardt(fun, jac, fit, max_steps, tol, build, callback, save):
     """Levenberg-Marquardt steps from `fit` (updated in place; `save(fit)` after each accepted
-    step) until chi^2 falls by less than `tol` relatively or `max_steps` steps this round."""
+    step) until chi^2 falls by less than `tol` relatively or `max_steps` steps this round.
+    Written here, not `optimistix.LevenbergMarquardt`: the fit's loop runs on the host, so
+    that each step can be checkpointed and resumed, rejects a step whose simulation is not
+    ok, and changes the simulations' resolution and orbits between rounds."""
     history = fit.history
     # The residuals of the accepted iterate as it was evaluated (with continuation they
     # depend on the orbits it started from, to the orbit's tolerance): a resumed fit goes on

@@ -24,6 +24,7 @@ from .. import _accuracy
 from .._fields import AbstractField
 from .._integrate import initial_state
 from .._params import Fluid, Robot, SimConfig
+from .._results import integrator_state
 from .._simulate import check_concrete, plain_run, settle_unconverged, transient_arguments
 from .._status import Status
 from .._steady.relaxation import transient_for
@@ -383,7 +384,7 @@ def _chunk_program(robot, fluid, field, config, batch, starts, n, warmup, contin
         bad = out.status != Status.ok if mask_failures else out.status == Status.diverged
         vals = {d: jnp.where(bad, jnp.nan, v) for d, v in vals.items()}
         return {**vals, "status": out.status, "failure_time": out.failure_time,
-                "orbit_state": ravel.ravel(out.orbit_state)}
+                "orbit_state": ravel.ravel(integrator_state(out.orbit_state))}
 
     return jax.vmap(one)(batch, starts)
 
@@ -399,7 +400,7 @@ def _refined_program(robot, fluid, field, config, batch, starts, full, computed)
         res = {d: getattr(out, d) for d in computed} if full else {}
         res["mean_speed"] = out.mean_speed if full else out.speed
         return {**res, "status": out.status, "failure_time": out.failure_time,
-                "orbit_state": out.orbit_state}
+                "orbit_state": integrator_state(out.orbit_state)}
 
     return jax.vmap(one)(batch, starts)
 

@@ -46,19 +46,14 @@ class PeriodicOrbit(AbstractSteadyState):
     - `max_iterations`: periods of Anderson iteration before the status says `not_converged`.
       Default 60.
     - `coarse`: the warm-up and a first solve run at 1 / `coarse` of the steps per cycle
-      (`coarse_start`), and the solve at the configured resolution starts from
-      that coarser scheme's orbit: the warm-up and most of the alignment then cost a quarter (at the
+      (`coarse_start`), and the solve at the configured resolution starts from that coarser
+      scheme's orbit, so that the warm-up and most of the alignment cost a quarter (at the
       default 4). Only from rest, where the coarser scheme keeps at least
       `MIN_COARSE_STEPS` steps per cycle and the factor divides the steps; 1 turns it off.
-      The coarse warm-up is plain iterations inside the coarse solve's loop (one compiled
-      copy of the coarse period, so that the program compiles no slower than without the
-      stage). Where the coarse stage ends non-finite, the solve at the configured steps
-      starts from rest with the whole warm-up as plain iterations inside it. The reported
-      orbit is the configured scheme's either way: the coarse stage only chooses its start.
-      A run that diverges there is `diverged` as before, but the warm-up has no deflection
-      monitor of its own: its failure time falls after the warm-up's periods (a failure at a
-      moment of time is a `Transient` run's to locate). Measured over twelve points
-      (`coarse_start`).
+      The reported orbit is the configured scheme's either way: the coarse stage only
+      chooses its start (where it ends non-finite, the solve starts from rest). A run that
+      diverges there is `diverged`, its failure time after the warm-up's periods (a failure
+      at a moment of time is a `Transient` run's to locate).
     - `coarse_tol`: the coarse solve's residual (scaled units), at least `tolerance`.
       Default 1e-5: the coarse orbit is only a start, and is itself O(dt^2) from the fine one.
     - `memory`: Anderson's history length. Default 6.
@@ -240,12 +235,7 @@ def coarse_start(make_coarse, theta, rest, config, coarse, n_transient):
     (`_accuracy.regrid`). Returns (that start, the periods of plain iteration the solve at
     `config`'s steps is to begin with: 0, or where the coarse stage ended non-finite
     `n_transient` from `rest`, the warm-up it would have had without it, inside its solve).
-
-    Measured at twelve points (planar and helical; 1 Pa s 1 Hz, 5 Pa s 4 and 8 Hz, 10 Pa s 6
-    and 8 Hz, 1 Pa s 8 Hz, 0.1 Pa s 8 Hz; the default robot and resolution): the solves at 128
-    steps took 91 periods in all after a coarse stage at 32 steps (1e-5), against 176 after
-    the warm-up at 128; at 64 steps 79, at 16 steps the coarse solve itself took up to 38
-    periods (`MIN_COARSE_STEPS`). A coarse tolerance of 1e-3 left 103."""
+    `benchmarks/bench_orbit.py` counts the periods with and without the stage."""
     ccfg = _accuracy.at_resolution(config, config.n_nodes, coarse)
     shapes = ccfg.shapes_per_cycle
     cstate, finite = _periodic.coarse_orbit(make_coarse(theta, ccfg),

@@ -244,7 +244,7 @@ def amplification(tangent, weights, steps=ARNOLDI_STEPS):
     1 / sigma_min(I - H) is the largest amplification over the Krylov space. It converges
     from below, first along J's eigenvalues nearest 1 when they stand apart from the rest
     (the slow alignment), which is the case it is for. Under `vmap` every point takes the
-    same `steps`."""
+    same `steps`. Written here: lineax has no estimate of a map's inverse norm."""
     d = weights.shape[0]
     dtype = weights.dtype
     v0 = jax.random.normal(jax.random.PRNGKey(0), (d,), dtype)
@@ -320,7 +320,9 @@ def gmres(linear, b, tol, restart, max_restarts):
     a cycle starts from is the last one's, from the Arnoldi relation, so each Krylov step
     costs one product with `linear` and a cycle no more (x starts at 0). Plain loops, under
     `custom_linear_solve` in the implicit gradient; under `vmap` each point stops on its
-    own."""
+    own. Written here, not `lineax.GMRES`: lineax checks convergence only after each restart
+    cycle (every cycle makes all `restart` products, each a pass through a period), this
+    stops within one (`benchmarks/bench_krylov.py` counts and times both)."""
     n = b.shape[0]
     dtype = b.dtype
     b_norm = jnp.linalg.norm(b)
