@@ -250,8 +250,9 @@ def test_a_loose_tolerance_is_bounded_and_flagged_where_the_alignment_is_slow():
     assert tight.status_name == loose.status_name == "ok"
     # max(residual, tol 1e-11) x A (~10 here): measured 9.9e-11 (AVX2 1.0e-10).
     assert float(tight.orbit_error) < 1e-8
-    distance = max(float(jnp.max(jnp.abs(loose.orbit_state.state.phi - tight.orbit_state.state.phi))),
-                   float(jnp.max(jnp.abs(loose.orbit_state.state.rot - tight.orbit_state.state.rot))))
+    a, b = loose.orbit_state.state, tight.orbit_state.state
+    distance = max(float(jnp.max(jnp.abs(a.phi - b.phi))),
+                   float(jnp.max(jnp.abs(a.rot - b.rot))))
     bound = float(loose.orbit_error)
     # A bound, and not a vacuous one: the amplification found the slow mode (at least 5 at
     # a multiplier ~0.95, where the tolerance alone would say 1e-4), and the bound is within
