@@ -1,5 +1,7 @@
 """Small shared fixtures of the physics tests."""
 
+import dataclasses
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -7,14 +9,16 @@ import numpy as np
 
 import robosperm_jax as rsj
 from robosperm_jax._hydrodynamics.stokeslets import _tail_line
-from robosperm_jax._simulate import plain_run
 
 COARSE = rsj.SimConfig(n_nodes=16, steps_per_cycle=128, shapes_per_cycle=32, n_cycles=2,
                        n_transient=3)
 
 
 def speed(robot, fluid, field, config=COARSE):
-    return float(plain_run(robot, fluid, field, config, config.n_transient, full=False).speed)
+    """The mean speed (m/s) of one run at `config`'s resolution and transient, without error
+    control; a run whose status is not usable raises (`SimulationError`), so that no
+    comparison of speeds passes on a failed run's NaN."""
+    return float(rsj.mean_speed(robot, fluid, field, dataclasses.replace(config, accuracy=None)))
 
 
 class _Derived(rsj.AbstractField):

@@ -7,7 +7,6 @@ import pytest
 
 import robosperm_jax as rsj
 from robosperm_jax._applications import calibrate as _calibrate
-from robosperm_jax._applications.calibrate import model_speed
 
 TINY = rsj.SimConfig(n_nodes=12, steps_per_cycle=64, shapes_per_cycle=16, n_cycles=1,
                      n_transient=3)
@@ -24,7 +23,11 @@ def synthetic(robot, planar, helical, rel_sigma=0.02, conditions=CONDITIONS, con
     out = []
     for mode, mu, f in conditions:
         m = rsj.SpeedMeasurement(mode=mode, viscosity=mu, frequency=f, speed=0.0, uncertainty=1.0)
-        u, status = model_speed(robot, planar, helical, m, config, config.n_transient)
+        # The model's speed at the measurement's conditions: one run at `config`'s resolution
+        # and transient, without error control.
+        field = dataclasses.replace(planar if mode == "planar" else helical, frequency=f)
+        u, status = rsj.mean_speed(robot, rsj.Fluid(viscosity=mu), field,
+                                   dataclasses.replace(config, accuracy=None), throw=False)
         assert int(status) == rsj.Status.ok, (mode, mu, f, rsj.Status(int(status)))
         u = float(u)
         out.append(dataclasses.replace(m, speed=u, uncertainty=rel_sigma * abs(u)))

@@ -13,7 +13,6 @@ from robosperm_jax._applications.design import (
     from_unconstrained,
     to_unconstrained,
 )
-from robosperm_jax._simulate import plain_run
 from robosperm_jax._steady.relaxation import bucket_transient
 
 TINY = rsj.SimConfig(n_nodes=12, steps_per_cycle=64, shapes_per_cycle=16, n_cycles=1,
@@ -29,6 +28,12 @@ BATCH = rsj.SimConfig(n_nodes=12, steps_per_cycle=64, shapes_per_cycle=16, n_cyc
 # model: with the same box, resolution and objective they run one compiled program
 # (`_applications.design._value_and_grad`, shared within a test process).
 SOFT_BOX = {"tail_length": (100e-6, 1000e-6)}
+
+
+def _single_config(config, n_transient):
+    """`config` for one design's own run: `n_transient` periods before the averaged ones,
+    without error control."""
+    return dataclasses.replace(config, n_transient=n_transient, accuracy=None)
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -91,13 +96,14 @@ def test_batched_evaluation_matches_single_runs_across_transient_buckets():
                                                 {"frequency": freqs}, chunk=4)
     assert n_tr.tolist() == [4, 16, 4, 8, 4]
     for f, v, n in zip(freqs, values, n_tr, strict=True):
-        single = plain_run(robot, fluid, rsj.PlanarField(frequency=f), BATCH, int(n),
-                      full=False).speed
+        single, _ = rsj.mean_speed(robot, fluid, rsj.PlanarField(frequency=f),
+                                   _single_config(BATCH, int(n)), throw=False)
         # vmap and a single call fuse differently: rounding through 4-16 periods of stiff
         # steps. The same runs in float32 differ by <= 9.2e-5, for float64 a bound of 1.7e-12
         # (helpers.rounding_tolerance); measured <= 1.9e-13, under AVX2 <= 2.1e-13 (one point
         # 4x up while float32 stayed bit-identical): 1e-10 keeps 50x over the bound for that.
-        np.testing.assert_allclose(v, float(single), rtol=1e-10)
+        # Not NaN: a point whose status is not ok would be NaN in both.
+        np.testing.assert_allclose(v, float(single), rtol=1e-10, equal_nan=False)
 
 
 def test_optimiser_climbs_and_stays_in_bounds():
@@ -115,10 +121,11 @@ def test_optimiser_climbs_and_stays_in_bounds():
     # The cold start: the program of the run's first iterate's warm-up (from rest, then the
     # orbit's solve, forward; no further compile), at the last iterate's design.
     last = res.history[-1]
-    cold = plain_run(robot, fluid, rsj.PlanarField(frequency=last.values["frequency"]), TINY, 2,
-                full=False)
-    assert int(cold.status) == rsj.Status.ok
-    assert last.objective == pytest.approx(float(cold.speed), rel=1e-6)
+    cold, status = rsj.mean_speed(robot, fluid,
+                                  rsj.PlanarField(frequency=last.values["frequency"]),
+                                  _single_config(TINY, 2), throw=False)
+    assert int(status) == rsj.Status.ok
+    assert last.objective == pytest.approx(float(cold), rel=1e-6)
 
 
 @pytest.mark.parametrize("kwargs, match", [
@@ -143,7 +150,8 @@ def test_gradient_of_the_design_objective_matches_finite_differences():
     box = tuple((n, b) for n, b in SOFT_BOX.items())
     u0, h = -1.9, 1e-5  # a 135 um tail
     length = from_unconstrained({"tail_length": jnp.asarray(u0)}, SOFT_BOX)["tail_length"]
-    warm = plain_run(rsj.Robot(tail_length=length), fluid, field, TINY, 2, full=False)
+    warm = rsj.simulate(rsj.Robot(tail_length=length), fluid, field, _single_config(TINY, 2),
+                        throw=False)
 
     def f(u):
         (value, _), grad = _value_and_grad({"tail_length": jnp.asarray(u, jnp.float64)},

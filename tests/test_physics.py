@@ -1,5 +1,6 @@
 """Physics of the model: balances, the scallop theorem, symmetries, the small-angle limit."""
 
+import dataclasses
 import functools
 import os
 import subprocess
@@ -144,8 +145,8 @@ def test_float32_agrees_with_float64():
     field = jax.tree_util.tree_map(lambda x: jnp.asarray(x, f32), rsj.PlanarField())
     u32 = speed(robot, fluid, field)
     u64 = speed(rsj.Robot(), GRAVITY_OFF, rsj.PlanarField())
-    from robosperm_jax._simulate import plain_run
-    assert plain_run(robot, fluid, field, COARSE, 1, full=False).speed.dtype == f32
+    config = dataclasses.replace(COARSE, n_transient=1, accuracy=None)
+    assert rsj.mean_speed(robot, fluid, field, config, throw=False)[0].dtype == f32
     # SPEC 2 asks for 1 %. Float32 rounding, amplified by the stiff step's conditioning, moves
     # the mean speed by ~1e-4 to ~1e-3 (measured -4e-4 to +5e-4 for this 16-node, dense-solve
     # config as the compiled program varies; up to 3e-3 with the block solve at 24 nodes).

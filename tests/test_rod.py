@@ -291,14 +291,13 @@ import json
 import jax
 jax.config.update("jax_enable_x64", True)
 import robosperm_jax as rsj
-from robosperm_jax._simulate import plain_run
 fluid = rsj.Fluid(viscosity=1.0, gravity=0.0)
 def u(n_nodes, steps):
     # The scheme's order on a fixed short transient (the same run at every resolution).
     cfg = rsj.SimConfig(n_nodes=n_nodes, steps_per_cycle=steps, shapes_per_cycle=8,
                         n_cycles=1, n_transient=3, tail_model="rod",
-                        steady_state=rsj.Transient())
-    return float(plain_run(rsj.Robot(), fluid, rsj.PlanarField(), cfg, 3, full=False).speed)
+                        steady_state=rsj.Transient(), accuracy=None)
+    return float(rsj.mean_speed(rsj.Robot(), fluid, rsj.PlanarField(), cfg, throw=False)[0])
 # Links 8, 16, 32 (nodes 9, 17, 33) at 256 steps; steps 64, 128, 256 at 17 nodes.
 print(json.dumps({"space": [u(n, 256) for n in (9, 17, 33)],
                   "time": [u(17, n) for n in (64, 128, 256)]}))

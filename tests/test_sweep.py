@@ -11,7 +11,6 @@ import pytest
 
 import robosperm_jax as rsj
 from robosperm_jax._applications import sweep as _sweep
-from robosperm_jax._simulate import plain_run
 
 xr = pytest.importorskip("xarray")
 
@@ -42,6 +41,11 @@ exec(SETUP, ns)
 ROUNDING_RTOL = 1e-10
 
 
+def _single_config(n_transient):
+    """CFG for the single run of a sweep's point: its transient, without error control."""
+    return dataclasses.replace(ns["CFG"], n_transient=n_transient, accuracy=None)
+
+
 def _worker(code, tmp_path, env=None):
     script = tmp_path / "worker.py"
     script.write_text(SETUP + textwrap.dedent(code))
@@ -68,14 +72,14 @@ def test_sweep_values_dims_and_metadata(reference):
         for mu in (1.0, 5.0):
             for freq in (1.0, 2.0):
                 point = ds.sel(mode=mode, viscosity=mu, frequency=freq)
-                single = plain_run(rsj.Robot(), rsj.Fluid(viscosity=mu),
-                                   type(field)(frequency=freq), ns["CFG"],
-                                   int(point.n_transient), full=False)
+                single = rsj.simulate(rsj.Robot(), rsj.Fluid(viscosity=mu),
+                                      type(field)(frequency=freq),
+                                      _single_config(int(point.n_transient)), throw=False)
                 assert int(point.status) == int(single.status)
                 if int(single.status) == rsj.Status.ok:
                     # ROUNDING_RTOL: measured <= 1.5e-13 (AVX2 1.2e-13).
-                    np.testing.assert_allclose(float(point.mean_speed), float(single.speed),
-                                               rtol=ROUNDING_RTOL)
+                    np.testing.assert_allclose(float(point.mean_speed),
+                                               float(single.mean_speed), rtol=ROUNDING_RTOL)
                     assert np.isnan(float(point.failure_time))
                 else:  # masked: NaN, with the time of the failure kept
                     assert np.isnan(float(point.mean_speed))
@@ -90,15 +94,17 @@ def test_sweep_keeps_outside_model_values_when_asked(monkeypatch):
 
     kept = kept_sweep()
     assert int(kept.status[0]) == rsj.Status.large_slope
-    single = plain_run(rsj.Robot(), rsj.Fluid(viscosity=5.0), rsj.PlanarField(frequency=1.0),
-                  ns["CFG"], int(kept.n_transient[0]), full=False)
+    # The single run's own speed (a `Result`'s, not masked: the status is large_slope).
+    single = rsj.simulate(rsj.Robot(), rsj.Fluid(viscosity=5.0), rsj.PlanarField(frequency=1.0),
+                          _single_config(int(kept.n_transient[0])), throw=False)
     # ROUNDING_RTOL: measured 9.7e-14 (AVX2 7.7e-14).
-    np.testing.assert_allclose(float(kept.mean_speed[0]), float(single.speed),
+    np.testing.assert_allclose(float(kept.mean_speed[0]), float(single.mean_speed),
                                rtol=ROUNDING_RTOL)
     # The same sweep again (equal, freshly built arguments) reuses the compiled program:
-    # nothing is traced.
+    # nothing is traced (the sweep's batched program calls `plain_run` only when traced).
     traced = []
-    monkeypatch.setattr(_sweep, "plain_run", lambda *a, **k: traced.append(1) or plain_run(*a, **k))
+    run = _sweep.plain_run
+    monkeypatch.setattr(_sweep, "plain_run", lambda *a, **k: traced.append(1) or run(*a, **k))
     again = kept_sweep()
     assert not traced
     np.testing.assert_array_equal(again.mean_speed.values, kept.mean_speed.values)
@@ -160,10 +166,12 @@ def test_sweep_groups_points_by_the_transient_each_needs():
     n = ds.n_transient.values
     assert n[0] < n[1]
     for f, ni, v in zip([0.5, 4.0], n, ds.mean_speed.values, strict=True):
-        single = plain_run(rsj.Robot(), rsj.Fluid(), rsj.PlanarField(frequency=f), cfg, int(ni),
-                      full=False).speed
-        # ROUNDING_RTOL: measured 2.7e-13 (AVX2 5.7e-13, after 32 periods).
-        np.testing.assert_allclose(v, float(single), rtol=ROUNDING_RTOL)
+        single, _ = rsj.mean_speed(rsj.Robot(), rsj.Fluid(), rsj.PlanarField(frequency=f),
+                                   dataclasses.replace(cfg, n_transient=int(ni), accuracy=None),
+                                   throw=False)
+        # ROUNDING_RTOL: measured 2.7e-13 (AVX2 5.7e-13, after 32 periods). Not NaN: a point
+        # whose status is not ok would be NaN in both.
+        np.testing.assert_allclose(v, float(single), rtol=ROUNDING_RTOL, equal_nan=False)
 
 
 def test_bad_sweep_requests_raise():
