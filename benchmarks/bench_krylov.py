@@ -1,7 +1,7 @@
 """The implicit gradient's Krylov solve: the package's GMRES against lineax's.
 
 The gradient of a periodic-orbit run solves (I - dPhi/dz) dz = rhs (or its transpose) with
-one pass through the linearised period per Krylov step (`_steady.periodic`). This script
+one pass through the linearised period per Krylov step (`_steady.adjoint`). This script
 differentiates `rsj.mean_speed` with respect to the tail length and the viscosity at a few
 points, once with the package's GMRES and once with `lineax.GMRES` (same relative
 tolerance, restart length and number of restarts) swapped in, and prints per point the
@@ -20,16 +20,16 @@ import lineax as lx
 import numpy as np
 
 import robosperm_jax as rsj
-from robosperm_jax._steady import periodic
+from robosperm_jax._steady import adjoint
 
 jax.config.update("jax_enable_x64", True)
 
 POINTS = (("planar", 1.0, 1.0), ("planar", 10.0, 8.0), ("helical", 5.0, 4.0))
-OWN = periodic.gmres
+OWN = adjoint.gmres
 
 
 def lineax_gmres(linear, b, tol, restart, max_restarts):
-    """`periodic.gmres`'s interface on `lineax.GMRES` (max_steps counts restart cycles)."""
+    """`adjoint.gmres`'s interface on `lineax.GMRES` (max_steps counts restart cycles)."""
     operator = lx.FunctionLinearOperator(linear, jax.eval_shape(lambda: b))
     solver = lx.GMRES(rtol=tol, atol=0.0, restart=restart, max_steps=max_restarts,
                       stagnation_iters=max_restarts)
@@ -59,7 +59,7 @@ def gradient(mode, mu, f):
 
 def use(solve):
     """Swap the solve in; the compiled programs that traced the other one are dropped."""
-    periodic.gmres = solve
+    adjoint.gmres = solve
     jax.clear_caches()
 
 

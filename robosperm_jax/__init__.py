@@ -12,8 +12,8 @@ from ._applications.design import DESIGN_BOUNDS as DESIGN_BOUNDS
 from ._applications.design import OBJECTIVES as OBJECTIVES
 from ._applications.design import DesignResult as DesignResult
 from ._applications.design import DesignStep as DesignStep
-from ._applications.design import evaluate_designs as evaluate_designs
 from ._applications.design import optimize_design as optimize_design
+from ._applications.evaluate import evaluate_designs as evaluate_designs
 from ._applications.sweep import DIAGNOSTICS as DIAGNOSTICS
 from ._applications.sweep import sweep as sweep
 from ._diagnostics import frenet_frame as frenet_frame

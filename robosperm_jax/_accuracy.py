@@ -59,6 +59,7 @@ import numpy as np
 
 from ._integrate import State
 from ._memory import relieve
+from ._results import integrator_state
 from ._status import SPEED_FLOOR, Status
 
 NODE_LADDER = (16, 24, 32, 48, 64, 96, 128, 192, 256)  # n_nodes a refinement may take
@@ -74,7 +75,8 @@ def regrid(state: State, config_from, config_to) -> State:
     """A start state at `config_to`'s resolution from `state` at `config_from`'s (works on
     batched states, leading axes first): tail unknowns interpolated along the tail, BDF
     increments (displacements per step) rescaled to the new step. A start guess for the
-    orbit solve, not a solution."""
+    orbit solve, not a solution. `state` may be a `Result.orbit_state` (`OrbitState`)."""
+    state = integrator_state(state)
     w = jnp.asarray(config_from.tail.interpolation_matrix(config_from.n_nodes,
                                                           config_to.n_nodes), state.phi.dtype)
     k = config_from.steps_per_cycle / config_to.steps_per_cycle

@@ -8,6 +8,7 @@ import pytest
 
 import robosperm_jax as rsj
 from robosperm_jax._applications import design as _design
+from robosperm_jax._applications import evaluate as _evaluate
 from robosperm_jax._applications.design import (
     _value_and_grad,
     from_unconstrained,
@@ -43,7 +44,7 @@ def _release_design_programs():
     thousand memory mappings, see conftest.py)."""
     yield
     _design._value_and_grad.clear_cache()
-    _design._batched_runs.clear_cache()
+    _evaluate._batched_runs.clear_cache()
 
 
 def test_reparameterisation_round_trips_and_never_leaves_the_box():

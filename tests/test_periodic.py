@@ -13,6 +13,7 @@ from helpers import as_dtype, rounding_tolerance
 import robosperm_jax as rsj
 from robosperm_jax._integrate import initial_state, scan_steps
 from robosperm_jax._simulate import _run_program, plain_run, tail_setup
+from robosperm_jax._steady import adjoint as _adjoint
 from robosperm_jax._steady import periodic as _periodic
 from robosperm_jax._steady.orbit import coarse_start, warm_up
 from robosperm_jax._steady.relaxation import orbit_warmup
@@ -196,7 +197,7 @@ def test_gmres_meets_its_tolerance_across_restarts_at_one_product_per_step():
         return m @ v
 
     with jax.disable_jit():
-        x = _periodic.gmres(linear, b, 1e-10, 5, 40)
+        x = _adjoint.gmres(linear, b, 1e-10, 5, 40)
     true = np.linalg.norm(np.asarray(m @ x - b)) / np.linalg.norm(np.asarray(b))
     # The Arnoldi residual meets 1e-10; the true one differs by rounding, ~ steps x eps x
     # cond (108 x 2.2e-16 x 191 = 5e-12): measured 9.3e-11 (AVX2 the same).
@@ -209,7 +210,7 @@ def test_gmres_meets_its_tolerance_across_restarts_at_one_product_per_step():
     for cycles in (1, 2, 3):  # short of the tolerance: every cycle takes all its 5 steps
         calls.clear()
         with jax.disable_jit():
-            _periodic.gmres(linear, b, 1e-10, 5, cycles)
+            _adjoint.gmres(linear, b, 1e-10, 5, cycles)
         assert len(calls) == 5 * cycles, (cycles, len(calls))
 
 

@@ -33,6 +33,7 @@ from .._simulate import error_control, plain_run
 from .._status import Status
 from .._steady.relaxation import transient_for
 from .design import apply_design, fingerprint
+from .least_squares import Fit, levenberg_marquardt
 
 # Parameter -> (where it lives, unconstrained coordinate).
 CALIBRATION_PARAMETERS = {
@@ -257,7 +258,7 @@ def calibrate(
 
 
 class _Calibration:
-    """One fit: the problem (`_Problem`), its state (`_Fit`, checkpointed), the residual and
+    """One fit: the problem (`_Problem`), its state (`Fit`, checkpointed), the residual and
     its Jacobian at the fit's resolution and orbits, the rounds of Levenberg-Marquardt and
     error control (`fit_rounds`), and the result with its covariance (`result`)."""
 
@@ -288,15 +289,18 @@ class _Calibration:
         # from rest.
         self.orbits = all(config.steady_for(f).continuable for f in (planar, helical))
         self.controlled = all(config.error_controlled(f) for f in (planar, helical))
-        self.fit = _Fit(u=u, n_tr=None, lam=1e-2, steps=0, history=[], finished=False,
+        self.fit = Fit(u=u, n_tr=None, lam=1e-2, steps=0, history=[], finished=False,
                         resolution=(config.n_nodes, config.steps_per_cycle))
 
     def resume(self, checkpoint, key):
         """The fit saved in `checkpoint` by the same fit (fingerprint `key`), if any."""
         if checkpoint is None or not os.path.exists(checkpoint):
             return
-        with open(checkpoint, "rb") as fh:
-            saved = pickle.load(fh)
+        try:
+            with open(checkpoint, "rb") as fh:
+                saved = pickle.load(fh)
+        except (AttributeError, ImportError, pickle.UnpicklingError, EOFError):
+            return  # written by another version of the package: the fit starts afresh
         if saved["fingerprint"] == key:
             fit = self.fit = saved["fit"]
             fit.resolution = getattr(fit, "resolution", None) or (self.config.n_nodes,
@@ -358,7 +362,7 @@ class _Calibration:
         fit, errors = self.fit, None
         while not fit.finished or errors is None:
             if not fit.finished:
-                _levenberg_marquardt(self.fun, self.jac, fit, max_steps, tol, self.build,
+                levenberg_marquardt(self.fun, self.jac, fit, max_steps, tol, self.build,
                                      callback, save)
                 if not self.orbits:  # the transient reference: its value depends on it
                     longer = tuple(max(a, b) for a, b in zip(fit.n_tr, self.transients(fit.u),
@@ -472,62 +476,3 @@ def _warm_starts(built, meas, config, n_tr):
             tuple(_host(o.orbit_state) for o in outs))
 
 
-@dataclasses.dataclass
-class _Fit:
-    """The resumable state of a calibration: the iterate, its round's transients, the damping,
-    the accepted steps of this round, the history, whether it has converged, and (with the
-    periodic-orbit engine) the iterate's orbits, which the next evaluations start from."""
-
-    u: np.ndarray
-    n_tr: tuple | None
-    lam: float
-    steps: int
-    history: list
-    finished: bool
-    resolution: tuple = ()  # (n_nodes, steps_per_cycle) of this round
-    starts: tuple | None = None  # per measurement, the orbit state at `u` (numpy leaves)
-    residuals: np.ndarray | None = None  # at `u`, as evaluated when it was accepted
-
-
-def _levenberg_marquardt(fun, jac, fit, max_steps, tol, build, callback, save):
-    """Levenberg-Marquardt steps from `fit` (updated in place; `save(fit)` after each accepted
-    step) until chi^2 falls by less than `tol` relatively or `max_steps` steps this round.
-    Written here, not `optimistix.LevenbergMarquardt`: the fit's loop runs on the host, so
-    that each step can be checkpointed and resumed, rejects a step whose simulation is not
-    ok, and changes the simulations' resolution and orbits between rounds."""
-    history = fit.history
-    # The residuals of the accepted iterate as it was evaluated (with continuation they
-    # depend on the orbits it started from, to the orbit's tolerance): a resumed fit goes on
-    # from the same numbers.
-    r = np.asarray(fun(fit.u)[0]) if fit.residuals is None else fit.residuals
-    chi2 = float(r @ r)
-    while fit.steps < max_steps:
-        j = np.asarray(jac(fit.u))
-        jtj, g = j.T @ j, j.T @ r
-        improved = False
-        lam = fit.lam
-        for _ in range(12):
-            step = -np.linalg.solve(jtj + lam * np.diag(np.diag(jtj) + 1e-12), g)
-            u_new = fit.u + step
-            r_new, _, orbits = fun(u_new)
-            r_new = np.asarray(r_new)
-            chi2_new = float(r_new @ r_new)
-            if np.isfinite(chi2_new) and chi2_new < chi2:
-                improved = True
-                break
-            lam *= 4.0
-        if not improved:
-            return
-        done = chi2 - chi2_new <= tol * chi2
-        fit.u, r, chi2 = u_new, r_new, chi2_new
-        fit.residuals = r
-        if orbits is not None:  # the next evaluations continue from the new iterate's
-            fit.starts = orbits
-        fit.lam, fit.steps = max(lam / 4.0, 1e-6), fit.steps + 1
-        values = {n: float(v) for n, v in build(jnp.asarray(fit.u))[0].items()}
-        history.append((len(history) + 1, chi2, values))
-        save(fit)
-        if callback is not None:
-            callback(len(history), chi2, values)
-        if done:
-            return
