@@ -131,3 +131,34 @@ def test_a_users_hydrodynamics_runs_through_simulate_sweep_and_grad():
     h = 2e-3
     fd = (float(speed(2.0 + h)) - float(speed(2.0 - h))) / (2 * h)
     assert grad == pytest.approx(fd, rel=1e-5)
+
+
+# --8<-- [start:nonlocal]
+class DoubledNonlocal(rsj.Nonlocal):
+    """The nonlocal model with its whole dissipation doubled: a fluid twice as viscous."""
+
+    def resistance(self, prepared, nodes, link_map):
+        full, on_tail = super().resistance(prepared, nodes, link_map)
+        return 2.0 * full, 2.0 * on_tail
+# --8<-- [end:nonlocal]
+
+
+def test_a_users_nonlocal_hydrodynamics_supplies_the_steps_dissipation():
+    # The beam's step takes a nonlocal model's whole dissipation from `resistance`: doubling
+    # it must be doubling the viscosity (the elastic, magnetic and gravitational loads are
+    # then half as large against the same drag). The two runs compute that one dynamics in
+    # two scalings, their orbits each solved to 1e-11 (scaled units): measured 3.3e-13 apart;
+    # 1e-9 allows the orbits' tolerance times an amplification up to 100.
+    tight = rsj.PeriodicOrbit(tol=1e-11, max_iterations=120)
+    base = dict(n_nodes=12, steps_per_cycle=64, shapes_per_cycle=16, n_cycles=1,
+                n_transient=8, steady_state=tight, accuracy=None)
+    field = rsj.PlanarField(frequency=1.0)
+    doubled = rsj.simulate(rsj.Robot(), rsj.Fluid(viscosity=1.0), field, rsj.SimConfig(
+        **base, hydrodynamics=DoubledNonlocal(head_points=100)))
+    thicker = rsj.simulate(rsj.Robot(), rsj.Fluid(viscosity=2.0), field, rsj.SimConfig(
+        **base, hydrodynamics=rsj.Nonlocal(head_points=100)))
+    assert float(doubled.mean_speed) == pytest.approx(float(thicker.mean_speed), rel=1e-9)
+    # Not a vacuous equality: the same model at the lower viscosity swims differently.
+    plain = rsj.simulate(rsj.Robot(), rsj.Fluid(viscosity=1.0), field, rsj.SimConfig(
+        **base, hydrodynamics=rsj.Nonlocal(head_points=100)))
+    assert abs(float(plain.mean_speed) / float(thicker.mean_speed) - 1) > 1e-3
