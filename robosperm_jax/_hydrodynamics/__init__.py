@@ -6,8 +6,10 @@ and `_hydrodynamics.stokeslets.Nonlocal`, the Stokes flow of the whole robot wit
 interaction.
 What a run needs of it: the tail's local drag coefficients (the local terms of every model,
 and the physics estimates: relaxation times, error scales), what it prepares once per run
-(the head's flow modes of a nonlocal model), whether its drag is local (a banded step solve,
-error control by default) and the order its spatial error is estimated at.
+(the head's flow modes of a nonlocal model), a nonlocal model's dissipation in each step
+(`resistance`), a prescribed stroke's resistance (`stroke_resistance`), whether its drag is
+local (a banded step solve, error control by default) and the order its spatial error is
+estimated at.
 
 `SimConfig(hydrodynamics=...)` takes an instance or its name ("rft", "nonlocal");
 `SimConfig.hydro` is the instance.

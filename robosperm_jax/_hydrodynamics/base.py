@@ -1,17 +1,5 @@
-"""Hydrodynamics models: how the fluid resists the robot's motion in a time step.
-
-A hydrodynamics model is a strategy (`AbstractHydrodynamics`): `RFT`, the paper's local
-resistive-force theory on the tail (Eqs 4-5) beside the head's own resistance (`head_model`),
-and `_hydrodynamics.stokeslets.Nonlocal`, the Stokes flow of the whole robot with the head-tail
-interaction.
-What a run needs of it: the tail's local drag coefficients (the local terms of every model,
-and the physics estimates: relaxation times, error scales), what it prepares once per run
-(the head's flow modes of a nonlocal model), whether its drag is local (a banded step solve,
-error control by default) and the order its spatial error is estimated at.
-
-`SimConfig(hydrodynamics=...)` takes an instance or its name ("rft", "nonlocal");
-`SimConfig.hydro` is the instance.
-"""
+"""The interface of a hydrodynamics model (`AbstractHydrodynamics`: prepare once per run,
+resistance per step) and the paper's local model, `RFT`."""
 
 from typing import ClassVar
 
