@@ -178,9 +178,8 @@ def optimize_design(
     - `bounds`: {name: (lo, hi)} in SI units (default `DESIGN_BOUNDS`).
     - `objective`: one of `OBJECTIVES`.
     - `start`: {name: value} starting design (default: the values in `robot` / `field`).
-    - `steps`, `learning_rate`: adam with a cosine-decayed step size, in the unconstrained
-      coordinates (a step of 0.2 there moves a parameter by at most 5 % of its log-range);
-      or pass any `optimizer`.
+    - `steps`, `learning_rate`: adam with a cosine-decayed step size in the unconstrained
+      coordinates (0.2 moves a parameter by at most 5 % of its log-range), or any `optimizer`.
     - `callback(DesignStep)` after every iterate (progress bars).
     - `checkpoint`: a file the optimiser's state is written to (atomically) every
       `save_every` iterates and at the end; a run started again with the same arguments
