@@ -163,6 +163,7 @@ class Estimate:
         self.time, self.space = float(e_t), float(e_s)
         self.bound = abs(self.time) + abs(self.space)
         self.target = float(target)
+        self.steps_per_cycle = steps_per_cycle
         self.ok = bool(np.isfinite(self.bound) and self.bound <= self.target
                        and steps_per_cycle >= MIN_STEPS)
 
@@ -180,7 +181,7 @@ def control(run, robot, fluid, field, config, first, level=None, scale=None):
     `Status.inaccurate`, or a failure of a refined run (its own)."""
     target_fraction = config.accuracy_target
     level, out = (config if level is None else level), first
-    estimate = None
+    estimate = best = None
     for level_index in range(MAX_LEVELS + 1):
         relieve()  # each level compiles its own programs (`_memory`)
         speed, status, state = out[0], out[1], out[2]
@@ -198,6 +199,10 @@ def control(run, robot, fluid, field, config, first, level=None, scale=None):
         estimate = Estimate(e_t, e_s, target, level.steps_per_cycle)
         if estimate.ok:
             return out, level, estimate, Status.ok
+        if best is not None and at_rounding_floor(best[2], estimate, speed):
+            return (*best, Status.inaccurate)  # the best level, with its bound
+        if np.isfinite(estimate.bound) and (best is None or estimate.bound < best[2].bound):
+            best = (out, level, estimate)
         if not np.isfinite(estimate.bound):  # a companion failed: refine both, if possible
             e_t = e_s = 4.0 * target
         nxt = next_resolution(level, e_t, e_s, target)
@@ -207,6 +212,20 @@ def control(run, robot, fluid, field, config, first, level=None, scale=None):
         out = run(new, regrid(state, level, new), True)
         level = new
     return out, level, estimate, Status.inaccurate
+
+
+def at_rounding_floor(coarse, fine, speed):
+    """Whether refining from the estimate `coarse` to `fine` (`Estimate`s of a `speed` in
+    float32) found the estimate at float32's rounding floor: the finer level's bound is no
+    smaller. In float32 the companions' differences are then rounding, which grows with the
+    node count (the beam's h^-4 stiffness): refining further only makes the step's system
+    ill-conditioned (measured at helical 5 Pa s, 4 Hz: 24 x 128 bounds the error by 1.5e-7
+    m/s, 48 x 256 by 3.7e-7, and 192 x 256, where the control went next, diverges). In
+    float64 the floor is ~1e-12 of the speed, far below any target: never."""
+    if jnp.result_type(speed) != jnp.float32:
+        return False
+    return bool(np.isfinite(coarse.bound) and np.isfinite(fine.bound)
+                and fine.bound >= coarse.bound and fine.steps_per_cycle >= MIN_STEPS)
 
 
 def concrete(tree):

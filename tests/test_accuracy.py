@@ -426,3 +426,23 @@ def test_a_calibration_fits_at_the_resolution_its_predictions_need():
     # The fit at its resolution recovers the moment behind a finer run's speed to about the
     # resolution's error (within 5 %) over the speed's sensitivity to the moment.
     assert fit.values["magnetic_moment"] == pytest.approx(truth, rel=0.05)
+
+
+def test_float32_control_stops_at_its_rounding_floor_with_a_finite_honest_answer():
+    # Helical 5 Pa s, 4 Hz, the default SimConfig() in float32: from 24 x 128 the estimate
+    # grew with refinement (48 x 256: 3.7e-7 m/s against 1.5e-7), rounding that grows with the
+    # node count, and the control went on to 192 x 256, where the step diverged (a NaN speed,
+    # `diverged`). It stops at that floor now (`_accuracy.at_rounding_floor`): a finite speed,
+    # ok or inaccurate, whose bound covers its distance from the float64 controlled speed up
+    # to float32's own rounding (1e-3 of the speed, `_steady.periodic.FLOAT32_FLOOR`'s
+    # measurement). Measured: inaccurate at 24 x 128, 3.9e-8 m/s from float64's 11.893 um/s,
+    # bound 1.5e-7.
+    from helpers import as_dtype
+
+    args = (rsj.Robot(), rsj.Fluid(viscosity=5.0), rsj.HelicalField(frequency=4.0))
+    low = rsj.simulate(*(as_dtype(m, jnp.float32) for m in args), throw=False)
+    assert low.status_name in ("ok", "inaccurate")
+    assert np.isfinite(float(low.mean_speed)) and np.isfinite(float(low.speed_error))
+    ref = rsj.simulate(*args)
+    allowed = float(low.speed_error) + 1e-3 * abs(float(ref.mean_speed))
+    assert abs(float(low.mean_speed) - float(ref.mean_speed)) <= allowed
