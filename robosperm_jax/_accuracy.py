@@ -265,6 +265,7 @@ def control_batch(points, config, speed, state, run_batch, scale):
     level = {p: config for p in points}
     speed, state = dict(speed), dict(state)
     final = {}
+    best = {}  # p: (level, `Estimate`, refined row or None) of its smallest bound so far
     pts = list(points)
     for index in range(MAX_LEVELS + 1):
         relieve()  # each level compiles its own programs (`_memory`)
@@ -281,9 +282,15 @@ def control_batch(points, config, speed, state, run_batch, scale):
                 tol = float(scale(p, speed[p])) * target
                 est = Estimate(e_t, e_s, tol, cfg.steps_per_cycle)
                 rec = final.setdefault(p, Controlled(cfg, est.bound, Status.ok))
+                if p in best and at_rounding_floor(best[p][1], est, comp[0][i]):
+                    level_b, est_b, row_b = best[p]  # as `control`: the best level's run
+                    final[p] = Controlled(level_b, est_b.bound, Status.inaccurate, row_b)
+                    continue
                 rec.level, rec.bound, rec.status = cfg, est.bound, Status.ok
                 if est.ok:
                     continue
+                if np.isfinite(est.bound) and (p not in best or est.bound < best[p][1].bound):
+                    best[p] = (cfg, est, rec.out)
                 if not np.isfinite(est.bound):  # a companion failed: refine both
                     e_t = e_s = 4.0 * tol
                 nxt = next_resolution(cfg, e_t, e_s, tol)

@@ -446,3 +446,31 @@ def test_float32_control_stops_at_its_rounding_floor_with_a_finite_honest_answer
     ref = rsj.simulate(*args)
     allowed = float(low.speed_error) + 1e-3 * abs(float(ref.mean_speed))
     assert abs(float(low.mean_speed) - float(ref.mean_speed)) <= allowed
+
+
+def test_float32_batched_control_stops_at_its_rounding_floor(tmp_path):
+    # The same point through a sweep's batched control (`control_batch`), in a process
+    # running JAX's default float32 (this suite runs float64): it too climbed to 192 x 256 and
+    # diverged; it stops at the floor now. Measured: inaccurate at 24 x 128, bound 1.5e-7.
+    import json
+    import subprocess
+    import sys
+
+    script = tmp_path / "f32_sweep.py"
+    script.write_text(
+        "import json\n"
+        "import robosperm_jax as rsj\n"
+        "ds = rsj.sweep(rsj.Robot(), rsj.Fluid(), rsj.HelicalField(), mask_failures=False,\n"
+        "               grid={'viscosity': [5.0], 'frequency': [4.0]}, chunk=1)\n"
+        "print(json.dumps({k: float(ds[k].values.ravel()[0]) for k in\n"
+        "                  ('mean_speed', 'status', 'speed_error', 'n_nodes')}))\n")
+    env = {k: v for k, v in os.environ.items() if k != "JAX_ENABLE_X64"}
+    done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                          env=env, timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    low = json.loads(done.stdout.strip().splitlines()[-1])
+    assert rsj.Status(int(low["status"])).name in ("ok", "inaccurate")
+    assert np.isfinite(low["mean_speed"]) and np.isfinite(low["speed_error"])
+    ref = rsj.simulate(rsj.Robot(), rsj.Fluid(viscosity=5.0), rsj.HelicalField(frequency=4.0))
+    allowed = low["speed_error"] + 1e-3 * abs(float(ref.mean_speed))
+    assert abs(low["mean_speed"] - float(ref.mean_speed)) <= allowed
