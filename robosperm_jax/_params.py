@@ -7,9 +7,8 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array
 
-from ._hydrodynamics import RFT, AbstractHydrodynamics
+from ._hydrodynamics import AbstractHydrodynamics, as_hydrodynamics
 from ._hydrodynamics.resistance import HEAD_MODELS
-from ._hydrodynamics.stokeslets import Nonlocal
 from ._steady import AbstractSteadyState, PeriodicOrbit
 from ._tails import AbstractTail, as_tail
 from ._validate import check_int, check_range
@@ -137,17 +136,6 @@ SOLVERS = ("auto", "dense", "banded")
 TIME_ORDERS = (2, 3)
 DEFAULT_NODES, DEFAULT_STEPS = 24, 128
 DEFAULT_ACCURACY = 0.005  # SPEC 2: within 0.5 % of a refined reference
-
-
-def as_hydrodynamics(hydrodynamics) -> AbstractHydrodynamics:
-    """The model named or given by `SimConfig.hydrodynamics`."""
-    if isinstance(hydrodynamics, AbstractHydrodynamics):
-        return hydrodynamics
-    named = {"rft": RFT, "nonlocal": Nonlocal}
-    if isinstance(hydrodynamics, str) and hydrodynamics in named:
-        return named[hydrodynamics]()
-    raise ValueError(f"SimConfig.hydrodynamics = {hydrodynamics!r} is invalid: valid values are "
-                     "'rft', 'nonlocal' or an AbstractHydrodynamics (RFT, Nonlocal)")
 
 
 class SimConfig(eqx.Module):

@@ -29,6 +29,19 @@ def integrator_state(start):
     return start.state if isinstance(start, OrbitState) else start
 
 
+def alias(path, unit=None):
+    """A read-only property returning the attribute at the dotted `path` (a statistic's name
+    from before it was nested)."""
+    names = path.split(".")
+
+    def get(self):
+        for name in names:
+            self = getattr(self, name)
+        return self
+
+    return property(get, doc=f"`{path}`" + (f", {unit}." if unit else "."))
+
+
 class OrbitStats(eqx.Module):
     """How the periodic state was reached (`Result.stats.orbit`): the periodic-orbit solve's
     statistics; NaN (iterations 0) for a run that solves no orbit (`Transient`)."""
@@ -131,40 +144,13 @@ class Result(eqx.Module):
         return Status(int(self.status)).name
 
     # The statistics by the names they had before `stats` (scripts written then keep working).
-    @property
-    def speed_error(self):
-        """`stats.speed_error.bound`, m/s."""
-        return self.stats.speed_error.bound
-
-    @property
-    def speed_error_time(self):
-        """`stats.speed_error.time`, m/s."""
-        return self.stats.speed_error.time
-
-    @property
-    def speed_error_space(self):
-        """`stats.speed_error.space`, m/s."""
-        return self.stats.speed_error.space
-
-    @property
-    def orbit_residual(self):
-        """`stats.orbit.residual`."""
-        return self.stats.orbit.residual
-
-    @property
-    def orbit_error(self):
-        """`stats.orbit.error`."""
-        return self.stats.orbit.error
-
-    @property
-    def orbit_iterations(self):
-        """`stats.orbit.iterations`."""
-        return self.stats.orbit.iterations
-
-    @property
-    def roll_rate(self):
-        """`stats.orbit.roll_rate`, rad/s."""
-        return self.stats.orbit.roll_rate
+    speed_error = alias("stats.speed_error.bound", "m/s")
+    speed_error_time = alias("stats.speed_error.time", "m/s")
+    speed_error_space = alias("stats.speed_error.space", "m/s")
+    orbit_residual = alias("stats.orbit.residual")
+    orbit_error = alias("stats.orbit.error")
+    orbit_iterations = alias("stats.orbit.iterations")
+    roll_rate = alias("stats.orbit.roll_rate", "rad/s")
 
     def tail_lab(self):
         """(S, N, 3) tail node positions in the lab, m."""

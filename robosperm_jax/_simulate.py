@@ -10,7 +10,7 @@ import numpy as np
 
 from . import _accuracy
 from ._diagnostics import wave_fit
-from ._driver import AbstractProblem, concrete_status, control, entry, raise_or_flag, usable
+from ._driver import AbstractProblem, concrete_status, entry, raise_or_flag, usable
 from ._integrate import initial_state, make_step
 from ._model import Grid, scale
 from ._params import SimConfig
@@ -359,13 +359,6 @@ def settle_unconverged(robot, fluid, field, config, n_transient, status):
     except (jax.errors.ConcretizationTypeError, jax.errors.TracerArrayConversionError,
             TypeError):  # parameters traced although the status is not: leave it
         return None
-
-
-def error_control(robot, fluid, field, config, first, full):
-    """`_accuracy.control` on a concrete free run `first` (a `Result` if `full`, else an
-    `Outcome`): (the accepted run, its config, its `Estimate`, its status), or None where
-    there is no control (no target, a transient or traced run, a run that is not ok)."""
-    return control(FreeSwimmer(full), robot, fluid, field, config, first)
 
 
 class FreeSwimmer(AbstractProblem):

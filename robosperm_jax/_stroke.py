@@ -27,8 +27,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from ._hydrodynamics import as_hydrodynamics
 from ._hydrodynamics.resistance import tail_geometry
-from ._params import as_hydrodynamics
 from ._rotation import expm_so3
 
 _STENCIL = 7  # points of the time-difference stencils: sixth order

@@ -37,6 +37,7 @@ from ._results import (
     OrbitState,
     OrbitStats,
     across_heading,
+    alias,
     integrator_state,
     lab_points,
     orbit_stats,
@@ -126,20 +127,9 @@ class TetheredResult(eqx.Module):
         return Status(int(self.status)).name
 
     # The orbit's statistics by the names they had before `orbit` (scripts keep working).
-    @property
-    def orbit_residual(self):
-        """`orbit.residual`."""
-        return self.orbit.residual
-
-    @property
-    def orbit_error(self):
-        """`orbit.error`."""
-        return self.orbit.error
-
-    @property
-    def orbit_iterations(self):
-        """`orbit.iterations`."""
-        return self.orbit.iterations
+    orbit_residual = alias("orbit.residual")
+    orbit_error = alias("orbit.error")
+    orbit_iterations = alias("orbit.iterations")
 
 
 # The periodic-orbit engine's warm-up of a tethered run, relaxation times (`tethered_transient`):
@@ -273,7 +263,7 @@ def tethered(robot, fluid, drive, config=None, *, throw=True, start=None) -> Tet
 
 class HeldRobot(AbstractProblem):
     """The robot held at its junction (`tethered`), for the one driver
-    (`_simulate.run_problem`): its value is the mean thrust."""
+    (`_driver.run_problem`): its value is the mean thrust."""
 
     def transient(self, robot, fluid, drive, config):
         if config.n_transient is not None:

@@ -26,10 +26,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import _accuracy
+from .._driver import control
 from .._fields import HelicalField, PlanarField
 from .._io import atomic_write
 from .._params import COIL_MAX_FIELD, MAGNETIC_MOMENT_BOUND, Fluid, Robot, SimConfig
-from .._simulate import error_control, plain_run
+from .._simulate import FreeSwimmer, plain_run
 from .._status import Status
 from .._steady.relaxation import transient_for
 from .design import apply_design, fingerprint
@@ -438,8 +439,9 @@ def _save(checkpoint, key, fit):
 
 def _prediction_errors(built, meas, config, fit):
     """Error control of each measurement's prediction at the fit's values, from the fit's
-    resolution and orbits (`_accuracy.control`, single runs): (bounds (M,) m/s, the statuses it ends
-    with, the finest (n_nodes, steps_per_cycle) any prediction was accepted at)."""
+    resolution and orbits (the driver's `control` of the free swimmer, single runs):
+    (bounds (M,) m/s, the statuses it ends with, the finest (n_nodes, steps_per_cycle) any
+    prediction was accepted at)."""
     _, r, p, h = built
     level = _accuracy.at_resolution(config, *fit.resolution)
     target = dataclasses.replace(level, accuracy=config.accuracy_target)
@@ -448,7 +450,7 @@ def _prediction_errors(built, meas, config, fit):
         fluid = Fluid(viscosity=m.viscosity)
         field = apply_design(r, p if m.mode == "planar" else h, {"frequency": m.frequency})[1]
         first = plain_run(r, fluid, field, level, 0, full=False, start=start)
-        decided = error_control(r, fluid, field, target, first, full=False)
+        decided = control(FreeSwimmer(full=False), r, fluid, field, target, first)
         if decided is None:  # the prediction is not ok: its status says so already
             bounds.append(float("nan"))
             codes.append(Status(int(first.status)))

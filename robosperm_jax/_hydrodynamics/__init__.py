@@ -18,3 +18,14 @@ estimated at.
 from .base import RFT as RFT
 from .base import AbstractHydrodynamics as AbstractHydrodynamics
 from .stokeslets import Nonlocal as Nonlocal
+
+
+def as_hydrodynamics(hydrodynamics) -> AbstractHydrodynamics:
+    """The model named or given by `SimConfig.hydrodynamics` (and `stroke_speed`)."""
+    if isinstance(hydrodynamics, AbstractHydrodynamics):
+        return hydrodynamics
+    named = {"rft": RFT, "nonlocal": Nonlocal}
+    if isinstance(hydrodynamics, str) and hydrodynamics in named:
+        return named[hydrodynamics]()
+    raise ValueError(f"hydrodynamics = {hydrodynamics!r} is invalid: valid values are "
+                     "'rft', 'nonlocal' or an AbstractHydrodynamics (RFT, Nonlocal)")
