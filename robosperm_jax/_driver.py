@@ -1,7 +1,9 @@
 """The one driver of every entry point: resolve the start, run, settle a run the engine did
 not converge on, control the error, report (raise or flag), for an `AbstractProblem` (the free
-swimmer, `_simulate.FreeSwimmer`; the robot held at its junction, `_tethered.HeldRobot`), and
-its derivative (`entry`: the same call's number under `jax.grad`).
+swimmer, `_simulate.FreeSwimmer`; the robot held at its junction, `_tethered.HeldRobot`; an
+iterate of `optimize_design`), and its derivative (`entry`: the same call's number under
+`jax.grad`). Its batched form (`AbstractBatch`, `resolve_batch`, `run_batch`,
+`control_batch`) takes the same steps for the points of a sweep or a list of designs.
 """
 
 import abc
@@ -16,6 +18,7 @@ from . import _accuracy
 from ._params import SimConfig
 from ._results import integrator_state
 from ._status import MESSAGES, SimulationError, Status
+from ._steady.relaxation import transient_for
 
 
 def resolve_start(field, config, start, transient):
@@ -66,10 +69,11 @@ def concrete_status(status):
     return Status(int(status))
 
 
-def control(problem, robot, fluid, drive, config, first):
-    """`_accuracy.control` of `problem`'s value on its concrete run `first`: (the accepted
-    run's (value, status, orbit_state, run), its config, its `Estimate`, its status), or None
-    where there is no control (no target, a transient or traced run, a run that is not ok)."""
+def control(problem, robot, fluid, drive, config, first, level=None):
+    """`_accuracy.control` of `problem`'s value on its concrete run `first` at `level`
+    (default `config`'s resolution): (the accepted run's (value, status, orbit_state, run),
+    its config, its `Estimate`, its status), or None where there is no control (no target,
+    a transient or traced run, a run that is not ok)."""
     if (not config.error_controlled(drive)
             or concrete_status(first.status) is not Status.ok
             or not _accuracy.concrete((robot, fluid, drive))):
@@ -83,7 +87,7 @@ def control(problem, robot, fluid, drive, config, first):
     return _accuracy.control(run, robot, fluid, drive, config,
                              (problem.value(first), first.status,
                               integrator_state(first.orbit_state), first),
-                             scale=problem.scale(robot, fluid, drive))
+                             level=level, scale=problem.scale(robot, fluid, drive))
 
 
 class AbstractProblem(eqx.Module):
@@ -103,6 +107,10 @@ class AbstractProblem(eqx.Module):
         """One run at `config`'s resolution without error control (`full`: all its outputs,
         else what the value needs; None: as the problem reports)."""
 
+    def check(self, robot, fluid, drive):
+        """Check concrete parameters on the host (a ValueError naming the field): what a
+        batched program then need not check at run time (`resolve_batch`)."""
+
     @abc.abstractmethod
     def settle(self, robot, fluid, drive, config, n_transient, out):
         """`out`, or for a concrete run the engine did not converge on, its settled run."""
@@ -110,6 +118,11 @@ class AbstractProblem(eqx.Module):
     @abc.abstractmethod
     def value(self, out):
         """The quantity the error control acts on (m/s, or N)."""
+
+    def first_level(self, config):
+        """The `SimConfig` of the first run (default `config`): a resolution the control
+        reached before, for a problem that continues at it (`optimize_design`'s iterates)."""
+        return config
 
     def scale(self, robot, fluid, drive):
         """`_accuracy.control`'s `scale` (None: the speed's, `_accuracy.speed_scale`)."""
@@ -136,12 +149,14 @@ def run_problem(problem, robot, fluid, field, config, throw, start, checked=Fals
     transient resolved, no error control; the run's `orbit_state`, a start from which that
     run returns it). `checked`: traced parameters whose values were checked already
     (`plain_run`)."""
-    n_tr, start = resolve_start(field, config, start,
+    level = problem.first_level(config)
+    n_tr, start = resolve_start(field, level, start,
                                 lambda: problem.transient(robot, fluid, field, config))
-    first = problem.run(robot, fluid, field, config, n_tr, start, checked=checked)
-    out = problem.settle(robot, fluid, field, config, n_tr, first)
-    used = dataclasses.replace(config, accuracy=None, n_transient=n_tr)
-    controlled = control(problem, robot, fluid, field, config, out)
+    first = problem.run(robot, fluid, field, level, n_tr, start, checked=checked)
+    out = problem.settle(robot, fluid, field, level, n_tr, first)
+    used = dataclasses.replace(level, accuracy=None, n_transient=n_tr)
+    controlled = control(problem, robot, fluid, field, config, out,
+                         level=None if level is config else level)
     if controlled is not None:
         accepted, used, estimate, status = controlled
         used = dataclasses.replace(used, n_transient=n_tr)
@@ -203,3 +218,124 @@ def entry(problem, robot, fluid, field, config, throw, start):
     config = SimConfig() if config is None else config
     dynamic, static = eqx.partition((robot, fluid, field, start), eqx.is_inexact_array)
     return _differentiable(problem, static, config, throw, dynamic)
+
+
+class AbstractBatch(abc.ABC):
+    """What the batched driver runs: concrete points of one `AbstractProblem` (a sweep's grid
+    points, `evaluate_designs`' designs), evaluated in vmapped groups. A batch says what a
+    point is (`point`) and how a group of points runs at one resolution (`runs`); the driver
+    does for the batch what `run_problem` does for one call: resolve each point's start
+    (`resolve_batch`), run and settle (`run_batch`), control the error
+    (`control_batch`), report (`store_run`, `store_control`, `masked`).
+
+    Attributes: `problem` (its `settle`, `check`, `value`), `config` (the `SimConfig` of the
+    points' runs), `computed` (the diagnostics, `Result` field names, stored per point besides
+    the mean speed)."""
+
+    problem: AbstractProblem
+    config: SimConfig
+    computed: tuple
+
+    @abc.abstractmethod
+    def point(self, i):
+        """(robot, fluid, field) of point `i`."""
+
+    @abc.abstractmethod
+    def runs(self, config, idx, starts, n_transient, full):
+        """The plain runs (`plain_run`, no error control) of the points `idx` at `config`
+        after `n_transient` periods, from the batched orbit `State` `starts` (None: from rest);
+        `full`: the `computed` diagnostics too. Returns a dict of NumPy arrays with leading
+        axis len(idx): "mean_speed" (m/s), "status", "failure_time" (s), "orbit_state" (a
+        batched `State`) and, where `full`, each of `computed`."""
+
+    def scale(self, i, speed):
+        """The speed scale of point `i` (m/s) that the accuracy target is a fraction of."""
+        robot, _, field = self.point(i)
+        return _accuracy.speed_scale(robot, field, speed)
+
+
+def resolve_batch(batch, idx):
+    """Each point's transient (the bucketed `transient_for`, so that points share programs),
+    its values checked on the host first (`AbstractProblem.check`): the batched programs then
+    carry no runtime check, whose host callback would keep them out of JAX's persistent
+    compilation cache. Returns a list of ints."""
+    out = []
+    for i in idx:
+        robot, fluid, field = batch.point(i)
+        batch.problem.check(robot, fluid, field)
+        out.append(int(transient_for(robot, fluid, field, batch.config)))
+    return out
+
+
+def run_batch(batch, idx, n_transient, starts=None):
+    """Run the points `idx` (`AbstractBatch.runs` at the batch's config, no error control,
+    after `n_transient` periods, from `starts` where given) and settle each one the engine did
+    not converge on (`AbstractProblem.settle`, the asynchronous fallback, after the point's own
+    transient: a continued point had none). Returns the `runs` dict, settled rows replaced."""
+    plain = dataclasses.replace(batch.config, accuracy=None)
+    full = bool(batch.computed)
+    out = jax.tree_util.tree_map(np.array, batch.runs(plain, idx, starts, n_transient, full))
+    for j, i in enumerate(idx):
+        if out["status"][j] != Status.not_converged:
+            continue
+        robot, fluid, field = batch.point(i)
+        warmup = max(n_transient, int(transient_for(robot, fluid, field, batch.config)))
+        first = _Row(status=out["status"][j])
+        settled = batch.problem.settle(robot, fluid, field, plain, warmup, first)
+        if settled is first:
+            continue
+        out["mean_speed"][j] = float(batch.problem.value(settled))
+        out["status"][j], out["failure_time"][j] = (int(settled.status),
+                                                   float(settled.failure_time))
+        for d in batch.computed:
+            out[d][j] = float(getattr(settled, d))
+        for leaf, new in zip(jax.tree_util.tree_leaves(out["orbit_state"]),
+                             jax.tree_util.tree_leaves(integrator_state(settled.orbit_state)),
+                             strict=True):
+            leaf[j] = np.asarray(new)
+    return out
+
+
+class _Row(eqx.Module):
+    """One point's status, as `AbstractProblem.settle` reads a run."""
+
+    status: object
+
+
+def control_batch(batch, idx, speed, state):
+    """The error control of the points `idx`, whose runs at the batch's config ended ok, with
+    speeds `speed[i]` (m/s) and orbits `state[i]` (unbatched `State`s), batched by
+    resolution (`_accuracy.control_batch`). Returns {i: `_accuracy.Controlled`}."""
+    def runs(cfg, group, starts, full):
+        return batch.runs(cfg, group, starts, 0, full and bool(batch.computed))
+
+    return _accuracy.control_batch(list(idx), batch.config, speed, state, runs, batch.scale)
+
+
+def store_run(values, status, failure_time, p, row, j, names):
+    """Point `p`'s run, row `j` of a `run_batch` dict, into the arrays `values` ({name:
+    array}: "mean_speed" and `names`), `status` and `failure_time`."""
+    for d in ("mean_speed", *names):
+        values[d][p] = row[d][j]
+    status[p], failure_time[p] = row["status"][j], row["failure_time"][j]
+
+
+def store_control(values, status, failure_time, p, rec, names):
+    """Point `p`'s error control (`_accuracy.Controlled`) into the arrays: its bound (m/s)
+    and resolution in `values` ("speed_error", "n_nodes", "steps_per_cycle"), a refined run's
+    numbers in place of the first run's, the status it ends with."""
+    values["speed_error"][p] = rec.bound
+    values["n_nodes"][p], values["steps_per_cycle"][p] = (rec.level.n_nodes,
+                                                          rec.level.steps_per_cycle)
+    if rec.out is not None:
+        store_run(values, status, failure_time, p,
+                  {k: np.asarray(v)[None] for k, v in rec.out.items() if k != "orbit_state"},
+                  0, names)
+    status[p] = int(rec.status)
+
+
+def masked(values, status, names, strict=True):
+    """`values[d]` for d in "mean_speed" and `names`, NaN where the status says the number
+    does not hold: not usable (`strict`, `Status.usable`), else only where it diverged."""
+    bad = ~usable(status) if strict else status == Status.diverged
+    return {d: np.where(bad, np.nan, values[d]) for d in ("mean_speed", *names)}

@@ -374,6 +374,9 @@ class FreeSwimmer(AbstractProblem):
         return plain_run(robot, fluid, field, config, n_transient,
                     full=self.full if full is None else full, start=start, checked=checked)
 
+    def check(self, robot, fluid, field):
+        check_concrete(robot, fluid, field)
+
     def settle(self, robot, fluid, field, config, n_transient, out):
         settled = settle_unconverged(robot, fluid, field, config, n_transient, out.status)
         return out if settled is None else settled

@@ -294,3 +294,23 @@ def test_error_controlled_sweep_controls_after_all_runs_and_resumes_exactly(tmp_
         assert again[0] == stop_at  # the saved runs and control blocks were not redone
         for name in ("mean_speed", "speed_error", "n_nodes", "steps_per_cycle", "status"):
             assert np.array_equal(resumed[name].values, ref[name].values), (stop_at, name)
+
+
+def test_batched_applications_settle_and_report_as_the_single_call_does():
+    """sweep and evaluate_designs go through the one driver's batched form: a point the
+    engine does not converge on (two solve periods) is settled by the long-transient fallback
+    as `mean_speed` settles it, to the same number and status."""
+    cfg = rsj.SimConfig(n_nodes=12, steps_per_cycle=64, shapes_per_cycle=16, n_cycles=2,
+                        accuracy=None, steady_state=rsj.PeriodicOrbit(max_iterations=2))
+    robot, fluid, field = rsj.Robot(), rsj.Fluid(), rsj.PlanarField(frequency=2.0)
+    freqs = [2.0, 3.0]
+    single = [rsj.mean_speed(robot, fluid, dataclasses.replace(field, frequency=f), cfg,
+                             throw=False) for f in freqs]
+    assert all(int(s) == rsj.Status.ok for _, s in single)
+    ds = rsj.sweep(robot, fluid, field, cfg, grid={"frequency": freqs})
+    values, _, status = rsj.evaluate_designs(robot, fluid, field, cfg,
+                                             {"frequency": np.array(freqs)})
+    for i, (u, s) in enumerate(single):
+        assert int(ds["status"].values[i]) == int(status[i]) == int(s)
+        np.testing.assert_allclose([float(ds["mean_speed"].values[i]), values[i]], float(u),
+                                   rtol=1e-9)

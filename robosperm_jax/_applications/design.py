@@ -27,6 +27,7 @@ import numpy as np
 import optax
 
 from .. import _accuracy
+from .._driver import AbstractProblem, run_problem
 from .._io import atomic_write
 from .._params import Robot, SimConfig
 from .._simulate import plain_run
@@ -286,26 +287,18 @@ class _Optimisation:
 
     def evaluate(self, run, u, design, n_tr, orbit, level):
         """(objective, status, orbit state, gradient, the level it was accepted at, the
-        error `Estimate` or None) of the iterate."""
-        if self.continued and orbit is None:
-            # The warm-up from rest runs forward only; the gradient program, shared by every
-            # iterate, starts from its orbit (one gradient compile per run, not two).
-            r, f = apply_design(self.robot, self.field, design)
-            warm = plain_run(r, self.fluid, f, level, n_tr, full=False)
-            if Status(int(warm.status)) is not Status.ok:  # its status is the iterate's
-                return jnp.nan, warm.status, None, jax.tree_util.tree_map(jnp.zeros_like, u), \
-                    level, None
-            orbit = warm.orbit_state
-        (val, (status, orbit_state)), grad = self.value_and_grad(
-            u, 0 if self.continued else n_tr, orbit, level)
-        estimate = None
-        if self.controlled and Status(int(status)) is Status.ok and np.isfinite(float(val)):
-            (val, status, orbit_state, grad), level, estimate, status = _controlled_iterate(
-                self.robot, self.fluid, self.field, self.config, design, self.objective,
-                self.value_and_grad, u, level, (val, status, orbit_state, grad))
-            if Status(int(status)) is Status.ok:  # later iterates continue from this orbit
-                run.resolution = (level.n_nodes, level.steps_per_cycle)
-        return val, status, orbit_state, grad, level, estimate
+        error `Estimate` or None) of the iterate: the one driver (`_driver.run_problem`) of
+        the iterate's problem (`_Iterate`)."""
+        r, f = apply_design(self.robot, self.field, design)
+        factor = float(objective_factor(r, f, self.objective))
+        problem = _Iterate(self, u, level, n_tr)
+        out, used, _ = run_problem(problem, r, self.fluid, f,
+                                   self.config if self.controlled else self.plain, False,
+                                   orbit)
+        if self.controlled and Status(int(out.status)) is Status.ok:
+            run.resolution = (used.n_nodes, used.steps_per_cycle)  # later iterates start here
+        grad = (jax.tree_util.tree_map(jnp.zeros_like, u) if out.grad is None else out.grad)
+        return out.speed * factor, out.status, out.orbit_state, grad, used, out.estimate
 
     def iterate(self, run, steps):
         """Evaluate iterate `run.k`, record it in `run.history`, step `run` to the next.
@@ -340,28 +333,67 @@ class _Optimisation:
         return rec
 
 
-def _controlled_iterate(robot, fluid, field, config, design, objective, value_and_grad, u,
-                        level, first):
-    """`_accuracy.control` of one ok iterate at `level`: the error of its mean speed
-    estimated from the two companions, and, where it exceeds the target, the objective and
-    its gradient again at a finer resolution, from the iterate's own orbit. Returns
-    ((objective, status, orbit state, gradient) of the accepted run, its config, its
-    `Estimate`, its status)."""
-    r, f = apply_design(robot, field, design)
-    factor = float(objective_factor(r, f, objective))
+class _Evaluated(eqx.Module):
+    """An iterate's run: its mean speed (m/s), status, orbit state, the objective's gradient
+    in u (None for a companion or a failed warm-up) and its error `Estimate` (None without
+    control)."""
 
-    def run(cfg, start, full):
-        if not full:  # a companion: its speed only
-            out = plain_run(r, fluid, f, cfg, 0, full=False, start=start)
-            return out.speed, out.status, out.orbit_state, None
-        (val, (status, state)), grad = value_and_grad(u, 0, start, cfg)
-        return float(val) / factor, status, state, grad
+    speed: object
+    status: object
+    orbit_state: object
+    grad: object = None
+    estimate: object = None
 
-    val, status, state, grad = first
-    out, level, estimate, code = _accuracy.control(
-        run, r, fluid, f, config, (float(val) / factor, status, state, grad), level=level)
-    speed, status, state, grad = out
-    return (speed * factor, status, state, grad), level, estimate, code
+
+class _Iterate(AbstractProblem):
+    """One iterate of `optimize_design` as the one driver runs it: its transient chosen
+    beforehand (`_Optimisation.transient`), its run the objective and its gradient at `u`
+    (after a forward-only warm-up from rest where the steady state continues), its first
+    level the resolution the run reached, its companions plain runs. An iterate the engine
+    does not converge on is not settled: the fallback's long transient has no gradient, and
+    the optimiser steps back from it as from any failed iterate."""
+
+    task: object
+    u: object
+    level: object
+    n_transient: int
+
+    def transient(self, robot, fluid, field, config):
+        return self.n_transient
+
+    def first_level(self, config):
+        return self.level
+
+    def run(self, robot, fluid, field, config, n_transient, start, full=None, checked=False):
+        if full is False:  # a companion of the error control: its speed only
+            out = plain_run(robot, fluid, field, config, 0, full=False, start=start)
+            return _Evaluated(out.speed, out.status, out.orbit_state)
+        task = self.task
+        if task.continued and start is None:
+            # The warm-up from rest runs forward only; the gradient program, shared by every
+            # iterate, starts from its orbit (one gradient compile per run, not two).
+            warm = plain_run(robot, fluid, field, config, n_transient, full=False)
+            if Status(int(warm.status)) is not Status.ok:  # its status is the iterate's
+                return _Evaluated(jnp.nan, warm.status, None)
+            start, n_transient = warm.orbit_state, 0
+        (val, (status, orbit_state)), grad = task.value_and_grad(self.u, n_transient, start,
+                                                                 config)
+        speed = float(val) / float(objective_factor(robot, field, task.objective))
+        if Status(int(status)) is Status.ok and not np.isfinite(speed):
+            status = Status.diverged
+        return _Evaluated(speed, status, orbit_state, grad)
+
+    def settle(self, robot, fluid, field, config, n_transient, out):
+        return out
+
+    def value(self, out):
+        return out.speed
+
+    def with_estimate(self, refined, first, estimate, status):
+        return dataclasses.replace(refined, estimate=estimate, status=status)
+
+    def report(self, out, throw):
+        return out
 
 
 def _design_value(u, orbit, robot, fluid, field, n_tr, config, objective, bounds):

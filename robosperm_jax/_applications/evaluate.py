@@ -2,7 +2,6 @@
 grouped by their transient, error-controlled by resolution."""
 
 
-import dataclasses
 import functools
 from collections.abc import Callable
 
@@ -10,11 +9,18 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .. import _accuracy
+from .._driver import (
+    AbstractBatch,
+    control_batch,
+    masked,
+    resolve_batch,
+    run_batch,
+    store_control,
+    store_run,
+)
 from .._params import SimConfig
-from .._simulate import check_concrete, plain_run, transient_arguments
+from .._simulate import FreeSwimmer, plain_run, transient_arguments
 from .._status import Status
-from .._steady.relaxation import transient_for
 from .batch import chunks
 from .design import OBJECTIVES, apply_design, objective_factor
 
@@ -36,8 +42,10 @@ def evaluate_designs(
     evaluated `chunk` at a time; `callback(n_done)` after each batch. Designs are evaluated
     independently (no continuation between them: they need not be neighbours).
 
+    The designs go through the batched driver (`_driver.run_batch`): a design the engine
+    did not converge on is settled by the asynchronous fallback, as `mean_speed` settles it.
     With an accuracy target (`SimConfig.accuracy`, default "auto") every ok design is
-    error-controlled as in `simulate`, batched by resolution (`_accuracy.control_batch`): a
+    error-controlled as in `simulate`, batched by resolution (`_driver.control_batch`): a
     design whose error cannot be brought under the target is `Status.inaccurate`.
 
     **Returns:** (values (M,), n_transient (M,), status (M,)) as NumPy arrays: values in the
@@ -48,65 +56,64 @@ def evaluate_designs(
     config = SimConfig() if config is None else config
     if objective not in OBJECTIVES:
         raise ValueError(f"objective must be one of {OBJECTIVES}, got {objective!r}")
-    names = list(designs)
-    cols = {n: np.asarray(designs[n], dtype=float) for n in names}
+    cols = {n: np.asarray(v, dtype=float) for n, v in designs.items()}
     m = len(next(iter(cols.values())))
-
-    built = [apply_design(robot, field, {n: cols[n][i] for n in names}) for i in range(m)]
-    for r, f in built:  # checked here: the batched program carries no runtime check (`plain_run`)
-        check_concrete(r, fluid, f)
-    n_tr = np.array([transient_for(r, fluid, f, config) for r, f in built], dtype=int)
-    controlled = config.error_controlled(field)
-    batches = _DesignBatches(robot, fluid, field, cols, chunk)
-    speed = np.full(m, np.nan)
+    batch = _Designs(robot, fluid, field, config, cols, chunk)
+    n_tr = np.array(resolve_batch(batch, range(m)), dtype=int)
+    values = {"mean_speed": np.full(m, np.nan), "speed_error": np.full(m, np.nan),
+              "n_nodes": np.full(m, config.n_nodes),
+              "steps_per_cycle": np.full(m, config.steps_per_cycle)}
     status = np.zeros(m, dtype=np.int32)
-    error = np.full(m, np.nan)
-    nodes = np.full(m, config.n_nodes)
-    steps = np.full(m, config.steps_per_cycle)
+    failure_time = np.full(m, np.nan)
     done = 0
-    plain = dataclasses.replace(config, accuracy=None)  # the same program as "auto"'s
-    for n, part, _ in chunks(n_tr.tolist(), chunk, batches.pow2):
-        out = batches.run(plain, part, None, int(n))
-        speed[part], status[part] = out["mean_speed"], out["status"]
-        if controlled:
+    for n, part in chunks(n_tr.tolist(), chunk):
+        out = run_batch(batch, part, int(n))
+        for j, i in enumerate(part):
+            store_run(values, status, failure_time, i, out, j, ())
+        if config.error_controlled(field):
             row = {i: j for j, i in enumerate(part) if out["status"][j] == Status.ok}
-            decided = _accuracy.control_batch(
-                list(row), config, {i: float(speed[i]) for i in row},
+            decided = control_batch(
+                batch, row, {i: float(values["mean_speed"][i]) for i in row},
                 {i: jax.tree_util.tree_map(lambda a, j=j: jnp.asarray(a[j]),
-                                           out["orbit_state"]) for i, j in row.items()},
-                lambda cfg, idx, starts, full: batches.run(cfg, idx, starts, 0),
-                lambda i, u: _accuracy.speed_scale(*built[i], u))
+                                           out["orbit_state"]) for i, j in row.items()})
             for i, rec in decided.items():
-                error[i], nodes[i], steps[i] = (rec.bound, rec.level.n_nodes,
-                                                rec.level.steps_per_cycle)
-                if rec.out is not None:
-                    speed[i] = rec.out["mean_speed"]
-                status[i] = int(rec.status)
+                store_control(values, status, failure_time, i, rec, ())
         done += len(part)
         if callback is not None:
             callback(done)
-    factor = np.array([float(objective_factor(r, f, objective)) for r, f in built])
-    values = np.where(status == Status.ok, speed * factor, np.nan)
+    factor = np.array([float(objective_factor(*apply_design(robot, field, batch.design(i)),
+                                              objective)) for i in range(m)])
+    # The objective of a design whose status is not ok (asynchronous included) is NaN: an
+    # optimiser's comparison of designs needs a periodic orbit's number.
+    speed = masked(values, status, ())["mean_speed"]
+    objective_values = np.where(status == Status.ok, speed * factor, np.nan)
     if not details:
-        return values, n_tr, status
-    return {"values": values, "n_transient": n_tr, "status": status, "speed_error": error,
-            "n_nodes": nodes, "steps_per_cycle": steps}
+        return objective_values, n_tr, status
+    return {"values": objective_values, "n_transient": n_tr, "status": status,
+            "speed_error": values["speed_error"], "n_nodes": values["n_nodes"],
+            "steps_per_cycle": values["steps_per_cycle"]}
 
 
-class _DesignBatches:
-    """`evaluate_designs`' vmapped runs of the designs `cols` ({name: (M,)}), `chunk` at a
-    time, padded to a power of two (few programs)."""
+class _Designs(AbstractBatch):
+    """`evaluate_designs`' points: the designs `cols` ({name: (M,)}) of `robot` and `field`
+    in `fluid`, run `chunk` at a time, each batch padded to a power of two (few programs)."""
 
-    def __init__(self, robot, fluid, field, cols, chunk):
+    def __init__(self, robot, fluid, field, config, cols, chunk):
+        self.problem, self.config, self.computed = FreeSwimmer(full=False), config, ()
         self.robot, self.fluid, self.field, self.cols, self.chunk = (
             robot, fluid, field, cols, chunk)
+
+    def design(self, i):
+        return {c: v[i] for c, v in self.cols.items()}
+
+    def point(self, i):
+        r, f = apply_design(self.robot, self.field, self.design(i))
+        return r, self.fluid, f
 
     def pow2(self, k):
         return min(self.chunk, 1 << (k - 1).bit_length())
 
-    def run(self, cfg, idx, starts, n):
-        """The runs of designs `idx` at `cfg` after `n` periods of transient or warm-up (from
-        `starts`, a batched State, where given), NumPy outputs."""
+    def runs(self, cfg, idx, starts, n, full):
         k = len(idx)
         padded = list(idx) + [idx[-1]] * (self.pow2(k) - k)
         vals = {c: jnp.asarray(v[padded]) for c, v in self.cols.items()}
@@ -129,7 +136,8 @@ def _batched_runs(vals, starts, robot, fluid, field, n_transient, config, warmup
     def one(v, start):
         r, f = apply_design(robot, field, v)
         out = plain_run(r, fluid, f, config, n_transient, full=False, start=start, checked=True)
-        return {"mean_speed": out.speed, "status": out.status, "orbit_state": out.orbit_state}
+        return {"mean_speed": out.speed, "status": out.status, "failure_time": out.failure_time,
+                "orbit_state": out.orbit_state}
 
     if starts is None:
         return jax.vmap(lambda v: one(v, None))(vals)

@@ -20,14 +20,21 @@ import jax.flatten_util
 import jax.numpy as jnp
 import numpy as np
 
-from .. import _accuracy
+from .._driver import (
+    AbstractBatch,
+    control_batch,
+    masked,
+    resolve_batch,
+    run_batch,
+    store_control,
+    store_run,
+)
 from .._fields import AbstractField
 from .._integrate import initial_state
 from .._params import Fluid, Robot, SimConfig
 from .._results import integrator_state
-from .._simulate import check_concrete, plain_run, settle_unconverged, transient_arguments
+from .._simulate import FreeSwimmer, plain_run, transient_arguments
 from .._status import Status
-from .._steady.relaxation import transient_for
 from .batch import chunks
 from .sweep_data import (
     CONTROL,
@@ -95,11 +102,12 @@ def sweep(
     return task.finish()
 
 
-class _Sweep:
+class _Sweep(AbstractBatch):
     """One sweep: its grid, the arrays its points fill (resumed from `path`), and the steps
-    that fill them: the runs chunk by chunk (`run_points`), each unconverged point's fallback
-    (`settle`), the batched error control after all runs (`control_points`), the Dataset
-    (`finish`)."""
+    that fill them, through the batched driver (`_driver.run_batch`, `_driver.control_batch`):
+    the runs chunk by chunk, each unconverged point settled (`run_points`), the batched error
+    control after all runs (`control_points`), the Dataset (`finish`). A point is a grid index
+    (mode, i, j, ...)."""
 
     def __init__(self, robot, fluid, fields, config, grid, diagnostics, chunk, path, callback,
                  mask_failures):
@@ -122,8 +130,9 @@ class _Sweep:
         else:
             want = [d for d in want if d not in CONTROL]
         self.want = want
-        self.computed = [d for d in want if d not in CONTROL]
-        self.full = any(d != "mean_speed" for d in self.computed)
+        self.stored = [d for d in want if d not in CONTROL]  # what the runs fill
+        self.problem = FreeSwimmer(full=False)
+        self.computed = tuple(d for d in self.stored if d != "mean_speed")  # `AbstractBatch`
         self.axes = {n: np.asarray(grid[n], dtype=float).reshape(-1) for n in self.names}
         self.shape = (len(fields),) + tuple(len(a) for a in self.axes.values())
         self.mode_names = list(fields)
@@ -174,12 +183,8 @@ class _Sweep:
         transient per point (concrete values), then groups of one (mode, transient), cut into
         chunks from the whole grid: a resumed sweep evaluates exactly the batches an
         uninterrupted one would, so its numbers are the same bit for bit."""
-        keys = []
-        for p in self.points:
-            r, f, fl = self.point(p)
-            check_concrete(r, f, fl)
-            keys.append((p[0], int(transient_for(r, f, fl, self.config)), False))
-        return keys
+        return [(p[0], n, False)
+                for p, n in zip(self.points, resolve_batch(self, self.points), strict=True)]
 
     def to_control(self):
         """The points whose run ended ok: the error control's, after every run (it leaves
@@ -197,7 +202,8 @@ class _Sweep:
         self.callback(finished, int(np.prod(self.shape)) * (2 if self.controlled else 1))
 
     def _dataset(self):
-        return dataset(self.values, self.n_tr, self.status, self.fail_t, self.done, self.axes,
+        values = {**self.values, **masked(self.values, self.status, self.stored, self.mask)}
+        return dataset(values, self.n_tr, self.status, self.fail_t, self.done, self.axes,
                        self.mode_names, self.has_mode, self.robot, self.fluid, self.fields,
                        self.config, self.key, self.diagnostics, self.orbit_state)
 
@@ -215,7 +221,6 @@ class _Sweep:
         waves = ([list(range(len(points)))] if cont is None else
                  [[i for i, p in enumerate(points) if p[cont + 1] == j]
                   for j in range(len(self.axes[self.names[cont]]))])
-        by_device = lambda k: min(self.chunk, -(-k // self.ndev) * self.ndev)  # noqa: E731
         index = 0
         for wave in waves:
             wave_keys = []
@@ -224,8 +229,8 @@ class _Sweep:
                 ok_before = (cont is not None and p[cont + 1] > 0
                              and status[_before(p, cont)] == Status.ok)
                 wave_keys.append((p[0], 0, True) if ok_before else self.keys[i])
-            for key, part, padded in chunks(wave_keys, self.chunk, by_device):
-                part, padded = [points[wave[i]] for i in part], [points[wave[i]] for i in padded]
+            for key, part in chunks(wave_keys, self.chunk):
+                part = [points[wave[i]] for i in part]
                 index += 1
                 if (index - 1) % self.nproc != self.pid:
                     continue
@@ -233,65 +238,52 @@ class _Sweep:
                     self.mine[p] = True
                 if all(self.done[p] for p in part):
                     continue
-                self.run_chunk(key, part, padded, cont)
+                self.run_chunk(key, part, cont)
                 self.save()
                 self.report()
 
-    def run_chunk(self, key, part, padded, cont):
-        """Evaluate the points `part` (padded to `padded`) of one (mode, transient,
-        continued) key; a continued point starts from its predecessor's orbit (along `cont`)."""
-        m, n, continued = key
-        batch = _shard({k: np.array([self.point_values(p)[k] for p in padded])
-                        for k in self.names}, self.ndev)
-        starts = jnp.asarray(np.stack([self.orbit_state[_before(p, cont)] if continued
-                                       else self.orbit_state[p] for p in padded]))
-        field = self.fields[self.mode_names[m]]
-        out = _chunk_program(self.robot, self.fluid, field, self.config, batch, starts,
-                             *transient_arguments(field, self.config, n), continued, self.full,
-                             tuple(self.computed), self.mask)
-        out = {d: np.asarray(v)[:len(part)] for d, v in out.items()}
-        for i, p in enumerate(part):
-            for d in self.computed:
-                self.values[d][p] = out[d][i]
-            self.status[p], self.fail_t[p] = out["status"][i], out["failure_time"][i]
-            self.orbit_state[p] = out["orbit_state"][i]
+    def run_chunk(self, key, part, cont):
+        """Run and settle the points `part` of one (mode, transient, continued) key
+        (`_driver.run_batch`); a continued point starts from its predecessor's orbit (along
+        `cont`)."""
+        _, n, continued = key
+        starts = None
+        if continued:
+            starts = jax.vmap(self.ravel.unravel)(jnp.asarray(
+                np.stack([self.orbit_state[_before(p, cont)] for p in part])))
+        out = run_batch(self, part, n, starts)
+        raveled = np.asarray(jax.vmap(_StateCodec.ravel)(out["orbit_state"]))
+        for j, p in enumerate(part):
+            store_run(self.values, self.status, self.fail_t, p, out, j, self.stored)
+            self.orbit_state[p] = raveled[j]
             self.n_tr[p] = n
             self.done[p] = True
-            if self.status[p] == Status.not_converged:  # a long transient may settle it
-                self.settle(p, m, n)
 
-    def settle(self, p, m, n):
-        """The asynchronous fallback (`Status.asynchronous`) of an unconverged point."""
-        r, f, fl = self.point(p, m)
-        warmup = max(n, int(transient_for(r, f, fl, self.config)))  # a continued point had none
-        res = settle_unconverged(r, f, fl, self.config, warmup, self.status[p])
-        if res is None:
-            return
-        code = Status(int(res.status))
-        bad = not code.usable if self.mask else code is Status.diverged
-        for d in self.computed:
-            self.values[d][p] = np.nan if bad else float(getattr(res, d))
-        self.status[p], self.fail_t[p] = int(code), float(res.failure_time)
+    def pad(self, k):
+        """A batch of `k` points padded to a power of two of at least `chunk` / 8, a multiple
+        of the device count: few programs, since on a CPU each batch size's compile costs more
+        than running a batch of `chunk` / 8 at the resolutions the control visits
+        (`benchmarks/bench_orbit.py`'s grid, compile column)."""
+        size = min(self.chunk, max(self.chunk // 8, 1 << (k - 1).bit_length()))
+        return -(-size // self.ndev) * self.ndev
 
-    def batched(self, cfg, m, full_run, vals, starts):
-        """Vmapped runs at `cfg` of the points `vals` from `starts` (a batched State), `chunk`
-        at a time, the last batch padded to a power of two of at least `chunk` / 8: few
-        programs, since on a CPU each batch size's compile costs more than running a batch
-        of `chunk` / 8 at the resolutions the control visits (`benchmarks/bench_orbit.py`'s
-        grid, compile column); NumPy outputs."""
-        chunk, ndev = self.chunk, self.ndev
-
-        def size(k):
-            return min(chunk, max(ndev, chunk // 8, 1 << (k - 1).bit_length()))
-
+    def runs(self, cfg, idx, starts, n, full):
+        """`AbstractBatch.runs` of the grid points `idx` (of one mode), `chunk` at a time."""
+        field = self.fields[self.mode_names[idx[0][0]]]
+        static, warmup = transient_arguments(field, cfg, n)
         outs = []
-        for _, part, padded in chunks([m] * len(vals), chunk, size):
-            batch = _shard({n: np.array([vals[i][n] for i in padded]) for n in self.names},
-                           ndev)
-            take, k = jnp.asarray(padded), len(part)
-            out = _refined_program(self.robot, self.fluid, self.fields[self.mode_names[m]], cfg,
-                                   batch, jax.tree_util.tree_map(lambda a, t=take: a[t], starts),
-                                   full_run, tuple(self.computed))
+        for s in range(0, len(idx), self.chunk):
+            part = list(idx[s:s + self.chunk])
+            k = len(part)
+            padded = part + [part[-1]] * (self.pad(k) - k)
+            batch = _shard({name: np.array([self.point_values(p)[name] for p in padded])
+                            for name in self.names}, self.ndev)
+            extra = len(padded) - k
+            st = None if starts is None else jax.tree_util.tree_map(
+                lambda a, s=s, k=k, e=extra: jnp.concatenate(
+                    [a[s:s + k], jnp.repeat(a[s + k - 1:s + k], e, 0)]), starts)
+            out = _batched_program(self.robot, self.fluid, field, cfg, batch, st, static,
+                                   warmup, full, self.computed)
             outs.append(jax.tree_util.tree_map(lambda a, k=k: np.asarray(a)[:k], out))
         return jax.tree_util.tree_map(lambda *a: np.concatenate(a), *outs)
 
@@ -309,39 +301,17 @@ class _Sweep:
                 part = pts[s:s + block]
                 if all(np.isfinite(self.values["n_nodes"][p]) for p in part):
                     continue
-                self.control(part, m)
+                self.control(part)
                 self.save()
                 self.report()
 
-    def control(self, pts, m):
-        """Error control of a block of ok points of mode `m` (`_accuracy.control_batch`)."""
-        values = self.values
-
-        def run_batch(cfg, group, starts, full_run):
-            return self.batched(cfg, m, full_run and self.full,
-                                [self.point_values(p) for p in group], starts)
-
-        def scale(p, u):
-            r, _, fl = self.point(p, m)
-            return _accuracy.speed_scale(r, fl, u)
-
-        decided = _accuracy.control_batch(
-            pts, self.config, {p: float(values["mean_speed"][p]) for p in pts},
-            {p: self.ravel.unravel(jnp.asarray(self.orbit_state[p])) for p in pts}, run_batch,
-            scale)
+    def control(self, pts):
+        """Error control of a block of ok points of one mode (`_driver.control_batch`)."""
+        decided = control_batch(
+            self, pts, {p: float(self.values["mean_speed"][p]) for p in pts},
+            {p: self.ravel.unravel(jnp.asarray(self.orbit_state[p])) for p in pts})
         for p, rec in decided.items():
-            values["speed_error"][p] = rec.bound
-            values["n_nodes"][p], values["steps_per_cycle"][p] = (
-                rec.level.n_nodes, rec.level.steps_per_cycle)
-            if rec.out is not None:  # a refined run: its numbers replace the first run's
-                self.fail_t[p] = rec.out["failure_time"]
-                for d in self.computed:
-                    values[d][p] = rec.out[d]
-            self.status[p] = int(rec.status)
-            bad = rec.status is not Status.ok if self.mask else rec.status is Status.diverged
-            if bad:
-                for d in self.computed:
-                    values[d][p] = np.nan
+            store_control(self.values, self.status, self.fail_t, p, rec, self.stored)
 
     def finish(self):
         """The Dataset of every process's points (written to `path` by the first process)."""
@@ -363,45 +333,27 @@ class _Sweep:
         return ds
 
 
-# The vmapped point programs, at module level so that a sweep called again with the same
+# The vmapped point program, at module level so that a sweep called again with the same
 # static arguments (the resolution, a `Transient` run's transient, the modules' Python
 # numbers) reuses the compiled program instead of tracing a fresh closure: `eqx.filter_jit`
 # keys its cache on everything that is not an array.
 @eqx.filter_jit
-def _chunk_program(robot, fluid, field, config, batch, starts, n, warmup, continued, full,
-                   computed, mask_failures):
-    """A chunk's points `batch` ({name: (B,)}) at an `n`-period transient or a `warmup`-period
-    warm-up (`transient_arguments`), each from its predecessor's orbit (`starts`, raveled)
-    where `continued`."""
+def _batched_program(robot, fluid, field, config, batch, starts, n, warmup, full, computed):
+    """The points `batch` ({name: (B,)}) at `config` after an `n`-period transient or a
+    `warmup`-period warm-up (`transient_arguments`), from the orbits `starts` (a batched
+    `State`; None: from rest)."""
     n = n if warmup is None else warmup
-    ravel = _state_codec(robot, fluid, field, config)
-
-    def one(vals, start):
-        r, f, fl = build(robot, fluid, field, vals)
-        out = plain_run(r, f, fl, config, n, full=full,
-                   start=ravel.unravel(start) if continued else None, checked=True)
-        vals = {d: getattr(out, d) for d in computed} if full else {"mean_speed": out.speed}
-        bad = out.status != Status.ok if mask_failures else out.status == Status.diverged
-        vals = {d: jnp.where(bad, jnp.nan, v) for d, v in vals.items()}
-        return {**vals, "status": out.status, "failure_time": out.failure_time,
-                "orbit_state": ravel.ravel(integrator_state(out.orbit_state))}
-
-    return jax.vmap(one)(batch, starts)
-
-
-@eqx.filter_jit
-def _refined_program(robot, fluid, field, config, batch, starts, full, computed):
-    """The error control's runs of the points `batch` at `config` from the orbits `starts`
-    (a batched State)."""
 
     def one(v, start):
         r, f, fl = build(robot, fluid, field, v)
-        out = plain_run(r, f, fl, config, 0, full=full, start=start, checked=True)
+        out = plain_run(r, f, fl, config, n, full=full, start=start, checked=True)
         res = {d: getattr(out, d) for d in computed} if full else {}
         res["mean_speed"] = out.mean_speed if full else out.speed
         return {**res, "status": out.status, "failure_time": out.failure_time,
                 "orbit_state": integrator_state(out.orbit_state)}
 
+    if starts is None:
+        return jax.vmap(lambda v: one(v, None))(batch)
     return jax.vmap(one)(batch, starts)
 
 
