@@ -155,8 +155,7 @@ def run_problem(problem, robot, fluid, field, config, throw, start, checked=Fals
     first = problem.run(robot, fluid, field, level, n_tr, start, checked=checked)
     out = problem.settle(robot, fluid, field, level, n_tr, first)
     used = dataclasses.replace(level, accuracy=None, n_transient=n_tr)
-    controlled = control(problem, robot, fluid, field, config, out,
-                         level=None if level is config else level)
+    controlled = control(problem, robot, fluid, field, config, out, level=level)
     if controlled is not None:
         accepted, used, estimate, status = controlled
         used = dataclasses.replace(used, n_transient=n_tr)
@@ -314,8 +313,8 @@ def control_batch(batch, idx, speed, state):
 
 def store_run(values, status, failure_time, p, row, j, names):
     """Point `p`'s run, row `j` of a `run_batch` dict, into the arrays `values` ({name:
-    array}: "mean_speed" and `names`), `status` and `failure_time`."""
-    for d in ("mean_speed", *names):
+    array} for each of `names`, the numbers the caller keeps), `status` and `failure_time`."""
+    for d in names:
         values[d][p] = row[d][j]
     status[p], failure_time[p] = row["status"][j], row["failure_time"][j]
 
@@ -335,7 +334,7 @@ def store_control(values, status, failure_time, p, rec, names):
 
 
 def masked(values, status, names, strict=True):
-    """`values[d]` for d in "mean_speed" and `names`, NaN where the status says the number
-    does not hold: not usable (`strict`, `Status.usable`), else only where it diverged."""
+    """`values[d]` for d in `names`, NaN where the status says the number does not hold: not
+    usable (`strict`, `Status.usable`), else only where it diverged."""
     bad = ~usable(status) if strict else status == Status.diverged
-    return {d: np.where(bad, np.nan, values[d]) for d in ("mean_speed", *names)}
+    return {d: np.where(bad, np.nan, values[d]) for d in names}

@@ -314,3 +314,17 @@ def test_batched_applications_settle_and_report_as_the_single_call_does():
         assert int(ds["status"].values[i]) == int(status[i]) == int(s)
         np.testing.assert_allclose([float(ds["mean_speed"].values[i]), values[i]], float(u),
                                    rtol=1e-9)
+
+
+def test_a_sweep_of_diagnostics_without_the_speed_stores_them():
+    """Without error control nothing needs the mean speed: a sweep of the wavelength alone
+    stores it, as `simulate` computes it at each point."""
+    cfg = rsj.SimConfig(n_nodes=12, steps_per_cycle=64, shapes_per_cycle=16, n_cycles=1,
+                        accuracy=None)
+    robot, fluid, field = rsj.Robot(), rsj.Fluid(), rsj.PlanarField()
+    ds = rsj.sweep(robot, fluid, field, cfg, grid={"frequency": [1.0, 2.0]},
+                   diagnostics=("wavelength",))
+    assert "mean_speed" not in ds
+    for i, f in enumerate([1.0, 2.0]):
+        r = rsj.simulate(robot, fluid, dataclasses.replace(field, frequency=f), cfg)
+        assert float(ds["wavelength"].values[i]) == pytest.approx(float(r.wavelength), rel=1e-9)

@@ -12,7 +12,6 @@ import numpy as np
 from .._driver import (
     AbstractBatch,
     control_batch,
-    masked,
     resolve_batch,
     run_batch,
     store_control,
@@ -21,7 +20,7 @@ from .._driver import (
 from .._params import SimConfig
 from .._simulate import FreeSwimmer, plain_run, transient_arguments
 from .._status import Status
-from .batch import chunks
+from .batch import chunks, padded
 from .design import OBJECTIVES, apply_design, objective_factor
 
 
@@ -69,7 +68,7 @@ def evaluate_designs(
     for n, part in chunks(n_tr.tolist(), chunk):
         out = run_batch(batch, part, int(n))
         for j, i in enumerate(part):
-            store_run(values, status, failure_time, i, out, j, ())
+            store_run(values, status, failure_time, i, out, j, ("mean_speed",))
         if config.error_controlled(field):
             row = {i: j for j, i in enumerate(part) if out["status"][j] == Status.ok}
             decided = control_batch(
@@ -77,7 +76,7 @@ def evaluate_designs(
                 {i: jax.tree_util.tree_map(lambda a, j=j: jnp.asarray(a[j]),
                                            out["orbit_state"]) for i, j in row.items()})
             for i, rec in decided.items():
-                store_control(values, status, failure_time, i, rec, ())
+                store_control(values, status, failure_time, i, rec, ("mean_speed",))
         done += len(part)
         if callback is not None:
             callback(done)
@@ -85,8 +84,7 @@ def evaluate_designs(
                                               objective)) for i in range(m)])
     # The objective of a design whose status is not ok (asynchronous included) is NaN: an
     # optimiser's comparison of designs needs a periodic orbit's number.
-    speed = masked(values, status, ())["mean_speed"]
-    objective_values = np.where(status == Status.ok, speed * factor, np.nan)
+    objective_values = np.where(status == Status.ok, values["mean_speed"] * factor, np.nan)
     if not details:
         return objective_values, n_tr, status
     return {"values": objective_values, "n_transient": n_tr, "status": status,
@@ -115,11 +113,8 @@ class _Designs(AbstractBatch):
 
     def runs(self, cfg, idx, starts, n, full):
         k = len(idx)
-        padded = list(idx) + [idx[-1]] * (self.pow2(k) - k)
-        vals = {c: jnp.asarray(v[padded]) for c, v in self.cols.items()}
-        if starts is not None:
-            starts = jax.tree_util.tree_map(
-                lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], len(padded) - k, 0)]), starts)
+        full_batch, starts = padded(idx, starts, self.pow2(k))
+        vals = {c: jnp.asarray(v[full_batch]) for c, v in self.cols.items()}
         static, warmup = transient_arguments(self.field, cfg, n)
         out = _batched_runs(vals, starts, self.robot, self.fluid, self.field,
                             n_transient=static, config=cfg, warmup=warmup)

@@ -35,7 +35,7 @@ from .._params import Fluid, Robot, SimConfig
 from .._results import integrator_state
 from .._simulate import FreeSwimmer, plain_run, transient_arguments
 from .._status import Status
-from .batch import chunks
+from .batch import chunks, padded
 from .sweep_data import (
     CONTROL,
     DIAGNOSTICS,
@@ -273,15 +273,13 @@ class _Sweep(AbstractBatch):
         static, warmup = transient_arguments(field, cfg, n)
         outs = []
         for s in range(0, len(idx), self.chunk):
-            part = list(idx[s:s + self.chunk])
+            part = idx[s:s + self.chunk]
             k = len(part)
-            padded = part + [part[-1]] * (self.pad(k) - k)
-            batch = _shard({name: np.array([self.point_values(p)[name] for p in padded])
-                            for name in self.names}, self.ndev)
-            extra = len(padded) - k
             st = None if starts is None else jax.tree_util.tree_map(
-                lambda a, s=s, k=k, e=extra: jnp.concatenate(
-                    [a[s:s + k], jnp.repeat(a[s + k - 1:s + k], e, 0)]), starts)
+                lambda a, s=s, k=k: a[s:s + k], starts)
+            full_batch, st = padded(part, st, self.pad(k))
+            batch = _shard({name: np.array([self.point_values(p)[name] for p in full_batch])
+                            for name in self.names}, self.ndev)
             out = _batched_program(self.robot, self.fluid, field, cfg, batch, st, static,
                                    warmup, full, self.computed)
             outs.append(jax.tree_util.tree_map(lambda a, k=k: np.asarray(a)[:k], out))
