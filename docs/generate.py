@@ -369,6 +369,7 @@ GENERATORS = {
     "nonlocal_dynamics": (experiment_fragment("nonlocal_dynamics"), "25 min / 4 min quick"),
     "nonlocal_box": (experiment_fragment("nonlocal_box"), "40 min / over 15 min quick"),
     "float32_box": (experiment_fragment("float32_box"), "8 min / 3 min quick"),
+    "orbit_stability": (experiment_fragment("orbit_stability"), "4 min / 2 min quick"),
     "bench_simulate": (bench("bench_simulate", []), "2 min (the paper's preset included)"),
     "bench_gradient": (bench("bench_gradient", []), "8 min"),
     "bench_rod": (bench("bench_rod", []), "2 min"),

@@ -60,7 +60,7 @@ import numpy as np
 from ._integrate import State
 from ._memory import relieve
 from ._results import integrator_state
-from ._status import SPEED_FLOOR, Status
+from ._status import FOUND, SPEED_FLOOR, Status
 
 NODE_LADDER = (16, 24, 32, 48, 64, 96, 128, 192, 256)  # n_nodes a refinement may take
 MAX_NODES = 256
@@ -185,7 +185,7 @@ def control(run, robot, fluid, field, config, first, level=None, scale=None):
     for level_index in range(MAX_LEVELS + 1):
         relieve()  # each level compiles its own programs (`_memory`)
         speed, status, state = out[0], out[1], out[2]
-        if Status(int(status)) is not Status.ok:
+        if not Status(int(status)).found:
             return out, level, estimate, Status(int(status))
         size = speed_scale(robot, field, speed) if scale is None else scale(speed)
         target = float(size) * target_fraction
@@ -193,12 +193,12 @@ def control(run, robot, fluid, field, config, first, level=None, scale=None):
         speeds = []
         for cfg in (time_cfg, space_cfg):
             c = run(cfg, regrid(state, level, cfg), False)
-            ok = Status(int(c[1])) is Status.ok
+            ok = Status(int(c[1])).found
             speeds.append(float(c[0]) if ok else float("nan"))
         e_t, e_s = split_error(level, float(speed), *speeds)
         estimate = Estimate(e_t, e_s, target, level.steps_per_cycle)
-        if estimate.ok:
-            return out, level, estimate, Status.ok
+        if estimate.ok:  # ok, or the orbit's own verdict (`Status.found`)
+            return out, level, estimate, Status(int(status))
         if best is not None and at_rounding_floor(best[2], estimate, speed):
             return (*best, Status.inaccurate)  # the best level, with its bound
         if np.isfinite(estimate.bound) and (best is None or estimate.bound < best[2].bound):
@@ -251,7 +251,7 @@ def _stack(states):
     return jax.tree_util.tree_map(lambda *a: jnp.stack(a), *states)
 
 
-def control_batch(points, config, speed, state, run_batch, scale):
+def control_batch(points, config, speed, state, run_batch, scale, status=None):
     """`control` for many concrete points at once, batched by resolution.
 
     `points`: hashable ids of points whose run at `config` was ok; `speed[p]` (m/s) and
@@ -260,10 +260,13 @@ def control_batch(points, config, speed, state, run_batch, scale):
     from the batched `starts` and returns a dict of NumPy arrays with leading axis
     len(group), holding at least "mean_speed", "status" and "orbit_state" (batched `State`);
     `full` is False for companions. `scale(p, speed)`: the point's speed scale, m/s
-    (`speed_scale`). Returns {p: `Controlled`}."""
+    (`speed_scale`). `status[p]`: the `Status` of that run (default ok; any that is
+    `Status.found`), which an accepted run keeps. Returns {p: `Controlled`}."""
     target = config.accuracy_target
     level = {p: config for p in points}
     speed, state = dict(speed), dict(state)
+    found = {p: Status.ok for p in points} if status is None else {
+        p: Status(int(status[p])) for p in points}
     final = {}
     best = {}  # p: (level, `Estimate`, refined row or None) of its smallest bound so far
     pts = list(points)
@@ -276,17 +279,17 @@ def control_batch(points, config, speed, state, run_batch, scale):
             for c in companions(cfg):
                 out = run_batch(c, group, regrid(_stack([state[p] for p in group]), cfg, c),
                                 False)
-                comp.append(np.where(out["status"] == Status.ok, out["mean_speed"], np.nan))
+                comp.append(np.where(np.isin(out["status"], FOUND), out["mean_speed"], np.nan))
             for i, p in enumerate(group):
                 e_t, e_s = split_error(cfg, speed[p], comp[0][i], comp[1][i])
                 tol = float(scale(p, speed[p])) * target
                 est = Estimate(e_t, e_s, tol, cfg.steps_per_cycle)
-                rec = final.setdefault(p, Controlled(cfg, est.bound, Status.ok))
+                rec = final.setdefault(p, Controlled(cfg, est.bound, found[p]))
                 if p in best and at_rounding_floor(best[p][1], est, comp[0][i]):
                     level_b, est_b, row_b = best[p]  # as `control`: the best level's run
                     final[p] = Controlled(level_b, est_b.bound, Status.inaccurate, row_b)
                     continue
-                rec.level, rec.bound, rec.status = cfg, est.bound, Status.ok
+                rec.level, rec.bound, rec.status = cfg, est.bound, found[p]
                 if est.ok:
                     continue
                 if np.isfinite(est.bound) and (p not in best or est.bound < best[p][1].bound):
@@ -307,8 +310,9 @@ def control_batch(points, config, speed, state, run_batch, scale):
                 row = jax.tree_util.tree_map(lambda a, i=i: a[i], out)
                 code = Status(int(row["status"]))
                 final[p] = Controlled(cfg, final[p].bound, code, row)  # bound: the last
-                if code is Status.ok:
+                if code.found:
                     pts.append(p)
+                    found[p] = code
                     level[p], speed[p] = cfg, float(row["mean_speed"])
                     state[p] = jax.tree_util.tree_map(jnp.asarray, row["orbit_state"])
         if not pts:

@@ -17,7 +17,7 @@ import numpy as np
 from . import _accuracy
 from ._params import SimConfig
 from ._results import integrator_state
-from ._status import MESSAGES, SimulationError, Status
+from ._status import FOUND, MESSAGES, USABLE, SimulationError, Status
 from ._steady.relaxation import transient_for
 
 
@@ -47,7 +47,7 @@ def check_start(start, config):
 
 def usable(status):
     """Whether the runs' numbers hold (`Status.usable`), elementwise."""
-    return (status == Status.ok) | (status == Status.asynchronous)
+    return functools.reduce(lambda a, b: a | b, [status == code for code in USABLE])
 
 
 def raise_or_flag(speed, status, failure_time):
@@ -75,7 +75,7 @@ def control(problem, robot, fluid, drive, config, first, level=None):
     its config, its `Estimate`, its status), or None where there is no control (no target,
     a transient or traced run, a run that is not ok)."""
     if (not config.error_controlled(drive)
-            or concrete_status(first.status) is not Status.ok
+            or concrete_status(first.status) not in FOUND
             or not _accuracy.concrete((robot, fluid, drive))):
         return None
     full = problem.full_after(first)
@@ -301,14 +301,16 @@ class _Row(eqx.Module):
     status: object
 
 
-def control_batch(batch, idx, speed, state):
-    """The error control of the points `idx`, whose runs at the batch's config ended ok, with
-    speeds `speed[i]` (m/s) and orbits `state[i]` (unbatched `State`s), batched by
-    resolution (`_accuracy.control_batch`). Returns {i: `_accuracy.Controlled`}."""
+def control_batch(batch, idx, speed, state, status):
+    """The error control of the points `idx`, whose runs at the batch's config found their
+    orbit (`Status.found`: `status[i]`), with speeds `speed[i]` (m/s) and orbits `state[i]`
+    (unbatched `State`s), batched by resolution (`_accuracy.control_batch`). Returns
+    {i: `_accuracy.Controlled`}."""
     def runs(cfg, group, starts, full):
         return batch.runs(cfg, group, starts, 0, full and bool(batch.computed))
 
-    return _accuracy.control_batch(list(idx), batch.config, speed, state, runs, batch.scale)
+    return _accuracy.control_batch(list(idx), batch.config, speed, state, runs, batch.scale,
+                                   status)
 
 
 def store_run(values, status, failure_time, p, row, j, names):

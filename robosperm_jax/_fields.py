@@ -43,6 +43,10 @@ class AbstractField(eqx.Module):
     # Whether the field's motion repeats every period, so that a periodic state exists
     # (`PeriodicOrbit.for_field`).
     repeats: ClassVar[bool] = True
+    # Whether the drive sets the head's orientation itself (a held robot's prescribed angle):
+    # then no start of the orientation is forgotten, and the steady state's multiplier is
+    # estimated over the rest of the state (`_steady.periodic.probed_components`).
+    prescribes_orientation: ClassVar[bool] = False
 
     @abc.abstractmethod
     def __call__(self, t):

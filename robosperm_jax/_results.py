@@ -53,6 +53,11 @@ class OrbitStats(eqx.Module):
     iterations: Array  # int32, periods of the periodic-orbit solve
     roll_rate: Array  # rad/s, the body's turn about its head axis per unit time in the
     #   periodic state (a symmetry: the lab geometry repeats; NaN for a held robot)
+    multiplier: Array  # -, modulus of the period map's slowest multiplier at the orbit
+    #   (`_steady.periodic.anderson`'s probes; >= 1: the orbit does not attract; NaN: not
+    #   estimated, `PeriodicOrbit.multiplier_steps` 0)
+    relaxation: Array  # periods, -1 / ln |multiplier|: how many periods a deviation from the
+    #   orbit takes to shrink by e (inf where the multiplier is >= 1)
 
 
 class SpeedError(eqx.Module):
@@ -78,10 +83,19 @@ def orbit_stats(orbit, dtype, period=None):
     nan = jnp.asarray(jnp.nan, dtype)
     if orbit is None:
         return OrbitStats(residual=nan, error=nan, iterations=jnp.asarray(0, jnp.int32),
-                          roll_rate=nan)
+                          roll_rate=nan, multiplier=nan, relaxation=nan)
+    rho = orbit["multiplier"]
     return OrbitStats(residual=orbit["residual"], error=orbit["error"],
                       iterations=orbit["iterations"],
-                      roll_rate=nan if period is None else orbit["roll"] / period)
+                      roll_rate=nan if period is None else orbit["roll"] / period,
+                      multiplier=rho, relaxation=relaxation_periods(rho))
+
+
+def relaxation_periods(multiplier):
+    """-1 / ln |multiplier|, periods (inf where |multiplier| >= 1, NaN where NaN)."""
+    rho = jnp.abs(multiplier)
+    return jnp.where(rho < 1, -1.0 / jnp.log(jnp.where(rho < 1, rho, 0.5)),
+                     jnp.where(jnp.isnan(rho), jnp.nan, jnp.inf))
 
 
 def no_estimate(dtype):

@@ -25,11 +25,13 @@ from ._results import (
     lab_points,
     no_estimate,
     orbit_stats,
+    relaxation_periods,
 )
 from ._status import (
     ASYNC_BLOCKS,
     ASYNC_CYCLES,
     ASYNC_TOL,
+    FOUND,
     RUNAWAY_DEFLECTION,
     SLOPE_LIMIT,
     SPEED_FLOOR,
@@ -264,8 +266,14 @@ def status_checks(s, field, grid, config, saved, monitor, times, value, cycle_va
     if orbit is None:
         checks.append((Status.not_periodic, not_periodic, times[-1]))
     else:
+        # An orbit that does not attract, or only within longer than `max_relaxation`
+        # (`Result.stats.orbit.relaxation`; a NaN multiplier, not estimated, passes both).
+        relaxation = relaxation_periods(orbit["multiplier"]) * s.period  # s
         checks += [(Status.not_converged, ~orbit["converged"], times[-1]),
-                   (Status.inaccurate, ~orbit["precise"], times[-1])]
+                   (Status.unstable, orbit["multiplier"] >= 1, times[-1]),
+                   (Status.inaccurate, ~orbit["precise"], times[-1]),
+                   (Status.slow_relaxation, relaxation > orbit["max_relaxation"],
+                    times[-1])]
     return {"checks": checks, "max_slope": jnp.max(max_slope), "max_field_angle": jnp.max(angle),
             "cycle_spread": spread}
 
@@ -313,7 +321,7 @@ def asynchronous_fallback(robot, fluid, field, config, n_transient):
         if Status(int(long.status)) is not Status.ok:
             return long
         again = plain_run(robot, fluid, field, config, 0, full=True, start=long.orbit_state)
-        if Status(int(again.status)) in (Status.ok, Status.inaccurate):
+        if Status(int(again.status)) in (*FOUND, Status.inaccurate):
             # Found; an inaccurate orbit (its error bound too large, `PeriodicOrbit.max_error`)
             # is not made better by the transient, which is no nearer to it.
             return eqx.tree_at(lambda r: r.transient_time, again,

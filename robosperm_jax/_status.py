@@ -26,10 +26,22 @@ vmap. The checks, in order of precedence (the first that fails is reported):
 - `not_converged`: the periodic-orbit engine (`PeriodicOrbit`, the default) did not bring the
   residual of the period map under its tolerance, or the field has a gradient (the forces
   then depend on the position and the motion does not repeat: use `Transient`).
+- `unstable`: the periodic-orbit engine found an orbit (its residual under tolerance) that
+  does not attract: the period map's slowest multiplier at it (`Result.stats.orbit.multiplier`,
+  `PeriodicOrbit.multiplier_steps`) has modulus >= 1, so no run that starts off the orbit
+  reaches it, and its numbers are not the robot's state. Where the field no longer steers
+  the robot (a weak field and a hanging head, whose turn about the vertical is then nearly a
+  symmetry), the multiplier sits at 1 within the estimate's error and the state the robot
+  shows depends on where it started.
 - `inaccurate`: error control (`SimConfig.accuracy`) could not bring the estimated
   discretisation error under its target, or the periodic orbit was found to its residual
   tolerance but its error bound (`Result.orbit_error`, with `PeriodicOrbit(error_check=True)`)
   is above `PeriodicOrbit.max_error`.
+- `slow_relaxation` (its numbers are valid): the orbit attracts, but so slowly that a run
+  lasting `PeriodicOrbit.max_relaxation` seconds (default a minute) is still more than 1 / e
+  of its start's distance from it: its relaxation time (`Result.stats.orbit.relaxation`
+  periods) exceeds that. Its numbers are the eventual state; a robot observed for a shorter
+  time shows its transient. Error control acts on it as on an ok orbit.
 - `asynchronous` (its numbers are valid): the engine found no period-T orbit, and a long
   transient (`ASYNC_CYCLES` periods after the engine's) shows why: its cycles differ from one
   another (quasi-periodic or asynchronous motion), while the means of its `ASYNC_BLOCKS`
@@ -62,16 +74,27 @@ class Status(enum.IntEnum):
     not_converged = 5
     asynchronous = 6
     inaccurate = 7
+    unstable = 8
+    slow_relaxation = 9
 
     @property
     def usable(self) -> bool:
-        """Whether the run's numbers hold: `ok`, or `asynchronous` (long-time means)."""
-        return self in (Status.ok, Status.asynchronous)
+        """Whether the run's numbers hold: `ok`, `asynchronous` (long-time means) or
+        `slow_relaxation` (the eventual state)."""
+        return self in USABLE
+
+    @property
+    def found(self) -> bool:
+        """Whether the run is a periodic orbit that the robot approaches, found to its
+        tolerance: `ok` or `slow_relaxation` (what the error control acts on)."""
+        return self in FOUND
 
     @property
     def category(self) -> str:
-        """'ok', 'asynchronous', 'inaccurate', 'diverged' or 'outside_model'."""
-        if self in (Status.ok, Status.asynchronous, Status.inaccurate):
+        """'ok', 'asynchronous', 'inaccurate', 'slow_relaxation', 'unstable', 'diverged' or
+        'outside_model'."""
+        if self in (Status.ok, Status.asynchronous, Status.inaccurate, Status.unstable,
+                    Status.slow_relaxation):
             return self.name
         return "diverged" if self is Status.diverged else "outside_model"
 
@@ -100,8 +123,17 @@ _MESSAGES = {
                        "be estimated; Result.speed_error holds the estimate), or the periodic "
                        "orbit's error bound Result.orbit_error is above "
                        "PeriodicOrbit.max_error (PeriodicOrbit(error_check=True))",
+    Status.unstable: "unstable: the periodic orbit found does not attract (the period map's "
+                     "slowest multiplier, Result.stats.orbit.multiplier, is >= 1): no run "
+                     "reaches it, and where the field no longer steers the robot its state "
+                     "depends on where it started",
+    Status.slow_relaxation: "slow_relaxation: the orbit attracts, but its relaxation time "
+                            "(Result.stats.orbit.relaxation periods) exceeds "
+                            "PeriodicOrbit.max_relaxation; the numbers are the eventual state",
 }
 MESSAGES = tuple(_MESSAGES[s] for s in Status)
+USABLE = (Status.ok, Status.asynchronous, Status.slow_relaxation)
+FOUND = (Status.ok, Status.slow_relaxation)
 
 
 class SimulationError(RuntimeError):

@@ -49,7 +49,7 @@ from ._simulate import (
     steady_run,
     tail_setup,
 )
-from ._status import Status, first_failure
+from ._status import FOUND, Status, first_failure
 from ._steady import Transient
 from ._steady.relaxation import MIN_WARMUP, transient_cycles
 from ._validate import check_range
@@ -80,8 +80,10 @@ class PrescribedAngle(eqx.Module):
 
 
 class _NoField(AbstractField):
-    """B = 0 (a prescribed drive has no field; gravity still acts)."""
+    """B = 0 (a prescribed drive has no field; gravity still acts). The run's steady state sees
+    this field: the drive sets the head's orientation (`AbstractField.prescribes_orientation`)."""
 
+    prescribes_orientation: ClassVar[bool] = True
     frequency: Array
     gradient: Array = eqx.field(default_factory=lambda: jnp.zeros((3, 3)))
 
@@ -325,7 +327,7 @@ def _settled(robot, fluid, drive, config, n_transient, res):
     if Status(int(long.status)) in (Status.diverged, Status.large_slope):
         return long
     again = _run_tethered(robot, fluid, drive, config, 0, start=long.orbit_state)
-    if Status(int(again.status)) in (Status.ok, Status.inaccurate):
+    if Status(int(again.status)) in (*FOUND, Status.inaccurate):
         return again
     relaxation = tethered_transient(robot, fluid, drive, decay=1.0,
                                     max_cycles=np.iinfo(np.int32).max)

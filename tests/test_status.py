@@ -95,11 +95,13 @@ def test_traced_failures_raise_inside_jit_and_vmap_naming_the_status():
 
 def test_a_head_that_loses_the_field_is_physics_not_a_failure():
     # A 3 uT cone at 1 Hz barely turns the heavy head, which hangs below the field: a
-    # periodic, well-defined state (the robot sinks), reported ok with the lag in
-    # max_field_angle.
+    # periodic, well-defined state (the robot sinks), reported with the lag in
+    # max_field_angle. Its numbers are usable; the field no longer steers the robot, so the
+    # state is approached over minutes (`slow_relaxation`, test_stability.py).
     field = rsj.HelicalField(frequency=1.0, strength=3e-6)
     r = rsj.simulate(rsj.Robot(), rsj.Fluid(), field, COARSE, throw=False)
-    assert r.status_name == "ok" and float(r.max_field_angle) > np.pi / 2
+    assert r.status_name == "slow_relaxation" and float(r.max_field_angle) > np.pi / 2
+    assert float(r.stats.orbit.relaxation) / float(field.frequency) > 60.0
     assert float(r.sinking_velocity) > 10 * abs(float(r.mean_speed)) > 0
     assert np.isfinite(float(r.lateral_drift))
     # A strong field is followed.
@@ -182,10 +184,12 @@ def test_a_sweep_records_failures_and_finishes_the_grid(tmp_path):
 def test_status_codes_have_names_and_categories():
     assert [s.name for s in rsj.Status] == ["ok", "diverged", "large_slope", "step_out",
                                             "not_periodic", "not_converged", "asynchronous",
-                                            "inaccurate"]
+                                            "inaccurate", "unstable", "slow_relaxation"]
     assert [s.category for s in rsj.Status] == (["ok", "diverged"] + ["outside_model"] * 4
-                                                + ["asynchronous", "inaccurate"])
-    assert [s.usable for s in rsj.Status] == [True] + [False] * 5 + [True, False]
+                                                + ["asynchronous", "inaccurate", "unstable",
+                                                   "slow_relaxation"])
+    assert [s.usable for s in rsj.Status] == [True] + [False] * 5 + [True, False, False, True]
+    assert [s.found for s in rsj.Status] == [True] + [False] * 8 + [True]
     with pytest.raises(ValueError, match="periodic_tol"):
         rsj.SimConfig(periodic_tol=-1.0)
 

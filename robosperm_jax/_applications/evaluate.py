@@ -70,11 +70,12 @@ def evaluate_designs(
         for j, i in enumerate(part):
             store_run(values, status, failure_time, i, out, j, ("mean_speed",))
         if config.error_controlled(field):
-            row = {i: j for j, i in enumerate(part) if out["status"][j] == Status.ok}
+            row = {i: j for j, i in enumerate(part) if Status(int(out["status"][j])).found}
             decided = control_batch(
                 batch, row, {i: float(values["mean_speed"][i]) for i in row},
                 {i: jax.tree_util.tree_map(lambda a, j=j: jnp.asarray(a[j]),
-                                           out["orbit_state"]) for i, j in row.items()})
+                                           out["orbit_state"]) for i, j in row.items()},
+                {i: status[i] for i in row})
             for i, rec in decided.items():
                 store_control(values, status, failure_time, i, rec, ("mean_speed",))
         done += len(part)

@@ -34,7 +34,7 @@ from .._integrate import initial_state
 from .._params import Fluid, Robot, SimConfig
 from .._results import integrator_state
 from .._simulate import FreeSwimmer, plain_run, transient_arguments
-from .._status import Status
+from .._status import FOUND, Status
 from .batch import chunks, padded
 from .sweep_data import (
     CONTROL,
@@ -189,7 +189,7 @@ class _Sweep(AbstractBatch):
     def to_control(self):
         """The points whose run ended ok: the error control's, after every run (it leaves
         `n_nodes` set, whatever it decides; only ok runs are controlled)."""
-        return self.done & ((self.status == Status.ok) | np.isfinite(self.values["n_nodes"]))
+        return self.done & (np.isin(self.status, FOUND) | np.isfinite(self.values["n_nodes"]))
 
     def report(self):
         """`callback(steps done, steps)`: a point's run is one step, its control another."""
@@ -227,7 +227,7 @@ class _Sweep(AbstractBatch):
             for i in wave:
                 p = points[i]
                 ok_before = (cont is not None and p[cont + 1] > 0
-                             and status[_before(p, cont)] == Status.ok)
+                             and Status(int(status[_before(p, cont)])).found)
                 wave_keys.append((p[0], 0, True) if ok_before else self.keys[i])
             for key, part in chunks(wave_keys, self.chunk):
                 part = [points[wave[i]] for i in part]
@@ -307,7 +307,8 @@ class _Sweep(AbstractBatch):
         """Error control of a block of ok points of one mode (`_driver.control_batch`)."""
         decided = control_batch(
             self, pts, {p: float(self.values["mean_speed"][p]) for p in pts},
-            {p: self.ravel.unravel(jnp.asarray(self.orbit_state[p])) for p in pts})
+            {p: self.ravel.unravel(jnp.asarray(self.orbit_state[p])) for p in pts},
+            {p: self.status[p] for p in pts})
         for p, rec in decided.items():
             store_control(self.values, self.status, self.fail_t, p, rec, self.stored)
 

@@ -13,9 +13,21 @@ from .._integrate import deflection_monitor, scan_steps
 from .._status import RUNAWAY_DEFLECTION
 from . import periodic as _periodic
 from .base import AbstractSteadyState, no_monitor
-from .periodic import FLOAT32_ACCEPT, FLOAT32_FLOOR, FLOAT32_MAX_ERROR, MAX_ERROR, MIN_COARSE_STEPS
+from .periodic import (
+    FLOAT32_ACCEPT,
+    FLOAT32_FLOOR,
+    FLOAT32_MAX_ERROR,
+    MAX_ERROR,
+    MIN_COARSE_STEPS,
+    MULTIPLIER_STEPS,
+)
 from .relaxation import orbit_warmup
 from .transient import Transient
+
+# s: the longest relaxation time of an orbit that counts as the robot's state
+# (`PeriodicOrbit.max_relaxation`): about a minute, the time a swimming robot is observed for
+# (at the paper's 5-20 um/s it crosses a 1 mm field of view in one to three minutes).
+MAX_RELAXATION = 60.0
 
 
 class PeriodicOrbit(AbstractSteadyState):
@@ -80,6 +92,18 @@ class PeriodicOrbit(AbstractSteadyState):
       float64, 1.0 in float32 (`FLOAT32_MAX_ERROR`: it passes float32's slowly aligning
       points, within 1 % of float64, and flags the stiff-fast corner, where float32 is
       not near the periodic state); `inf` reports the bound without judging it.
+    - `multiplier_steps`: Arnoldi steps of the estimate of the period map's slowest
+      multiplier at the orbit (`_steady.periodic.anderson`'s probes,
+      `Result.stats.orbit.multiplier` and `.relaxation`), each a tangent pass through one
+      period. Default `MULTIPLIER_STEPS` (8); 0 turns the estimate off, and with it the two
+      statuses it decides: `Status.unstable` (modulus >= 1: no run reaches the orbit) and
+      `Status.slow_relaxation`. float64 only (in float32 the multiplier is NaN: the period
+      map's rounding is above what the probes' differences resolve).
+    - `max_relaxation`: s, the longest relaxation time (`relaxation` periods times the
+      period) at which the orbit counts as the robot's state; above it the run is
+      `Status.slow_relaxation` (usable: the numbers are the eventual state). Default
+      `MAX_RELAXATION`, 60 s, about the time a swimming robot is observed for; `inf` turns
+      the flag off.
     """
 
     warmup: int | None = eqx.field(default=None, static=True)
@@ -96,6 +120,8 @@ class PeriodicOrbit(AbstractSteadyState):
     fallback: bool = eqx.field(default=True, static=True)
     error_check: bool = eqx.field(default=False, static=True)
     max_error: float | None = eqx.field(default=None, static=True)
+    multiplier_steps: int = eqx.field(default=MULTIPLIER_STEPS, static=True)
+    max_relaxation: float = eqx.field(default=MAX_RELAXATION, static=True)
 
     continuable: ClassVar[bool] = True
     default_cycles: ClassVar[int] = 1
@@ -169,7 +195,8 @@ class PeriodicOrbit(AbstractSteadyState):
         # gradient makes anyway (`_steady.periodic.solve_orbit`); any further ones are integrated
         # on.
         start, saved, sol, rot_ref = _periodic.solve_orbit(make_step, theta, state, steps, shapes,
-                                                           self, plain)
+                                                           self, plain,
+                                                           field.prescribes_orientation)
         more = config.averaged_cycles(field) - 1
         if more > 0:
             # Step indices from a period on: every step is full order, the field's phase from 0.
@@ -199,7 +226,8 @@ class PeriodicOrbit(AbstractSteadyState):
             error, precise = jnp.asarray(jnp.nan, z0.dtype), jnp.asarray(True)
         return monitor, saved, {"residual": residual, "iterations": sol.iterations,
                                 "converged": converged, "error": error, "precise": precise,
-                                "roll": roll}
+                                "roll": roll, "multiplier": sol.multiplier,
+                                "max_relaxation": self.max_relaxation}
 
     def for_companion(self):
         # The companions' orbits are not error-checked: they differ from the run only in

@@ -42,6 +42,14 @@ tangent pass (or, transposed in reverse mode, one cotangent pass) through a peri
 step. The iterations are never differentiated, and the cost does not depend on how long the
 transient would have been.
 
+Slowest multiplier. Whether the orbit is the robot's state depends on whether it attracts:
+Anderson finds roots of Phi(z) - z whatever their stability. After it converges, a few more
+evaluations of Phi in the same loop (`anderson`'s `probes`) make Arnoldi steps of dPhi/dz
+at z* by difference quotients, from the direction the solve approached z* along; the Ritz
+value of largest modulus is the slowest multiplier rho (`Result.stats.orbit.multiplier`), and
+-1 / ln |rho| the relaxation time in periods. |rho| >= 1 is `Status.unstable`, a relaxation
+longer than `PeriodicOrbit.max_relaxation` seconds is `Status.slow_relaxation`.
+
 Error bound. A residual r = |Phi(z) - z| says how far z is from the orbit only through the
 period map's slowest mode: to first order z - z* = (I - dPhi/dz)^-1 (Phi(z) - z), whose norm
 is up to r / (1 - rho) for a multiplier rho. With `PeriodicOrbit(error_check=True)` the solve
@@ -95,6 +103,9 @@ MIN_COARSE_STEPS = 32
 # several moderately slow multipliers (0.95, 0.9, 0.8 beside the slow one) was estimated 5-100
 # times too low; 24 recovered it (tests/test_periodic.py).
 ARNOLDI_STEPS = 24
+# Arnoldi steps of the slowest multiplier's estimate (`anderson`'s `probes`,
+# `PeriodicOrbit.multiplier_steps`); 0 turns the estimate off.
+MULTIPLIER_STEPS = 8
 
 
 # ---------------------------------------------------------------------------------------------
@@ -166,6 +177,15 @@ def _increments(n):
     return slice(n, 3 * n + 12)
 
 
+def probed_components(n, dtype, fixed_orientation=False):
+    """Where the multiplier's probes act (`anderson`'s `probed`): 1 on every unknown the
+    period map evolves; 0 on the swing where the drive prescribes the orientation (a held
+    robot's angle), which the period carries over unchanged whatever it is (a multiplier of
+    exactly 1 that no dynamics has)."""
+    mask = jnp.ones(3 * n + 14, dtype)
+    return mask.at[3 * n + 12:].set(0.0) if fixed_orientation else mask
+
+
 def fitted_components(n, dtype):
     """Where Anderson's least squares fits the residual (`anderson`'s `fit`): 1 on the shape
     and the orientation, 0 on the BDF increments. Those are slaved to the shape, and their
@@ -225,20 +245,16 @@ class AndersonResult(eqx.Module):
     residual: jax.Array  # max |weights (Phi(z) - z)| (`residual_weights`)
     iterations: jax.Array  # evaluations of Phi
     amplification: jax.Array  # |(I - dPhi/dz)^-1| at z (`amplification`; NaN: not estimated)
+    multiplier: jax.Array = None  # |slowest multiplier| of dPhi/dz at z (NaN: not estimated)
     aux: object = None  # what g returned beside g(z) at z (`anderson`'s `aux_like`)
 
 
-def amplification(tangent, weights, steps=ARNOLDI_STEPS):
-    """An estimate of |(I - J)^-1| (2-norm, in the coordinates `weights` z) of the linear map
-    v -> J v = `tangent(v)` (d,): `steps` Arnoldi steps (Gram-Schmidt twice) from a fixed
-    pseudo-random vector give J V_k = V_{k+1} H, so (I - J) V_k = V_{k+1} (I - H) and
-    1 / sigma_min(I - H) is the largest amplification over the Krylov space. It converges
-    from below, first along J's eigenvalues nearest 1 when they stand apart from the rest
-    (the slow alignment), which is the case it is for. Under `vmap` every point takes the
-    same `steps`. Written here: lineax has no estimate of a map's inverse norm."""
+def _arnoldi(tangent, weights, v0, steps):
+    """`steps` Arnoldi steps (Gram-Schmidt twice) of v -> `tangent(v)` in the coordinates
+    `weights` z from `v0` (weighted coordinates): the (steps + 1, steps) Hessenberg matrix H
+    of J V_k = V_{k+1} H."""
     d = weights.shape[0]
     dtype = weights.dtype
-    v0 = jax.random.normal(jax.random.PRNGKey(0), (d,), dtype)
     basis = jnp.zeros((steps + 1, d), dtype).at[0].set(v0 / jnp.linalg.norm(v0))
     h = jnp.zeros((steps + 1, steps), dtype)
 
@@ -249,13 +265,31 @@ def amplification(tangent, weights, steps=ARNOLDI_STEPS):
         h = h.at[:, j].set(coef.at[j + 1].set(norm))
         return basis.at[j + 1].set(w / jnp.where(norm > 0, norm, 1.0)), h
 
-    _, h = jax.lax.fori_loop(0, steps, arnoldi, (basis, h))
+    return jax.lax.fori_loop(0, steps, arnoldi, (basis, h))[1]
+
+
+def _probe(d, dtype):
+    """A fixed pseudo-random unit vector (d,): Krylov starts that reach every mode."""
+    v = jax.random.normal(jax.random.PRNGKey(0), (d,), dtype)
+    return v / jnp.linalg.norm(v)
+
+
+def amplification(tangent, weights, steps=ARNOLDI_STEPS):
+    """An estimate of |(I - J)^-1| (2-norm, in the coordinates `weights` z) of the linear map
+    v -> J v = `tangent(v)` (d,): `steps` Arnoldi steps (Gram-Schmidt twice) from a fixed
+    pseudo-random vector give J V_k = V_{k+1} H, so (I - J) V_k = V_{k+1} (I - H) and
+    1 / sigma_min(I - H) is the largest amplification over the Krylov space. It converges
+    from below, first along J's eigenvalues nearest 1 when they stand apart from the rest
+    (the slow alignment), which is the case it is for. Under `vmap` every point takes the
+    same `steps`. Written here: lineax has no estimate of a map's inverse norm."""
+    dtype = weights.dtype
+    h = _arnoldi(tangent, weights, _probe(weights.shape[0], dtype), steps)
     sigma = jnp.linalg.svd(jnp.eye(steps + 1, steps, dtype=dtype) - h, compute_uv=False)
     return 1.0 / sigma[-1]
 
 
 def anderson(g, z0, tol, max_iterations, memory, weights=None, fit=None, aux_like=None,
-             plain=0):
+             plain=0, probes=0, probed=None):
     """Type-II Anderson acceleration of z -> g(z) (Walker & Ni 2011) with mixing 1: the next
     iterate is the combination of the last `memory` images whose residuals best cancel in the
     least-squares sense, over the components where `fit` (default all) is 1 (0: left out of
@@ -265,55 +299,99 @@ def anderson(g, z0, tol, max_iterations, memory, weights=None, fit=None, aux_lik
     pytree of arrays, the initial value) g returns (g(z), aux), and the result carries the
     aux of the last evaluation, the one at the returned z. The first `plain` evaluations (may
     be traced) are plain iterations z -> g(z), a warm-up that shares the loop's one copy of g:
-    they are not in the history, and `iterations` counts the evaluations after them."""
+    they are not in the history, and `iterations` counts the evaluations after them.
+    `probes` evaluations after convergence make Arnoldi steps of J = dg/dz at the solution by
+    differences (step sqrt(eps) in the weighted norm), in the same loop and its one copy of
+    g: `multiplier` is the largest modulus of their Ritz values (the slowest multiplier,
+    estimated at no extra compile; NaN where the solve did not converge), over the components
+    where `probed` (default all) is 1."""
     d = z0.shape[0]
     dtype = z0.dtype
     weights = jnp.ones(d, dtype) if weights is None else weights
     fit = jnp.ones(d, dtype) if fit is None else fit
+    probed = jnp.ones(d, dtype) if probed is None else probed
     big = jnp.asarray(jnp.finfo(dtype).max, dtype)  # "not evaluated yet" (finite)
-
+    eps = jnp.sqrt(jnp.finfo(dtype).eps)  # the probes' step, weighted units
     plain = jnp.asarray(plain, jnp.int32)
 
     def cond(c):
-        k, _, _, _, _, _, res, _, _ = c
-        return (k < max_iterations + plain) & (res > tol) & jnp.isfinite(res)
+        solving = (c["k"] < max_iterations + plain) & (c["res"] > tol) & jnp.isfinite(c["res"])
+        return solving | (~(c["res"] > tol) & (c["j"] < probes))
 
     def body(c):
-        k, z, f_old, g_old, df, dg, _, _, _ = c
-        gz, aux = g(z) if aux_like is not None else (g(z), None)
-        f = gz - z
+        solve = c["res"] > tol  # else probing the converged orbit (`probes`)
+        probe_x = c["z_eval"] + eps * c["basis"][jnp.minimum(c["j"], probes)] / weights
+        x = jnp.where(solve, c["z"], probe_x)
+        gz, aux = g(x) if aux_like is not None else (g(x), None)
+        # Anderson's step, where solving.
+        f = gz - x
         res = jnp.max(jnp.abs(weights * f))
-        j = k - plain  # Anderson's own evaluations (negative: the warm-up's)
+        j = c["k"] - plain  # Anderson's own evaluations (negative: the warm-up's)
         slot = (j - 1) % memory
         fill = j > 0
-        df = jnp.where(fill, df.at[slot].set(f - f_old), df)
-        dg = jnp.where(fill, dg.at[slot].set(gz - g_old), dg)
-        # min |fit (f - df^T gamma)| over the filled columns (the empty ones are zero
-        # rows).
+        df = jnp.where(fill, c["df"].at[slot].set(f - c["f"]), c["df"])
+        dg = jnp.where(fill, c["dg"].at[slot].set(gz - c["g"]), c["dg"])
+        # min |fit (f - df^T gamma)| over the filled columns (the empty ones are zero rows).
         gamma = jnp.linalg.lstsq((fit * df).T, fit * f)[0]
         z_next = gz - dg.T @ gamma
         z_next = jnp.where(jnp.all(jnp.isfinite(z_next)) & (j >= 0), z_next, gz)
         done = ~(res > tol)
-        return (k + 1, jnp.where(done, z, z_next), f, gz, df, dg, res, z, aux)
+        solved = {"k": c["k"] + 1, "z": jnp.where(done, x, z_next), "f": f, "g": gz,
+                  "df": df, "dg": dg, "res": res, "z_eval": x, "aux": aux,
+                  "g_star": gz,
+                  "basis": c["basis"].at[0].set(_approach(z0 - x, weights, probed)),
+                  "h": c["h"], "j": c["j"]}
+        # An Arnoldi step of J = dg/dz at the orbit, by a difference, where probing.
+        i = jnp.minimum(c["j"], probes - 1)
+        w, coef = gram_schmidt(c["basis"], probed * weights * (gz - c["g_star"]) / eps, i)
+        norm = jnp.linalg.norm(w)
+        probing = {**c, "j": c["j"] + 1,
+                  "h": c["h"].at[:, i].set(coef.at[i + 1].set(norm)),
+                  "basis": c["basis"].at[i + 1].set(w / jnp.where(norm > 0, norm, 1.0))}
+        return jax.tree_util.tree_map(lambda a, b: jnp.where(solve, a, b), solved, probing)
 
     zeros = jnp.zeros((memory, d), dtype)
-    init = (jnp.asarray(0, jnp.int32), z0, jnp.zeros(d, dtype), jnp.zeros(d, dtype), zeros,
-            zeros, big, z0, aux_like)
-    k, _, _, _, _, _, res, z_eval, aux = jax.lax.while_loop(cond, body, init)
-    return AndersonResult(z=z_eval, residual=res, iterations=jnp.maximum(k - plain, 0),
-                          amplification=jnp.asarray(jnp.nan, dtype), aux=aux)
+    n = max(probes, 1)
+    init = {"k": jnp.asarray(0, jnp.int32), "z": z0, "f": jnp.zeros(d, dtype),
+            "g": jnp.zeros(d, dtype), "df": zeros, "dg": zeros, "res": big, "z_eval": z0,
+            "aux": aux_like, "g_star": jnp.zeros(d, dtype),
+            "basis": jnp.zeros((n + 1, d), dtype), "h": jnp.zeros((n + 1, n), dtype),
+            "j": jnp.asarray(0, jnp.int32)}
+    c = jax.lax.while_loop(cond, body, init)
+    nan = jnp.asarray(jnp.nan, dtype)
+    multiplier = nan
+    if probes:
+        ritz = jnp.linalg.eigvals(c["h"][:probes])
+        multiplier = jnp.where(c["j"] == probes, jnp.max(jnp.abs(ritz)).astype(dtype), nan)
+    return AndersonResult(z=c["z_eval"], residual=c["res"],
+                          iterations=jnp.maximum(c["k"] - plain, 0), amplification=nan,
+                          multiplier=multiplier, aux=c["aux"])
 
 
-def _anderson_orbit(g, z0, n, steps, tol, orbit, plain=0, aux_like=None):
+def _approach(a, weights, probed):
+    """The unit start of the multiplier's probes: the direction the solve approached the orbit
+    along, `a` = z_start - z* (weighted; near the orbit, the slow modes'), plus the fixed
+    probe so that a start on the orbit still reaches every mode; over the components where
+    `probed` is 1."""
+    a = probed * weights * a
+    norm = jnp.linalg.norm(a)
+    v = jnp.where(norm > 0, a / jnp.where(norm > 0, norm, 1.0), 0.0) + probed * _probe(
+        a.shape[0], a.dtype)
+    return v / jnp.linalg.norm(v)
+
+
+def _anderson_orbit(g, z0, n, steps, tol, orbit, plain=0, aux_like=None, probes=0,
+                    probed=None):
     """`anderson` on the packed unknowns `z0` of a tail with `n` lateral unknowns at `steps`
     steps per cycle: the engine's residual weights and fitted components, `orbit`'s budget
     and memory."""
     return anderson(g, z0, tol, orbit.max_iterations, orbit.memory,
                     residual_weights(n, steps, z0.dtype), fitted_components(n, z0.dtype),
-                    aux_like=aux_like, plain=plain)
+                    aux_like=aux_like, plain=plain, probes=probes, probed=probed)
 
 
-def solve_orbit(make_step, theta, warm_state, steps, shapes, orbit, plain=0):
+def solve_orbit(make_step, theta, warm_state, steps, shapes, orbit, plain=0,
+                fixed_orientation=False):
     """The periodic state from `warm_state` (the end of the warm-up, at the field's phase 0).
 
     `make_step(theta)` builds the BDF step from the parameters `theta` (a pytree). Anderson
@@ -341,8 +419,12 @@ def solve_orbit(make_step, theta, warm_state, steps, shapes, orbit, plain=0):
     const = jax.lax.stop_gradient(theta)
     frame = (rot_ref, like)
     saved_like = jax.tree_util.tree_map(lambda a: jnp.zeros((shapes,) + a.shape, a.dtype), warm)
+    # In float32 the step's solve leaves ~1e-4 of noise in the shape (`FLOAT32_FLOOR`), above
+    # what a difference quotient of the period map can resolve: no probes, no estimate.
+    probes = orbit.multiplier_steps if z0.dtype != jnp.float32 else 0
     out = _anderson_orbit(lambda z: period(z, const, frame, remat=False), z0,
-                          warm.phi.size, steps, tol, orbit, plain, saved_like)
+                          warm.phi.size, steps, tol, orbit, plain, saved_like, probes,
+                          probed_components(warm.phi.size, z0.dtype, fixed_orientation))
     out = jax.lax.stop_gradient(out)
     if orbit.error_check:
         def g(z):
@@ -356,6 +438,7 @@ def solve_orbit(make_step, theta, warm_state, steps, shapes, orbit, plain=0):
         weights = residual_weights(warm.phi.size, steps, z0.dtype)
         amp = jax.lax.stop_gradient(amplification(tangent, weights))
         out = eqx.tree_at(lambda o: o.amplification, out, amp)
+
     z_star, saved = attach_implicit_gradient(period, orbit, out.z, theta, frame, out.aux)
     return unpack(z_star, rot_ref, steps, like), saved, out, rot_ref
 
